@@ -1,0 +1,44 @@
+# The Knifebot: every parameter of the 3-DOF model (shared/DESIGN.md).
+# Each entry has its value, its unit and its source. ESTIMATE marks a value the
+# paper does not state; change it here, never in code.
+
+# Hull and fin geometry
+l_hull:  {value: 0.462, unit: m, source: "paper: hull length"}
+w_hull:  {value: 0.077, unit: m, source: "paper: hull width"}
+h_hull:  {value: 0.125, unit: m, source: "paper: hull height"}
+l_fin:   {value: 0.300, unit: m, source: "paper: fin length"}
+h_fin:   {value: 0.070, unit: m, source: "paper: fin height"}
+n_rays:  {value: 16, unit: count, source: "paper: 16 rays evenly spaced on 300 mm (15 gaps of 20 mm)"}
+l_te:    {value: 0.150, unit: m, source: "ESTIMATE: centre of gravity (midship) to the fin's trailing edge; fin centred on midship"}
+h_ref:   {value: 0.035, unit: m, source: "paper: H_fin / 2, the fin's mid-height line whose deflection defines alpha"}
+
+# Fin kinematics and actuator limits
+theta:         {value: 30.0, unit: deg, source: "robot firmware sine tables: 35 mm = 70 mm x sin 30 deg"}
+wavelength:    {value: 0.15, unit: m, source: "paper and firmware: 0.15 m default (0.30 m also tested)"}
+f_max:         {value: 3.0, unit: Hz, source: "paper: wave frequencies 0.5 to 3 Hz tested"}
+theta_end_max: {value: 45.0, unit: deg, source: "paper Fig. 8: largest mean deflection of the last ray used"}
+
+# Fluid, thrust and drag
+rho:       {value: 1000.0, unit: kg/m^3, source: "paper"}
+c_t:       {value: 0.5, unit: "-", source: "paper: simulations (measured 0.40-0.45 below V_wave = 1 L_fin/s)"}
+c_d_surge: {value: 0.86, unit: "-", source: "paper: simulations (measured 0.5-0.8 over Re 2e4-3.5e5)"}
+c_dc:      {value: 0.86, unit: "-", source: "paper: hull cross-flow, 'as a cylinder'"}
+c_d_fin:   {value: 1.0, unit: "-", source: "paper: fin drag coefficient in sway"}
+
+# Mass and inertia
+mass:    {value: 2.6, unit: kg, source: "ESTIMATE: neutrally buoyant, displaced volume between the inscribed ellipsoid (2.33 L) and the elliptic cylinder (3.49 L)"}
+i_z:     {value: 0.0475, unit: kg m^2, source: "ESTIMATE: box, m (L_hull^2 + W_hull^2) / 12"}
+a_surge: {value: 0.065, unit: "-", source: "ESTIMATE: Lamb's k1, prolate spheroid L/D = 4.7, D = sqrt(W_hull H_hull)"}
+a_sway:  {value: 0.885, unit: "-", source: "ESTIMATE: Lamb's k2, prolate spheroid L/D = 4.7"}
+a_yaw:   {value: 0.676, unit: "-", source: "ESTIMATE: Lamb's k', prolate spheroid L/D = 4.7"}
+
+# Measured mean electrical power of the robot, interpolated in f at the
+# configured wavelength (linear in f and in wavelength; 0 W at f = 0).
+power:
+  unit: W
+  source: "robot's own analysis data (shared/DESIGN.md)"
+  f_hz: [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
+  wavelength_m: [0.15, 0.30]
+  power_w:
+    - [0.256, 0.472, 0.785, 1.229, 1.729, 2.260]
+    - [0.281, 0.586, 1.168, 1.705, 2.153, 2.535]

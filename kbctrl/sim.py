@@ -1,0 +1,130 @@
+"""``python -m kbctrl.sim``: straight swimming from rest, then a turn (the paper's Fig. 7 and 8 run).
+
+The vessel swims straight at ``--f`` from rest; from ``--turn-at`` on, the
+trailing segment of length ``--xbr-frac`` x L_fin is deflected to
+``--theta-end`` (the last ray's mean angle, alpha from DESIGN.md's geometry) or
+directly to ``--alpha-deg``. Prints a short summary; ``--json``, ``--csv`` and
+``--plot`` write the results.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError, run_cli
+from .fin import alpha_from_theta_end, coupling_excess, theta_end_from_alpha
+from .io import write_json
+from .model import FIDELITIES
+from .params import DEFAULT_CONFIG, load_params
+from .simulate import Schedule, Simulator
+from .steady import steady_state
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m kbctrl.sim", description=__doc__.splitlines()[0])
+    ap.add_argument("--f", type=float, default=2.0, help="wave frequency in Hz (negative: reversed wave); default 2")
+    ap.add_argument("--turn-at", type=float, default=10.0, help="time of the deflection in s; default 10")
+    ap.add_argument("--xbr-frac", type=float, default=0.133, help="trailing-segment length as a fraction of L_fin; default 0.133")
+    turn = ap.add_mutually_exclusive_group()
+    turn.add_argument("--theta-end", type=float, help="mean deflection of the last ray in deg (sign: + turns to starboard)")
+    turn.add_argument("--alpha-deg", type=float, help="trailing-segment angle alpha in deg, instead of --theta-end")
+    ap.add_argument("--t-end", type=float, default=60.0, help="simulated time in s; default 60")
+    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
+    ap.add_argument("--fidelity", choices=FIDELITIES, default="paper")
+    ap.add_argument("--json", type=Path, help="write the summary JSON here")
+    ap.add_argument("--csv", type=Path, help="write the time series CSV here")
+    ap.add_argument("--plot", type=Path, metavar="DIR", help="write timeseries.png and path.png into DIR")
+    return ap.parse_args(argv)
+
+
+def _finite(name: str, value: float) -> float:
+    if not math.isfinite(value):
+        raise UserError(f"{name} must be a finite number, got {value}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    params = load_params(args.config)
+    for name in ("f", "turn_at", "xbr_frac", "t_end"):
+        _finite("--" + name.replace("_", "-"), getattr(args, name))
+    if abs(args.f) > params.f_max_hz:
+        raise UserError(f"--f {args.f:g} Hz is beyond the configured limit f_max = {params.f_max_hz:g} Hz")
+    if not args.t_end > 0:
+        raise UserError(f"--t-end must be positive, got {args.t_end:g}")
+    if not 0 <= args.turn_at < args.t_end:
+        raise UserError(f"--turn-at must lie in [0, t-end = {args.t_end:g}) s, got {args.turn_at:g}")
+    if not 0 < args.xbr_frac <= 1:
+        raise UserError(f"--xbr-frac must lie in (0, 1], got {args.xbr_frac:g}")
+    x_br = args.xbr_frac * params.l_fin_m
+    theta_max_deg = math.degrees(params.theta_end_max_rad)
+    turning = args.theta_end is not None or args.alpha_deg is not None
+    if args.theta_end is not None:
+        _finite("--theta-end", args.theta_end)
+        if not 0 < abs(args.theta_end) <= theta_max_deg:
+            raise UserError(f"--theta-end must satisfy 0 < |theta_end| <= theta_end_max = {theta_max_deg:g} deg, "
+                            f"got {args.theta_end:g}")
+        alpha = float(alpha_from_theta_end(math.radians(args.theta_end), x_br, params))
+    elif args.alpha_deg is not None:
+        _finite("--alpha-deg", args.alpha_deg)
+        if not abs(args.alpha_deg) < 90:
+            raise UserError(f"--alpha-deg must lie in (-90, 90), got {args.alpha_deg:g}")
+        alpha = math.radians(args.alpha_deg)
+        if coupling_excess(x_br, alpha, params) > 1e-12:
+            raise UserError(f"--alpha-deg {args.alpha_deg:g} at x_br = {x_br:.4g} m needs theta_end beyond "
+                            f"theta_end_max = {theta_max_deg:g} deg (x_br |tan alpha| <= h_ref sin theta_end_max)")
+    else:
+        alpha = 0.0
+    theta_end_deg = math.degrees(float(theta_end_from_alpha(alpha, x_br, params))) if turning else 0.0
+
+    straight = (args.f, x_br, 0.0)
+    turned = (args.f, x_br, alpha)
+    if turning and args.turn_at > 0:
+        schedule = Schedule((0.0, args.turn_at), (straight, turned))
+    else:
+        schedule = Schedule.constant(turned)
+    sim = Simulator(params, fidelity=args.fidelity)
+    res = sim.run(np.zeros(6), schedule, args.t_end)
+    steady = steady_state(params, turned, fidelity=args.fidelity)
+    radius = steady.turn_radius_m if turning else None
+
+    summary = {
+        **res.summary(),
+        "config": str(args.config),
+        "f_hz": args.f,
+        "x_br_m": x_br,
+        "xbr_frac": args.xbr_frac,
+        "alpha_rad": alpha,
+        "theta_end_deg": theta_end_deg,
+        "turn_at_s": args.turn_at if turning else None,
+        "steady": steady.as_dict(),
+        "turn_radius_m": radius,
+    }
+    fin = res.final
+    print(f"kbctrl.sim ({args.fidelity} fidelity): f = {args.f:g} Hz, V_wave = {args.f * params.wavelength_m:.3f} m/s")
+    if turning:
+        print(f"  turn from t = {args.turn_at:g} s: x_br = {x_br * 1000:.1f} mm ({100 * args.xbr_frac:.1f} % L_fin), "
+              f"theta_end = {theta_end_deg:.1f} deg, alpha = {math.degrees(alpha):.1f} deg")
+    print(f"  at t = {args.t_end:g} s: u = {fin['u']:.4f} m/s, v = {fin['v']:.4f} m/s, r = {math.degrees(fin['r']):.2f} deg/s, "
+          f"heading {math.degrees(fin['psi']):.1f} deg, position N {fin['x']:.2f} m E {fin['y']:.2f} m")
+    print(f"  steady state: u = {steady.u:.4f} m/s, v = {steady.v:.4f} m/s, r = {math.degrees(steady.r):.2f} deg/s"
+          + (f", turning radius {radius:.3f} m ({radius / params.l_hull_m:.2f} L_hull)" if radius else ""))
+    print(f"  electrical energy {res.energy_j[-1]:.1f} J")
+    if args.json:
+        write_json(args.json, summary)
+    if args.csv:
+        res.to_csv(args.csv)
+    if args.plot:
+        from .plots import plot_paths, plot_timeseries
+        label = f"x_br {100 * args.xbr_frac:.1f} % L_fin, theta_end {theta_end_deg:.0f} deg" if turning else "straight"
+        plot_timeseries([res], [label], args.plot / "timeseries.png", mark_t_s=args.turn_at if turning else None,
+                        title=f"Knifebot, f = {args.f:g} Hz ({args.fidelity})")
+        plot_paths([res], [label], args.plot / "path.png", title="Path (NED)")
+    return 0
+
+
+if __name__ == "__main__":
+    run_cli(main)

@@ -1,0 +1,297 @@
+"""Simulating the Knifebot: fixed-step RK4 from the CasADi model, and CVODES to check it.
+
+A run is not a Python loop over steps: the RK4 step is one compiled Function,
+and ``Function.mapaccum`` chains it over all the steps between two input
+changes. Inputs come either from a :class:`Schedule` (piecewise constant in
+time, one mapaccum call for a whole run) or from a controller, a callable
+``controller(t, s) -> a`` with a sample time ``controller.dt_s``: the simulator
+calls it at every sample and holds its input in between (zero-order hold).
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Protocol, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .codegen import Native
+from .io import write_csv, write_json
+from .model import INPUT_NAMES, NC, NP, NU, NX, STATE_NAMES, CoupledTerms, Model, build_model, param_vector, power_function
+from .params import VesselParams
+
+DT_PAPER_S = 0.01  # the paper's integration step
+
+
+def rk4_step(model: Model, dt_s: float, n_sub: int = 1) -> ca.Function:
+    """One step of length ``dt_s`` made of ``n_sub`` classical RK4 steps: (s, a, p, c) -> s_next."""
+    s = ca.SX.sym("s", NX)
+    a = ca.SX.sym("a", NU)
+    p = ca.SX.sym("p", NP)
+    c = ca.SX.sym("c", NC)
+    h = dt_s / n_sub
+    x = s
+    for _ in range(n_sub):
+        k1 = model.dynamics(x, a, p, c)
+        k2 = model.dynamics(x + h / 2 * k1, a, p, c)
+        k3 = model.dynamics(x + h / 2 * k2, a, p, c)
+        k4 = model.dynamics(x + h * k3, a, p, c)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    tag = f"{model.key}_{int(round(dt_s * 1e6))}us_{n_sub}".replace("-", "_")
+    return ca.Function(f"kb_rk4_{tag}", [s, a, p, c], [x], ["s", "a", "p", "c"], ["s_next"])
+
+
+class Controller(Protocol):
+    """What the simulator needs of a controller."""
+
+    dt_s: float
+
+    def __call__(self, t: float, s: np.ndarray) -> Sequence[float]:
+        """The input a = (f, x_br, alpha) to hold from time t, given the state s."""
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Piecewise-constant inputs: ``inputs[i]`` applies from ``times_s[i]`` until the next time."""
+
+    times_s: tuple[float, ...]
+    inputs: tuple[tuple[float, float, float], ...]
+
+    def __post_init__(self):
+        if len(self.times_s) != len(self.inputs) or not self.times_s:
+            raise ValueError("a schedule needs one input per switching time, and at least one")
+        if self.times_s[0] != 0 or any(b <= a for a, b in zip(self.times_s, self.times_s[1:])):
+            raise ValueError("schedule times must start at 0 and increase")
+
+    @classmethod
+    def constant(cls, a: Sequence[float]) -> "Schedule":
+        return cls((0.0,), (tuple(float(x) for x in a),))
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """The input at each time in ``t`` (shape (len(t), 3))."""
+        idx = np.searchsorted(np.asarray(self.times_s), np.asarray(t) + 1e-9, side="right") - 1
+        return np.asarray(self.inputs, dtype=float)[idx]
+
+
+@dataclass
+class SimResult:
+    """A simulated run. Row k holds the state at ``t_s[k]`` and the input held from there."""
+
+    t_s: np.ndarray
+    states: np.ndarray       # (N+1, 6): x, y, psi, u, v, r
+    inputs: np.ndarray       # (N+1, 3): f, x_br, alpha (the last row repeats the last input)
+    tau: np.ndarray          # (N+1, 3): the fin's F_surge (N), F_sway (N), M_yaw (N m)
+    f1_n: np.ndarray         # fore-segment thrust
+    f2_n: np.ndarray         # trailing-segment thrust
+    power_w: np.ndarray      # electrical power from DESIGN.md's table
+    energy_j: np.ndarray     # cumulative electrical energy
+    fidelity: str
+    dt_s: float
+    integrator: str = "rk4"
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def final(self) -> dict[str, float]:
+        return {name: float(x) for name, x in zip(STATE_NAMES, self.states[-1])}
+
+    def summary(self) -> dict:
+        return {
+            "fidelity": self.fidelity,
+            "integrator": self.integrator,
+            "dt_s": self.dt_s,
+            "t_end_s": float(self.t_s[-1]),
+            "n_steps": int(len(self.t_s) - 1),
+            "final": self.final,
+            "energy_j": float(self.energy_j[-1]),
+            **self.meta,
+        }
+
+    def columns(self) -> dict[str, np.ndarray]:
+        cols = {"t_s": self.t_s}
+        for name, unit, col in zip(STATE_NAMES, ("m", "m", "rad", "m_s", "m_s", "rad_s"), self.states.T):
+            cols[f"{name}_{unit}"] = col
+        for name, unit, col in zip(INPUT_NAMES, ("hz", "m", "rad"), self.inputs.T):
+            cols[f"{name}_{unit}"] = col
+        cols.update({"F_surge_N": self.tau[:, 0], "F_sway_N": self.tau[:, 1], "M_yaw_Nm": self.tau[:, 2],
+                     "F1_N": self.f1_n, "F2_N": self.f2_n, "power_W": self.power_w, "energy_J": self.energy_j})
+        return cols
+
+    def to_csv(self, path: str | Path) -> Path:
+        return write_csv(path, self.columns())
+
+    def to_json(self, path: str | Path) -> Path:
+        return write_json(path, self.summary())
+
+
+class Simulator:
+    """RK4 at a fixed step (0.01 s by default) on one fidelity of the model.
+
+    Parameters
+    ----------
+    params : VesselParams
+        The plant's parameters (they may differ from a controller's model).
+    fidelity : {"paper", "coupled"}
+    terms : CoupledTerms, optional
+        The coupled fidelity's additions (all on by default).
+    dt_s : float
+        Integration step in s.
+    current : (2,) array_like
+        Water current (north, east) in m/s, world frame; only the coupled fidelity feels it.
+    """
+
+    def __init__(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None,
+                 dt_s: float = DT_PAPER_S, current: Sequence[float] = (0.0, 0.0)):
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be positive, got {dt_s}")
+        self.params = params
+        self.model = build_model(fidelity, terms)
+        self.dt_s = float(dt_s)
+        self.p = param_vector(params)
+        self.current = np.asarray(current, dtype=float).reshape(NC)
+        self._chain = _step_chain(self.model, self.dt_s)
+        self._forces = _force_map(self.model)
+        self._power = power_function(params)
+
+    def advance(self, s: Sequence[float], a: np.ndarray, n_steps: int | None = None) -> np.ndarray:
+        """States after each of the steps (shape (n, 6)); ``a`` is (3,) held for n_steps, or (n, 3)."""
+        a = np.asarray(a, dtype=float)
+        if a.ndim == 1:
+            if n_steps is None:
+                raise ValueError("n_steps is needed with a single input")
+            a = np.broadcast_to(a.reshape(1, NU), (n_steps, NU))
+        self._check_inputs(a)
+        return self._chain(np.asarray(s, dtype=float), np.asfortranarray(a.T), self.p, self.current).T
+
+    def _check_inputs(self, a: np.ndarray) -> None:
+        if not np.all(np.isfinite(a)):
+            raise ValueError("inputs must be finite")
+        x_br = a[:, 1]
+        if np.any(x_br < -1e-12) or np.any(x_br > self.params.l_fin_m + 1e-12):
+            raise ValueError(f"x_br must lie in [0, L_fin = {self.params.l_fin_m} m], got "
+                             f"[{x_br.min():.4g}, {x_br.max():.4g}]")
+
+    def run(self, s0: Sequence[float], inputs: Schedule | Controller, t_end_s: float,
+            stop: Callable[[float, np.ndarray], bool] | None = None) -> SimResult:
+        """Simulate from ``s0`` to ``t_end_s`` (or until ``stop(t, s)`` is true at a controller sample)."""
+        n = int(round(t_end_s / self.dt_s))
+        if n < 1:
+            raise ValueError(f"t_end_s must be at least one step ({self.dt_s} s), got {t_end_s}")
+        s0 = np.asarray(s0, dtype=float).reshape(NX)
+        t = np.arange(n + 1) * self.dt_s
+        if isinstance(inputs, Schedule):
+            a = inputs.sample(t)
+            states = np.vstack([s0, self.advance(s0, a[:-1])])
+        else:
+            states, a = self._closed_loop(s0, inputs, n, stop)
+            t = t[: len(states)]
+        return self.result(t, states, a)
+
+    def _closed_loop(self, s0, controller: Controller, n: int, stop):
+        n_sub = int(round(controller.dt_s / self.dt_s))
+        if n_sub < 1 or abs(n_sub * self.dt_s - controller.dt_s) > 1e-9:
+            raise ValueError(f"the controller's sample time {controller.dt_s} s must be a multiple of {self.dt_s} s")
+        states = np.empty((n + 1, NX))
+        a = np.empty((n + 1, NU))
+        states[0] = s0
+        k = 0
+        while k < n:
+            t = k * self.dt_s
+            if stop is not None and stop(t, states[k]):
+                break
+            a_k = np.asarray(controller(t, states[k].copy()), dtype=float).reshape(NU)
+            m = min(n_sub, n - k)
+            states[k + 1:k + 1 + m] = self.advance(states[k], a_k, m)
+            a[k:k + m] = a_k
+            k += m
+        a[k] = a[k - 1] if k > 0 else 0.0
+        return states[: k + 1], a[: k + 1]
+
+    def result(self, t: np.ndarray, states: np.ndarray, a: np.ndarray, integrator: str = "rk4") -> SimResult:
+        """Fin forces, power and energy along a trajectory (vectorised with Function.map)."""
+        tau, f1, f2 = self._forces(np.asfortranarray(states.T), np.asfortranarray(a.T), self.p, self.current)
+        # Inputs are piecewise constant: evaluate the power table once per distinct f.
+        f_values, where = np.unique(a[:, 0], return_inverse=True)
+        power = np.array([float(self._power(f)) for f in f_values])[where.ravel()]
+        energy = np.r_[0.0, np.cumsum(power[:-1] * np.diff(t))]
+        return SimResult(t, states, a, tau.T, f1.ravel(), f2.ravel(),
+                         power, energy, self.model.fidelity, self.dt_s, integrator)
+
+    def run_cvodes(self, s0: Sequence[float], schedule: Schedule, t_end_s: float,
+                   rtol: float = 1e-10, atol: float = 1e-10) -> SimResult:
+        """The same run with CVODES (adaptive BDF), sampled on the RK4 grid: a reference to check RK4."""
+        n = int(round(t_end_s / self.dt_s))
+        t = np.arange(n + 1) * self.dt_s
+        s_sym = ca.MX.sym("s", NX)
+        q = ca.MX.sym("q", NU + NP + NC)
+        ode = self.model.dynamics(s_sym, q[:NU], q[NU:NU + NP], q[NU + NP:])
+        dae = {"x": s_sym, "p": q, "ode": ode}
+        a_all = schedule.sample(t)
+        states = [np.asarray(s0, dtype=float)]
+        # Integrate each constant-input segment separately, so no step straddles a switch.
+        bounds = [int(round(ts / self.dt_s)) for ts in schedule.times_s if ts < t_end_s] + [n]
+        for k0, k1 in zip(bounds, bounds[1:]):
+            if k1 <= k0:
+                continue
+            grid = (t[k0 + 1:k1 + 1] - t[k0]).tolist()
+            F = ca.integrator("kb_cvodes", "cvodes", dae, 0.0, grid, {"reltol": rtol, "abstol": atol})
+            qv = np.r_[a_all[k0], self.p, self.current]
+            xf = np.asarray(F(x0=states[-1], p=qv)["xf"])
+            states.extend(xf.T)
+        return self.result(t, np.array(states), a_all, integrator="cvodes")
+
+
+class _Chunked:
+    """A Function of (s, a, p, c) over many columns of (s, a), in compiled chunks of ``chunk`` columns.
+
+    ``accumulate=True`` chains a step Function (each column's output is the next
+    column's state, as in Function.mapaccum); otherwise every column is mapped
+    independently (Function.map). Chunks keep the compiled code one size while
+    runs have any length; a run's remainder goes column by column.
+    """
+
+    def __init__(self, fn: ca.Function, chunk: int, accumulate: bool):
+        self.accumulate = accumulate
+        self.chunk = chunk
+        self.n_out = fn.n_out()
+        self.rows_out = [fn.size1_out(i) for i in range(fn.n_out())]
+        self.one = Native(self._wrap(fn, 1))
+        self.many = Native(self._wrap(fn, chunk))
+
+    def _wrap(self, fn: ca.Function, n: int) -> ca.Function:
+        s = ca.MX.sym("s", NX, 1 if self.accumulate else n)
+        a = ca.MX.sym("a", NU, n)
+        p = ca.MX.sym("p", NP)
+        c = ca.MX.sym("c", NC)
+        mapped = fn.mapaccum(n) if self.accumulate else fn.map(n)
+        out = mapped(s, a, ca.repmat(p, 1, n), ca.repmat(c, 1, n))
+        out = out if isinstance(out, (list, tuple)) else [out]
+        return ca.Function(f"{fn.name()}_x{n}{'acc' if self.accumulate else 'map'}", [s, a, p, c], list(out))
+
+    def __call__(self, s: np.ndarray, a: np.ndarray, p: np.ndarray, c: np.ndarray):
+        n = a.shape[1]
+        outs = [np.empty((rows, n), order="F") for rows in self.rows_out]
+        k = 0
+        state = s
+        while k < n:
+            m = self.chunk if n - k >= self.chunk else 1
+            fn = self.many if m == self.chunk else self.one
+            s_in = state if self.accumulate else s[:, k:k + m]
+            res = fn(s_in, a[:, k:k + m], p, c)
+            for o, r in zip(outs, res):
+                o[:, k:k + m] = r
+            if self.accumulate:
+                state = res[0][:, -1]
+            k += m
+        return outs[0] if self.accumulate else outs
+
+
+@functools.lru_cache(maxsize=None)
+def _step_chain(model: Model, dt_s: float) -> _Chunked:
+    return _Chunked(rk4_step(model, dt_s), chunk=100, accumulate=True)
+
+
+@functools.lru_cache(maxsize=None)
+def _force_map(model: Model) -> _Chunked:
+    return _Chunked(model.forces, chunk=100, accumulate=False)
