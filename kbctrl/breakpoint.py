@@ -139,13 +139,22 @@ def _yaw_moment_expr(model, params, x_br, q, p):
 
 @functools.lru_cache(maxsize=None)
 def _yaw_moment_map(params: VesselParams, fidelity: str, terms, n: int) -> ca.Function:
-    """M_yaw at n (x_br, q) columns in one call: Function.map over the scalar Function."""
+    """(x_br[1, n], theta_end[1, n], (f, u, v), p) -> M_yaw[1, n]: Function.map over the scalar moment.
+
+    The flow state and p enter once and are repeated inside, so a call passes
+    only the two rows that vary.
+    """
     model = build_model(fidelity, terms)
     x_br = ca.SX.sym("x_br")
     q = ca.SX.sym("q", 4)
     p = ca.SX.sym("p", NP)
     m_yaw = ca.Function("kb_bp_m_yaw", [x_br, q, p], [_yaw_moment_expr(model, params, x_br, q, p)])
-    return m_yaw.map(n)
+    xs = ca.MX.sym("x_br", 1, n)
+    th = ca.MX.sym("theta_end", 1, n)
+    fuv = ca.MX.sym("fuv", 3)
+    pm = ca.MX.sym("p", NP)
+    out = m_yaw.map(n)(xs, ca.vertcat(th, ca.repmat(fuv, 1, n)), ca.repmat(pm, 1, n))
+    return ca.Function(f"kb_bp_m_yaw_map{n}", [xs, th, fuv, pm], [out])
 
 
 @functools.lru_cache(maxsize=None)
@@ -169,9 +178,8 @@ def yaw_moment(params: VesselParams, x_br_m, theta_end_rad, f_hz: float, u_m_s: 
     x, th = np.broadcast_arrays(np.asarray(x_br_m, dtype=float), np.asarray(theta_end_rad, dtype=float))
     n = x.size
     fn = _yaw_moment_map(params, fidelity, terms, n)
-    q = np.vstack([th.ravel(), np.full(n, f_hz), np.full(n, u_m_s), np.full(n, v_m_s)])
-    p = np.tile(param_vector(params).reshape(-1, 1), (1, n))
-    return np.asarray(fn(x.reshape(1, n), q, p)).reshape(x.shape)
+    m = fn(x.reshape(1, n), th.reshape(1, n), np.array([f_hz, u_m_s, v_m_s], dtype=float), param_vector(params))
+    return np.asarray(m).reshape(x.shape)
 
 
 @dataclass(frozen=True)

@@ -127,6 +127,7 @@ ax.axvline(theta_max_deg, color="orange", ls="--", lw=1, label=f"theta_end,max =
 mark_rays(ax, horizontal=True)
 ax.set_xlabel("theta_end,mean [deg]")
 ax.set_ylabel("optimum x_br / L_fin [%]")
+ax.text(32, 1.0, "cruise, turn-radius and yaw-rate\noptima nearly coincide", fontsize=8, color="0.3")
 ax.set_title(f"A. Optimum breaking point, f = {F_HZ:g} Hz")
 ax.legend(fontsize=8, loc="upper left")
 
