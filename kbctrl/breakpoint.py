@@ -543,6 +543,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     params = load_params(args.config)
+    if args.json is not None and args.json.is_dir():
+        raise UserError(f"--json {args.json} is a directory; give a file name")
     if args.surge is not None:
         if not math.isfinite(args.surge):
             raise UserError(f"--surge must be a finite number, got {args.surge}")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from conftest import assert_user_error, run_module
-from kbctrl.breakpoint import (cruise_speed, optimise_breakpoint, yaw_moment, yaw_moment_function,
-                               yaw_moment_map)
+from kbctrl.breakpoint import (_yaw_moment_solver, cruise_speed, optimise_breakpoint, yaw_moment,
+                               yaw_moment_function, yaw_moment_map)
 from kbctrl.errors import UserError
 from kbctrl.fin import alpha_from_theta_end, ray_positions
 from kbctrl.geometry import fit_circle
@@ -52,6 +52,8 @@ def test_yaw_moment_against_hand_computation(params):
 @pytest.mark.parametrize("u, v", [(0.0, 0.0), (0.12, 0.0), (0.15, -0.02)])
 def test_gradient_agrees_with_finite_differences_of_the_model(params, u, v):
     fn = yaw_moment_function(params)
+    # The gradient IPOPT itself is given: of the cost -sign(f) M_yaw * scale, here scale = 1.
+    nlp_grad = _yaw_moment_solver(params, "paper", None).get_function("nlp_grad_f")
     p = param_vector(params)
     for x_br in (0.01, 0.047, 0.2):
         for theta_deg in (20, 45):
@@ -60,6 +62,8 @@ def test_gradient_agrees_with_finite_differences_of_the_model(params, u, v):
             fd = (model_yaw_moment(params, x_br + h, theta_deg, 2.0, u, v)
                   - model_yaw_moment(params, x_br - h, theta_deg, 2.0, u, v))[0] / (2 * h)
             assert grad == pytest.approx(fd, rel=1e-6, abs=1e-9)
+            solver_grad = float(nlp_grad(x_br, np.r_[RAD(theta_deg), 2.0, u, v, p, 1.0])[1])
+            assert -solver_grad == pytest.approx(fd, rel=1e-6, abs=1e-9)
     # A wrong derivative (for instance alpha held fixed) would differ by far more:
     alpha = alpha_from_theta_end(RAD(40), 0.047, params)
     frozen = (model_yaw_moment_fixed_alpha(params, 0.047 + 1e-6, alpha, u, v)
