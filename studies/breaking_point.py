@@ -202,8 +202,11 @@ print("  Simulated from rest at theta_end = 40 deg (circle fitted to the last 60
 for name, (_, radius) in flown.items():
     print(f"    {name:27s} x_br = {100 * flights[name] / l_fin:5.2f} % L_fin: radius {radius:.3f} m")
 coupled = optimise_breakpoint(params, math.radians(40), F_HZ, "turn-radius", fidelity="coupled")
-print(f"  Caveat: the coupled fidelity (Coriolis and Munk moment, fin yaw damping) puts the tightest turn at "
-      f"theta_end = 40 deg at x_br = {100 * coupled.xbr_frac:.1f} % L_fin (radius {coupled.value:.3f} m, best ray "
-      f"{coupled.best_ray_index}): the turning answer depends on terms the paper leaves out.")
+coupled_ray1 = float(np.interp(rays[0], coupled.grid_x_br_m, coupled.grid_values))
+coupled_static = float(np.interp(statics[40.0].x_br_m, coupled.grid_x_br_m, coupled.grid_values))
+print(f"  Caveat: the coupled fidelity (Coriolis and Munk moment, fin yaw damping) turns far tighter and hardly "
+      f"cares where the fin breaks: at theta_end = 40 deg its optimum is x_br = {100 * coupled.xbr_frac:.1f} % L_fin "
+      f"(radius {coupled.value:.3f} m), against {coupled_ray1:.3f} m at ray 1 and {coupled_static:.3f} m at the static "
+      f"optimum. The turning answer above rests on the paper's decoupled equations.")
 print(f"wrote {out}/breaking_point.png and optimum_vs_theta_end.csv, optimum_vs_speed.csv, turn_radius_vs_xbr.csv, "
       f"simulated_turns_theta40.csv")
