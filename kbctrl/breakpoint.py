@@ -48,7 +48,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -56,7 +55,7 @@ import numpy as np
 from .errors import UserError
 from .fin import alpha_from_theta_end
 from .io import write_json
-from .model import NP, NU, CoupledTerms, build_model, param_vector
+from .model import NP, CoupledTerms, build_model, param_vector
 from .params import VesselParams
 from .steady import SteadyStateError, steady_state, velocity_residual
 
