@@ -1,0 +1,446 @@
+"""Closed-loop analyses of the LQR and PID designs, and the ``python -m kbctrl.analysis`` CLI.
+
+For either controller at a straight trim (f0, x_br0):
+
+* the loop transfer function broken at each actuator (``heading``: at alpha,
+  ``surge``: at f; the other loop closed), its sensitivity S = 1 / (1 + L) and
+  complementary sensitivity T = L / (1 + L);
+* gain and phase margins and the gain-crossover frequency from
+  ``control.stability_margins``. Phase crossings above the controller's
+  Nyquist frequency pi / dt_s are ignored: the continuous loop means nothing
+  there (a filtered PID on a double integrator approaches -180 deg only
+  asymptotically, and the numerical crossing it produces at 1e7 rad/s is not a
+  margin). A negative ``gm_db`` is a gain-reduction margin: heading is
+  integrated twice (psi' = r and the integral action), so its loop is
+  conditionally stable and the margin that counts is how far the gain may
+  drop;
+* steps of the linear closed loop (``control.step_response``,
+  ``control.step_info``) and the same steps on the nonlinear vessel through
+  :class:`kbctrl.simulate.Simulator` (a 30 deg heading change and a 0.05 m/s
+  surge change by default), from the trim, references stepped at t = 0;
+* for LQR, margins over the gain-scheduled designs of the cruise envelope; for
+  PID, the margins of the gains tuned at f0 when the vessel swims at other f0
+  (PID is not scheduled).
+
+The JSON keys (``trim``, ``A``, ``B``, ``damping``, ``loops``, ``step``,
+``closed_loop_poles`` and the keys inside them) are a public interface.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import control
+import numpy as np
+
+from .errors import UserError, run_cli
+from .io import write_json
+from .linearize import Linearization, check_operating_point, linearize, trim_straight
+from .params import DEFAULT_CONFIG, VesselParams, load_params
+from .servo import (PLANT_INPUTS, PLANT_STATES, InputLimits, LinearLaw, closed_loop, loop_at_input, plant,
+                    step_signal)
+from .simulate import SimResult, Simulator
+from . import lqr as lqr_mod
+from . import pid as pid_mod
+
+CONTROLLERS = ("lqr", "pid")
+DEFAULT_F0_HZ = 2.0
+DEFAULT_XBR_FRAC = 0.133
+"""x_br0 / L_fin by default: a ray position (2 of 15 gaps) near the yaw-authority optimum of the paper's Fig. 6."""
+ENVELOPE_F0_HZ = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
+LOOPS = {"heading": "alpha", "surge": "f"}
+SETTLING_BAND = 0.02   # step_info's default: 2 % of the step
+
+
+def margins(L: control.StateSpace, w_max_rad_s: float) -> dict:
+    """Margins of the SISO loop ``L`` by control.stability_margins, phase crossings above w_max dropped.
+
+    Returns gm_db (inf: no phase crossing), pm_deg, wc_rad_s (gain crossover),
+    w180_rad_s (the phase crossover of gm), sm (the smallest |1 + L|, the vector margin).
+    """
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        gm, pm, sm, w180, wc, _ = control.stability_margins(L, returnall=True)
+        gm, pm, w180, wc = (np.atleast_1d(x) for x in (gm, pm, w180, wc))
+    keep = w180 <= w_max_rad_s
+    gm, w180 = gm[keep], w180[keep]
+    if gm.size and not np.all(np.isinf(gm)):
+        i = int(np.argmin(np.abs(np.log(gm))))
+        gm_db, w_g = 20 * math.log10(gm[i]), float(w180[i])
+    else:
+        gm_db, w_g = math.inf, math.nan
+    if pm.size:
+        j = int(np.argmin(np.abs(pm)))
+        pm_deg, w_c = float(pm[j]), float(wc[j])
+    else:
+        pm_deg, w_c = math.inf, math.nan
+    return {"gm_db": gm_db, "pm_deg": pm_deg, "wc_rad_s": w_c, "w180_rad_s": w_g,
+            "sm": float(np.min(np.atleast_1d(sm))) if np.size(sm) else math.inf}
+
+
+def step_metrics(t_s: np.ndarray, y: np.ndarray, step: float) -> dict:
+    """Rise time (10-90 %), overshoot (% of the step) and 2 % settling time of y (deviation from its start).
+
+    Uses control.step_info with the commanded step as the final value; a
+    response that never reaches 90 % of the step has no rise time, and one
+    outside the 2 % band at the end of the run has no settling time (None).
+    """
+    y = np.asarray(y, dtype=float)
+    overshoot = max(0.0, float(np.max(y / step) - 1.0) * 100.0)
+    out = {"rise_s": None, "overshoot_pct": overshoot, "settling_s": None}
+    if abs(y[-1] - step) > SETTLING_BAND * abs(step) and np.max(y / step) < 0.9:
+        return out
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            info = control.step_info(y, T=t_s, yfinal=step, SettlingTimeThreshold=SETTLING_BAND)
+    except (IndexError, ValueError):
+        return out
+    out["rise_s"] = float(info["RiseTime"]) if np.isfinite(info["RiseTime"]) else None
+    out["overshoot_pct"] = float(info["Overshoot"])
+    settled = abs(y[-1] - step) <= SETTLING_BAND * abs(step)
+    out["settling_s"] = float(info["SettlingTime"]) if settled and np.isfinite(info["SettlingTime"]) else None
+    return out
+
+
+@dataclass
+class Setup:
+    """A controller at one trim: its linear law for analysis and a factory for Simulator controllers."""
+
+    kind: str
+    lin: Linearization
+    law: LinearLaw
+    limits: InputLimits
+    dt_s: float
+    make: Callable[..., object]
+    """make(u_ref, psi_ref, anti_windup=True) -> a Simulator controller."""
+    design: dict = field(default_factory=dict)
+    """What was designed: LQR K, Q, R and states, or the PID gains and spec."""
+
+
+def setup_lqr(params: VesselParams, cfg: "lqr_mod.LQRConfig", f0_hz: float, x_br0_m: float,
+              scheduled: bool = False, fidelity: str = "paper") -> Setup:
+    """The LQR at (f0, x_br0); with ``scheduled`` the Simulator controller uses the whole gain schedule."""
+    d = lqr_mod.design_at(params, cfg, f0_hz, x_br0_m, fidelity)
+    designs = lqr_mod.schedule_lqr(params, cfg, x_br0_m, fidelity=fidelity) if scheduled else [d]
+    limits = InputLimits.at(params, x_br0_m, cfg.f_min_hz)
+
+    def make(u_ref, psi_ref, anti_windup=True):
+        return lqr_mod.LQRController(designs, limits, u_ref, psi_ref, cfg.dt_s, anti_windup)
+
+    design = {"states": list(d.states), "inputs": list(PLANT_INPUTS), "K": d.K,
+              "Q": np.diag(d.Q), "R": np.diag(d.R), "design_eig": [[e.real, e.imag] for e in d.eig],
+              "feedforward_hz_per_m_s": d.ff_hz_per_m_s, "scheduled": scheduled,
+              "schedule_f0_hz": [x.f0_hz for x in designs]}
+    return Setup("lqr", d.lin, d.law(), limits, cfg.dt_s, make, design)
+
+
+def setup_pid(params: VesselParams, cfg: "pid_mod.PIDConfig", f0_hz: float, x_br0_m: float,
+              fidelity: str = "paper") -> Setup:
+    """The PI/PID pair at (f0, x_br0), tuned to the config's spec (or the config's fixed gains)."""
+    lin = linearize(params, trim_straight(params, f0_hz, x_br0_m, fidelity), fidelity,
+                    damping=cfg.damping, amplitude_frac=cfg.amplitude_frac)
+    gains = cfg.gains if cfg.gains is not None else pid_mod.tune(lin, cfg)
+    limits = InputLimits.at(params, x_br0_m, cfg.f_min_hz)
+
+    def make(u_ref, psi_ref, anti_windup=True):
+        return pid_mod.PIDController(gains, f0_hz, limits, u_ref, psi_ref, cfg.dt_s, anti_windup)
+
+    design = {"gains": gains.as_dict(), "tuned": cfg.gains is None,
+              "spec": {"surge": vars(cfg.surge), "heading": vars(cfg.heading),
+                       "ti_over_td": cfg.ti_over_td, "derivative_n": cfg.derivative_n}}
+    return Setup("pid", lin, gains.law(), limits, cfg.dt_s, make, design)
+
+
+@dataclass
+class LoopAnalysis:
+    """One loop broken at its actuator: L, and its margins."""
+
+    name: str
+    channel: str
+    L: control.StateSpace
+    margins: dict
+
+    @property
+    def S(self) -> control.StateSpace:
+        return control.feedback(control.ss([], [], [], [[1.0]]), self.L)
+
+    @property
+    def T(self) -> control.StateSpace:
+        return control.feedback(self.L, control.ss([], [], [], [[1.0]]))
+
+
+def analyse_loops(setup: Setup) -> dict[str, LoopAnalysis]:
+    P = plant(setup.lin)
+    w_max = math.pi / setup.dt_s
+    out = {}
+    for name, channel in LOOPS.items():
+        L = loop_at_input(P, setup.law, channel)
+        out[name] = LoopAnalysis(name, channel, L, margins(L, w_max))
+    return out
+
+
+@dataclass
+class StepAnalysis:
+    """A reference step on the linear closed loop and on the nonlinear vessel, on one time grid."""
+
+    name: str
+    amplitude: float
+    """Step size: rad for heading, m/s for surge."""
+    t_s: np.ndarray
+    y_linear: np.ndarray
+    y_nonlinear: np.ndarray
+    input_linear: np.ndarray
+    """The linear model's command (absolute f in Hz or alpha in rad), unsaturated."""
+    sim: SimResult
+    linear: dict
+    nonlinear: dict
+    limits: InputLimits
+
+    def as_dict(self) -> dict:
+        channel = LOOPS[self.name]
+        col = PLANT_INPUTS.index(channel)
+        u_nl = self.sim.inputs[:, 0 if channel == "f" else 2]
+        return {**self.nonlinear, "amplitude": self.amplitude, "unit": "rad" if self.name == "heading" else "m/s",
+                "t_end_s": float(self.t_s[-1]), "final_error": float(self.y_nonlinear[-1] - self.amplitude),
+                "linear": self.linear, "input": channel,
+                "input_range_nonlinear": [float(u_nl.min()), float(u_nl.max())],
+                "input_range_linear": [float(self.input_linear.min()), float(self.input_linear.max())],
+                "saturated_fraction": float(np.mean(_at_limit(u_nl, self.limits, col)))}
+
+
+def _at_limit(u: np.ndarray, limits: InputLimits, col: int) -> np.ndarray:
+    if col == 0:
+        return (u <= limits.f_min_hz + 1e-9) | (u >= limits.f_max_hz - 1e-9)
+    return np.abs(u) >= limits.alpha_max_rad - 1e-9
+
+
+def step_run(params: VesselParams, setup: Setup, name: str, amplitude: float, t_end_s: float,
+             anti_windup: bool = True, fidelity: str = "paper") -> StepAnalysis:
+    """The step ``name`` ("heading" or "surge") of size ``amplitude`` from the trim, linear and nonlinear."""
+    trim = setup.lin.trim
+    u0, psi0 = trim.u0_m_s, float(trim.s[2])
+    if name == "heading":
+        u_ref, psi_ref = u0, step_signal(psi0, psi0 + amplitude, 0.0)
+        ref_in, out_state, idx_s = 1, "psi", 2
+    elif name == "surge":
+        u_ref, psi_ref = step_signal(u0, u0 + amplitude, 0.0), psi0
+        ref_in, out_state, idx_s = 0, "u", 3
+    else:
+        raise ValueError(f"unknown step {name!r}")
+    ctrl = setup.make(u_ref, psi_ref, anti_windup=anti_windup)
+    sim = Simulator(params, fidelity=fidelity).run(trim.s, ctrl, t_end_s)
+    t = sim.t_s
+    y_nl = sim.states[:, idx_s] - trim.s[idx_s]
+    cl = closed_loop(plant(setup.lin), setup.law)
+    resp = control.step_response(cl, T=t, input=ref_in)
+    y_all = np.asarray(resp.outputs).reshape(cl.noutputs, -1)
+    outputs = list(PLANT_STATES) + list(PLANT_INPUTS)
+    y_lin = amplitude * y_all[outputs.index(out_state)]
+    channel = LOOPS[name]
+    a0 = trim.a[0] if channel == "f" else trim.a[2]
+    u_lin = a0 + amplitude * y_all[outputs.index(channel)]
+    return StepAnalysis(name, amplitude, t, y_lin, y_nl, u_lin, sim, step_metrics(t, y_lin, amplitude),
+                        step_metrics(t, y_nl, amplitude), setup.limits)
+
+
+def envelope_margins(params: VesselParams, kind: str, cfg, x_br0_m: float, f0_hz: float,
+                     fidelity: str = "paper") -> list[dict]:
+    """Margins and the slowest closed-loop pole over the cruise envelope.
+
+    LQR: the scheduled designs of cfg.schedule_f0_hz, each at its own trim.
+    PID: the gains tuned at f0 (or the file's gains) on the plant linearised at each f0 of
+    :data:`ENVELOPE_F0_HZ`.
+    """
+    rows = []
+    if kind == "lqr":
+        for d in lqr_mod.schedule_lqr(params, cfg, x_br0_m, fidelity=fidelity):
+            rows.append(_envelope_row(d.lin, d.law(), cfg.dt_s))
+    else:
+        base = setup_pid(params, cfg, f0_hz, x_br0_m, fidelity)
+        for f in ENVELOPE_F0_HZ:
+            lin = linearize(params, trim_straight(params, f, x_br0_m, fidelity), fidelity,
+                            damping=cfg.damping, amplitude_frac=cfg.amplitude_frac)
+            rows.append(_envelope_row(lin, base.law, cfg.dt_s))
+    return rows
+
+
+def _envelope_row(lin: Linearization, law: LinearLaw, dt_s: float) -> dict:
+    P = plant(lin)
+    row = {"f0_hz": lin.trim.f0_hz, "u0_m_s": lin.trim.u0_m_s}
+    for name, channel in LOOPS.items():
+        m = margins(loop_at_input(P, law, channel), math.pi / dt_s)
+        row[name] = {k: m[k] for k in ("gm_db", "pm_deg", "wc_rad_s")}
+    eig = closed_loop_poles(lin, law)
+    row["max_real_pole"] = float(np.max(eig.real))
+    return row
+
+
+def closed_loop_poles(lin: Linearization, law: LinearLaw) -> np.ndarray:
+    """Eigenvalues (1/s) of the linear closed loop: plant states (psi, u, v, r) and the controller's."""
+    return np.linalg.eigvals(closed_loop(plant(lin), law).A)
+
+
+@dataclass
+class Analysis:
+    """Everything ``python -m kbctrl.analysis`` reports, for one controller at one trim."""
+
+    setup: Setup
+    loops: dict[str, LoopAnalysis]
+    steps: dict[str, StepAnalysis]
+    poles: np.ndarray
+    envelope: list[dict]
+    meta: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        lin = self.setup.lin
+        poles = sorted(self.poles, key=lambda z: (z.real, z.imag))
+        return {
+            **self.meta,
+            "controller": self.setup.kind,
+            "trim": lin.trim.as_dict(),
+            "A": lin.A,
+            "B": lin.B,
+            "A_design": lin.A_design,
+            "damping": lin.damping.as_dict(),
+            "limits": self.setup.limits.as_dict(),
+            "dt_s": self.setup.dt_s,
+            "design": self.setup.design,
+            "loops": {name: loop.margins for name, loop in self.loops.items()},
+            "step": {name: st.as_dict() for name, st in self.steps.items()},
+            "closed_loop_poles": [[float(z.real), float(z.imag)] for z in poles],
+            "envelope": self.envelope,
+        }
+
+
+def analyse(params: VesselParams, setup: Setup, heading_step_rad: float = math.radians(30.0),
+            surge_step_m_s: float = 0.05, t_heading_s: float = 100.0, t_surge_s: float = 30.0,
+            anti_windup: bool = True, envelope_cfg=None, fidelity: str = "paper") -> Analysis:
+    """Loops, margins, linear and nonlinear steps, poles (and the envelope table if ``envelope_cfg``)."""
+    loops = analyse_loops(setup)
+    steps = {"heading": step_run(params, setup, "heading", heading_step_rad, t_heading_s, anti_windup, fidelity),
+             "surge": step_run(params, setup, "surge", surge_step_m_s, t_surge_s, anti_windup, fidelity)}
+    poles = closed_loop_poles(setup.lin, setup.law)
+    env = [] if envelope_cfg is None else envelope_margins(params, setup.kind, envelope_cfg, setup.lin.trim.x_br0_m,
+                                                           setup.lin.trim.f0_hz, fidelity)
+    return Analysis(setup, loops, steps, poles, env)
+
+
+# ---------------------------------------------------------------------------------------------
+# The command line
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose mistakes are one-line UserErrors (exit 2, no usage dump)."""
+
+    def error(self, message):
+        raise UserError(message)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = _Parser(prog="python -m kbctrl.analysis", description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", required=True, help="lqr or pid")
+    ap.add_argument("--f", type=float, default=DEFAULT_F0_HZ, help="trim wave frequency f0 in Hz; default 2")
+    ap.add_argument("--xbr-frac", type=float, default=DEFAULT_XBR_FRAC,
+                    help="trim breaking point x_br0 as a fraction of L_fin; default 0.133")
+    ap.add_argument("--config", type=Path, help="controller config (default configs/lqr.yaml or configs/pid.yaml)")
+    ap.add_argument("--vessel", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
+    ap.add_argument("--heading-step", type=float, default=30.0, help="heading step in deg; default 30")
+    ap.add_argument("--surge-step", type=float, default=0.05, help="surge-speed step in m/s; default 0.05")
+    ap.add_argument("--scheduled", action="store_true", help="LQR: run the steps with the whole gain schedule")
+    ap.add_argument("--no-anti-windup", action="store_true", help="switch the integrators' anti-windup off")
+    ap.add_argument("--json", type=Path, help="write the analysis JSON here")
+    ap.add_argument("--plot", type=Path, metavar="DIR", help="write bode.png, steps.png and envelope.png into DIR")
+    ap.add_argument("--write-gains", type=Path, metavar="PATH", help="PID: write the tuned gains as a YAML config")
+    return ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    if args.controller not in CONTROLLERS:
+        raise UserError(f"unknown controller {args.controller!r}: expected one of {', '.join(CONTROLLERS)}")
+    for name in ("f", "xbr_frac", "heading_step", "surge_step"):
+        if not math.isfinite(getattr(args, name)):
+            raise UserError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(args, name)}")
+    if not 0 < abs(args.heading_step) < 180:
+        raise UserError(f"--heading-step must satisfy 0 < |step| < 180 deg, got {args.heading_step:g}")
+    if args.surge_step == 0:
+        raise UserError("--surge-step must be non-zero")
+    if args.write_gains is not None and args.controller != "pid":
+        raise UserError("--write-gains applies to --controller pid only")
+    if args.scheduled and args.controller != "lqr":
+        raise UserError("--scheduled applies to --controller lqr only")
+    params = load_params(args.vessel)
+    x_br0 = args.xbr_frac * params.l_fin_m
+    check_operating_point(params, args.f, x_br0)
+    if args.controller == "lqr":
+        cfg_path = args.config or lqr_mod.DEFAULT_LQR_CONFIG
+        cfg = lqr_mod.load_lqr_config(cfg_path)
+        setup = setup_lqr(params, cfg, args.f, x_br0, scheduled=args.scheduled)
+    else:
+        cfg_path = args.config or pid_mod.DEFAULT_PID_CONFIG
+        cfg = pid_mod.load_pid_config(cfg_path)
+        setup = setup_pid(params, cfg, args.f, x_br0)
+    trim_u = setup.lin.trim.u0_m_s
+    if trim_u + args.surge_step <= 0:
+        raise UserError(f"--surge-step {args.surge_step:g} m/s would ask for u <= 0 from u0 = {trim_u:.3f} m/s")
+    result = analyse(params, setup, math.radians(args.heading_step), args.surge_step,
+                     anti_windup=not args.no_anti_windup, envelope_cfg=cfg)
+    result.meta = {"config": str(cfg_path), "vessel": str(args.vessel), "fidelity": "paper", "f0_hz": args.f,
+                   "x_br0_m": x_br0, "xbr_frac": args.xbr_frac, "anti_windup": not args.no_anti_windup}
+    _print_summary(result, params)
+    if args.json:
+        write_json(args.json, result.to_dict())
+    if args.write_gains:
+        tuned = {"f0_hz": args.f, "x_br0_m": x_br0}
+        pid_mod.write_gains_yaml(args.write_gains, cfg, pid_mod.PIDGains(**_flat_gains(setup.design["gains"])), tuned)
+    if args.plot:
+        from .analysis_plots import plot_analysis
+        plot_analysis(result, args.plot)
+    return 0
+
+
+def _flat_gains(g: dict) -> dict:
+    return {"surge_kp": g["surge"]["kp_hz_per_m_s"], "surge_ti_s": g["surge"]["ti_s"],
+            "heading_kp": g["heading"]["kp_rad_per_rad"], "heading_ti_s": g["heading"]["ti_s"],
+            "heading_td_s": g["heading"]["td_s"], "heading_n": g["heading"]["n"]}
+
+
+def _fmt(x, spec=".2f", unit="") -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:{spec}}{unit}"
+
+
+def _print_summary(res: Analysis, params: VesselParams) -> None:
+    lin, s = res.setup.lin, res.setup
+    d = lin.damping
+    print(f"kbctrl.analysis ({s.kind}): trim f0 = {lin.trim.f0_hz:g} Hz, x_br0 = {lin.trim.x_br0_m * 1000:.1f} mm "
+          f"({100 * lin.trim.x_br0_m / params.l_fin_m:.1f} % L_fin), u0 = {lin.trim.u0_m_s:.4f} m/s")
+    if d.method == "none":
+        print("  damping: none (exact Jacobian: sway and yaw undamped)")
+    else:
+        print(f"  damping: describing function at {d.amplitude_frac:g} x full turn (v_amp {d.v_amp_m_s:.4f} m/s, "
+              f"r_amp {math.degrees(d.r_amp_rad_s):.2f} deg/s): d_v = {d.sway_1_s:.4f} 1/s, d_r = {d.yaw_1_s:.4f} 1/s")
+    for name, loop in res.loops.items():
+        m = loop.margins
+        print(f"  {name:7s} loop (at {loop.channel}): GM {_fmt(m['gm_db'], '.1f', ' dB')}, PM {_fmt(m['pm_deg'], '.1f', ' deg')}, "
+              f"crossover {_fmt(m['wc_rad_s'], '.3f', ' rad/s')}")
+    for name, st in res.steps.items():
+        scale, unit = (180 / math.pi, "deg") if name == "heading" else (1.0, "m/s")
+        nl, li = st.nonlinear, st.linear
+        print(f"  {name:7s} step {st.amplitude * scale:g} {unit}: nonlinear rise {_fmt(nl['rise_s'], '.1f', ' s')}, "
+              f"overshoot {_fmt(nl['overshoot_pct'], '.1f', ' %')}, settling {_fmt(nl['settling_s'], '.1f', ' s')}"
+              f" | linear {_fmt(li['rise_s'], '.1f', ' s')}, {_fmt(li['overshoot_pct'], '.1f', ' %')}, "
+              f"{_fmt(li['settling_s'], '.1f', ' s')}")
+    print(f"  slowest closed-loop pole: {max(res.poles.real):.4f} 1/s")
+    if res.envelope:
+        worst = min(res.envelope, key=lambda r: r["heading"]["pm_deg"])
+        print(f"  envelope ({len(res.envelope)} trims): smallest heading PM {worst['heading']['pm_deg']:.1f} deg "
+              f"at f0 = {worst['f0_hz']:g} Hz; largest real pole {max(r['max_real_pole'] for r in res.envelope):.4f} 1/s")
+
+
+if __name__ == "__main__":
+    run_cli(main)
