@@ -95,6 +95,9 @@ class Native:
         for i in range(fn.n_in()):
             if not fn.sparsity_in(i).is_dense():
                 raise ValueError(f"{fn.name()}: input {i} is not dense")
+        for i in range(fn.n_out()):
+            if not fn.sparsity_out(i).is_dense():
+                raise ValueError(f"{fn.name()}: output {i} is not dense (use casadi.densify)")
         self.shapes_out = [fn.size_out(i) for i in range(fn.n_out())]
         lib_path = _library(fn)
         self._c = None

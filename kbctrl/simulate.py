@@ -243,21 +243,18 @@ class Simulator:
 
 
 class _Chunked:
-    """A Function of (s, a, p, c) over many columns of (s, a), in compiled chunks of ``chunk`` columns.
+    """A Function of (s, a, p, c) over many columns of (s, a), in compiled chunks.
 
     ``accumulate=True`` chains a step Function (each column's output is the next
     column's state, as in Function.mapaccum); otherwise every column is mapped
-    independently (Function.map). Chunks keep the compiled code one size while
-    runs have any length; a run's remainder goes column by column.
+    independently (Function.map). A run of any length is cut greedily into the
+    compiled chunk sizes, so the compiled code has a few fixed sizes.
     """
 
-    def __init__(self, fn: ca.Function, chunk: int, accumulate: bool):
+    def __init__(self, fn: ca.Function, sizes: tuple[int, ...], accumulate: bool):
         self.accumulate = accumulate
-        self.chunk = chunk
-        self.n_out = fn.n_out()
         self.rows_out = [fn.size1_out(i) for i in range(fn.n_out())]
-        self.one = Native(self._wrap(fn, 1))
-        self.many = Native(self._wrap(fn, chunk))
+        self.chunks = [(n, Native(self._wrap(fn, n))) for n in sorted(set(sizes) | {1}, reverse=True)]
 
     def _wrap(self, fn: ca.Function, n: int) -> ca.Function:
         s = ca.MX.sym("s", NX, 1 if self.accumulate else n)
@@ -275,8 +272,7 @@ class _Chunked:
         k = 0
         state = s
         while k < n:
-            m = self.chunk if n - k >= self.chunk else 1
-            fn = self.many if m == self.chunk else self.one
+            m, fn = next((m, fn) for m, fn in self.chunks if m <= n - k)
             s_in = state if self.accumulate else s[:, k:k + m]
             res = fn(s_in, a[:, k:k + m], p, c)
             for o, r in zip(outs, res):
@@ -289,9 +285,9 @@ class _Chunked:
 
 @functools.lru_cache(maxsize=None)
 def _step_chain(model: Model, dt_s: float) -> _Chunked:
-    return _Chunked(rk4_step(model, dt_s), chunk=100, accumulate=True)
+    return _Chunked(rk4_step(model, dt_s), sizes=(100, 25, 5), accumulate=True)
 
 
 @functools.lru_cache(maxsize=None)
 def _force_map(model: Model) -> _Chunked:
-    return _Chunked(model.forces, chunk=100, accumulate=False)
+    return _Chunked(model.forces, sizes=(100, 10), accumulate=False)

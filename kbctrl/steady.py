@@ -145,3 +145,21 @@ def _settle(model: Model, a: np.ndarray, p: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(nu)):
         raise SteadyStateError(f"the velocities diverged for input {a.tolist()}")
     return nu
+
+
+def min_turn_radius(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper") -> float:
+    """Smallest steady turning radius (m) over the ray positions at the largest deflection.
+
+    At each ray x_br the trailing segment is deflected as far as the coupling
+    allows (theta_end = theta_end,max, and |alpha| <= alpha_max_deg). The radius
+    does not depend on f in this model (all forces scale with V_wave^2); it is
+    evaluated at f = f_max.
+    """
+    from .fin import alpha_max, ray_positions
+    best = math.inf
+    for x_br in ray_positions(params):
+        alpha = min(float(alpha_max(x_br, params)), math.radians(alpha_max_deg))
+        radius = steady_state(params, (params.f_max_hz, x_br, alpha), fidelity).turn_radius_m
+        if radius is not None:  # a segment centred on midship (x_br = 2 l_te) exerts no moment
+            best = min(best, radius)
+    return best

@@ -1,0 +1,40 @@
+# Nonlinear MPC defaults (kbctrl.nmpc). Units in the keys; the reason for each value beside it.
+
+# Sampling and horizon
+dt_s: 0.25          # MPC sample time: the yaw dynamics' time constant is 3-10 s, so 4 Hz resolves them with margin
+horizon: 24         # stages: 24 x 0.25 s = 6 s of prediction, about one steady-turn radius of travel at cruise
+rk4_substeps: 1     # RK4 steps per stage in the prediction: at 0.25 s the fastest mode (surge, ~1 /s) is well resolved
+solver: rti         # rti: SQP real-time iteration with OSQP (default); ipopt: the full NLP to convergence (reference)
+
+# Input limits (the vessel's own f_max, x_br <= L_fin and the x_br-alpha coupling come from configs/knifebot.yaml)
+f_min_hz: -1.0      # a reversed wave up to 1 Hz may brake and back; set 0 to forbid reversing
+f_max_hz: 3.0       # the fastest wave the paper tested; must not exceed knifebot.yaml's f_max
+alpha_max_deg: 80.0 # box on |alpha| so tan(alpha) stays finite; the coupling is the real limit below this
+rate_f_hz_s: 1.5    # wave-frequency slew: the firmware ramps f smoothly, ~2 s from rest to full speed
+rate_x_br_m_s: 0.10 # breaking-point slew: one ray (20 mm) in 0.2 s, the whole fin in 3 s
+rate_alpha_deg_s: 60.0  # trailing-segment slew: the ray motors move the mean angle well faster; 60 deg/s keeps
+                        # the fin's mean shape quasi-steady, as the force model assumes
+
+# Guidance (line of sight on the active segment, see kbctrl/guidance.py)
+u_ref_m_s: 0.14     # cruise surge speed: steady at f = 1.7 Hz, leaving the wave up to 3 Hz as margin to steer and recover
+lookahead_m: 2.5    # LOS lookahead: about twice the minimum turning radius (1.3 m), so the heading loop converges without overshoot
+turn_margin: 1.15   # a waypoint inside 1.15 x the minimum turning circle is treated as unreachable by turning
+
+# Cost weights (each on a squared residual; scales: 1 m cross-track ~ 0.14 m/s speed error ~ 1 rad heading)
+w_cross_track: 2.0
+w_heading: 4.0      # on |h(psi) - h_ref|^2, h the unit heading vector (chordal, no angle wrapping)
+w_speed: 50.0
+w_f: 0.01           # regularisation of f towards its cruise value
+w_x_br: 1.0         # weak regularisation of x_br towards x_br_nominal_m, leaving the MPC free to move the break
+x_br_nominal_m: 0.04
+w_alpha: 0.2
+w_rate_f: 0.5
+w_rate_x_br: 50.0
+w_rate_alpha: 1.0
+w_slack: 100.0      # L1 penalty on the softened coupling (dimensionless, per unit of C): exact, zero when feasible
+
+# Solver options
+osqp_eps: 1.0e-3    # OSQP absolute and relative tolerance: one real-time iteration is itself approximate, 1e-3 is ample
+osqp_max_iter: 400
+ipopt_tol: 1.0e-8
+ipopt_max_iter: 300

@@ -1,0 +1,104 @@
+"""Waypoint guidance for the MPC: which segment each predicted stage follows, and how.
+
+The MPC follows the course with a line-of-sight (LOS) reference evaluated on
+its own predicted positions, not a time-indexed trajectory, so it never falls
+behind and never cuts a corner to catch up with a clock. For every stage of the
+horizon this module sets the stage's parameters from the previous plan:
+
+* the segment it follows: the active one, or the next once the predicted
+  position has entered the active waypoint's acceptance circle. The horizon
+  therefore sees a corner coming and the plan turns into it early;
+* its heading reference: LOS on the segment (Fossen's lookahead-based LOS,
+  direction ``lookahead * t - e * n``, with cross-track cost), or pursuit of the
+  waypoint itself over the last lookahead of the segment (so a short segment or
+  an overshoot still ends in the acceptance circle);
+* escape: a waypoint inside the minimum turning circle on either side cannot
+  be reached by turning towards it (the vessel would orbit it). The reference
+  then holds the present heading until the waypoint is outside both circles,
+  and pursuit takes over. In this model the steady turning radius does not
+  depend on speed (all forces scale with V_wave^2), so slowing down alone
+  does not tighten the turn: the vessel has to open the distance first.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .course import Course
+
+# Layout of one stage's parameter vector.
+P0X, P0Y, TX, TY, WX, WY, M_LOS, M_PUR, M_FIX, HX, HY, W_CTE, U_SCALE = range(13)
+N_STAGE_PARAMS = 13
+
+
+@dataclass
+class Guidance:
+    """The course's progress: the active waypoint and when each was reached."""
+
+    course: Course
+    lookahead_m: float
+    r_turn_m: float
+    """Minimum steady turning radius times the margin (m)."""
+    active: int = 0
+    reached_at_s: list[float] = field(default_factory=list)
+
+    @property
+    def finished(self) -> bool:
+        return self.active >= self.course.n
+
+    def update(self, t_s: np.ndarray, xy: np.ndarray) -> bool:
+        """Mark waypoints reached by the plant's positions ``xy`` (k, 2) at times ``t_s``; True when finished."""
+        for t, p in zip(t_s, xy):
+            if self.finished:
+                break
+            if np.hypot(*(p - self.course.waypoints_m[self.active])) <= self.course.radii_m[self.active]:
+                self.reached_at_s.append(float(t))
+                self.active += 1
+        return self.finished
+
+    def inside_turning_circle(self, xy: np.ndarray, psi: float, target: np.ndarray) -> bool:
+        starboard = np.array([-np.sin(psi), np.cos(psi)])
+        return any(np.hypot(*(target - (xy + side * self.r_turn_m * starboard))) < self.r_turn_m
+                   for side in (1.0, -1.0))
+
+    def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float) -> np.ndarray:
+        """Parameters of each stage (len(xy_pred), 13) from the predicted positions of the previous plan."""
+        c = self._segments()
+        n = len(xy_pred)
+        out = np.zeros((n, N_STAGE_PARAMS))
+        out[:, U_SCALE] = 1.0
+        last = self.course.n - 1
+        i = min(self.active, last)
+        escape = self.inside_turning_circle(xy0, psi0, self.course.waypoints_m[i])
+        seg = np.empty(n, dtype=int)
+        mode = np.empty(n, dtype=int)  # 0 LOS, 1 pursuit, 2 fixed heading
+        for k in range(n):
+            px, py = xy_pred[k]
+            seg[k] = i
+            if escape and i == self.active:
+                mode[k] = 2
+            else:
+                along = (px - c["p0"][i, 0]) * c["t"][i, 0] + (py - c["p0"][i, 1]) * c["t"][i, 1]
+                mode[k] = 0 if along <= c["length"][i] - self.lookahead_m else 1
+            # Later stages follow the next segment once the plan enters this waypoint's circle.
+            wx, wy = self.course.waypoints_m[i]
+            if i < last and (px - wx) ** 2 + (py - wy) ** 2 <= self.course.radii_m[i] ** 2:
+                i += 1
+        out[:, [P0X, P0Y]] = c["p0"][seg]
+        out[:, [TX, TY]] = c["t"][seg]
+        out[:, [WX, WY]] = self.course.waypoints_m[seg]
+        out[:, M_LOS] = mode == 0
+        out[:, W_CTE] = mode == 0
+        out[:, M_PUR] = mode == 1
+        out[:, M_FIX] = mode == 2
+        out[mode == 2, HX] = np.cos(psi0)
+        out[mode == 2, HY] = np.sin(psi0)
+        return out
+
+    def _segments(self) -> dict:
+        if not hasattr(self, "_seg_cache"):
+            parts = [self.course.segment(i) for i in range(self.course.n)]
+            self._seg_cache = {"p0": np.array([p[0] for p in parts]), "t": np.array([p[1] for p in parts]),
+                               "length": np.array([p[2] for p in parts])}
+        return self._seg_cache
