@@ -16,8 +16,9 @@ f_min_hz: 0.25
 # Equivalent linear sway/yaw damping of the design model (kbctrl.linearize):
 # the describing function of the quadratic drag for a sinusoid whose amplitude is
 # amplitude_frac x the steady turn at full deflection (same f0 and x_br0). Half the
-# full-deflection turn rate is about the peak yaw rate of a 30 deg heading change
-# that does not saturate for long, the manoeuvre these weights are tuned for.
+# full-deflection turn rate is the peak yaw rate of the design manoeuvre, a 30 deg
+# heading change, on the nonlinear vessel at 2 Hz (0.54 of it with this LQR, 0.43
+# with the PID of configs/pid.yaml); smaller steps turn slower and see less damping.
 damping:
   method: describing_function
   amplitude_frac: 0.5

@@ -13,8 +13,8 @@ dt_s: 0.05
 f_min_hz: 0.25
 
 # Equivalent sway/yaw damping of the design model (kbctrl.linearize): describing
-# function at half the full-deflection turn rate, the peak yaw rate measured in a
-# 30 deg heading change on the nonlinear vessel (0.5 to 0.54 of it at 2 Hz).
+# function at half the full-deflection turn rate, about the peak yaw rate of a
+# 30 deg heading change on the nonlinear vessel at 2 Hz (0.43 of it with these gains).
 damping:
   method: describing_function
   amplitude_frac: 0.5

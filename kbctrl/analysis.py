@@ -201,16 +201,27 @@ class StepAnalysis:
     nonlinear: dict
     limits: InputLimits
 
+    @property
+    def prediction_error(self) -> float:
+        """max |y_nonlinear - y_linear| / |step|: how far the linear closed loop misses the vessel (-)."""
+        return float(np.max(np.abs(self.y_nonlinear - self.y_linear)) / abs(self.amplitude))
+
+    @property
+    def saturated_fraction(self) -> float:
+        """Fraction of the run with the loop's own input at a limit."""
+        channel = LOOPS[self.name]
+        u = self.sim.inputs[:, 0 if channel == "f" else 2]
+        return float(np.mean(_at_limit(u, self.limits, PLANT_INPUTS.index(channel))))
+
     def as_dict(self) -> dict:
         channel = LOOPS[self.name]
-        col = PLANT_INPUTS.index(channel)
         u_nl = self.sim.inputs[:, 0 if channel == "f" else 2]
         return {**self.nonlinear, "amplitude": self.amplitude, "unit": "rad" if self.name == "heading" else "m/s",
                 "t_end_s": float(self.t_s[-1]), "final_error": float(self.y_nonlinear[-1] - self.amplitude),
                 "linear": self.linear, "input": channel,
                 "input_range_nonlinear": [float(u_nl.min()), float(u_nl.max())],
                 "input_range_linear": [float(self.input_linear.min()), float(self.input_linear.max())],
-                "saturated_fraction": float(np.mean(_at_limit(u_nl, self.limits, col)))}
+                "saturated_fraction": self.saturated_fraction, "prediction_error": self.prediction_error}
 
 
 def _at_limit(u: np.ndarray, limits: InputLimits, col: int) -> np.ndarray:
@@ -246,6 +257,12 @@ def step_run(params: VesselParams, setup: Setup, name: str, amplitude: float, t_
     u_lin = a0 + amplitude * y_all[outputs.index(channel)]
     return StepAnalysis(name, amplitude, t, y_lin, y_nl, u_lin, sim, step_metrics(t, y_lin, amplitude),
                         step_metrics(t, y_nl, amplitude), setup.limits)
+
+
+def step_sweep(params: VesselParams, setup: Setup, name: str, amplitudes, t_end_s: float,
+               anti_windup: bool = True, fidelity: str = "paper") -> list[StepAnalysis]:
+    """:func:`step_run` for each step size in ``amplitudes`` (rad or m/s)."""
+    return [step_run(params, setup, name, float(a), t_end_s, anti_windup, fidelity) for a in amplitudes]
 
 
 def envelope_margins(params: VesselParams, kind: str, cfg, x_br0_m: float, f0_hz: float,

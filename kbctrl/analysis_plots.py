@@ -137,3 +137,31 @@ def plot_analysis(res: Analysis, out_dir: str | Path) -> list[Path]:
         what = "scheduled designs" if res.setup.kind == "lqr" else "gains tuned at f0, held"
         paths.append(plot_envelope(res.envelope, out_dir / "envelope.png", title=f"{kind} over the envelope ({what})"))
     return paths
+
+
+def plot_sweep(sweeps: dict[str, Sequence[StepAnalysis]], path: str | Path, title: str = "") -> Path:
+    """Linear against nonlinear over step size: prediction error, overshoot, settling time, saturation."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7.5), sharex=True)
+    for k, (label, steps) in enumerate(sweeps.items()):
+        color = f"C{k}"
+        heading = steps[0].name == "heading"
+        x = np.array([abs(st.amplitude) for st in steps]) * (math.degrees(1) if heading else 1.0)
+        axes[0, 0].plot(x, [100 * st.prediction_error for st in steps], "o-", color=color, label=label)
+        axes[0, 1].plot(x, [st.nonlinear["overshoot_pct"] for st in steps], "o-", color=color, label=f"nonlinear {label}")
+        axes[0, 1].plot(x, [st.linear["overshoot_pct"] for st in steps], "x--", color=color, label=f"linear {label}")
+        settle = lambda m: np.nan if m["settling_s"] is None else m["settling_s"]  # noqa: E731
+        axes[1, 0].plot(x, [settle(st.nonlinear) for st in steps], "o-", color=color, label=f"nonlinear {label}")
+        axes[1, 0].plot(x, [settle(st.linear) for st in steps], "x--", color=color, label=f"linear {label}")
+        axes[1, 1].plot(x, [100 * st.saturated_fraction for st in steps], "o-", color=color, label=label)
+    unit = "deg" if heading else "m/s"
+    axes[0, 0].set_ylabel("max |nonlinear - linear| / step [%]")
+    axes[0, 1].set_ylabel("overshoot [% of step]")
+    axes[1, 0].set_ylabel("2 % settling time [s]")
+    axes[1, 1].set_ylabel("time with the input at its limit [% of run]")
+    for ax in axes[1]:
+        ax.set_xlabel(f"{steps[0].name} step [{unit}]")
+    for ax in axes.ravel():
+        ax.legend(loc="best")
+    if title:
+        fig.suptitle(title)
+    return save(fig, path)
