@@ -12,6 +12,10 @@ horizon this module sets the stage's parameters from the previous plan:
   direction ``lookahead * t - e * n``, with cross-track cost), or pursuit of the
   waypoint itself over the last lookahead of the segment (so a short segment or
   an overshoot still ends in the acceptance circle);
+* turn round: when the reference points more than 135 deg away from the
+  heading, the chordal heading cost has (almost) no gradient telling which way
+  to turn, so the reference is set 90 deg off the present heading, on the side
+  of the waypoint (starboard when it is dead astern), until the error is smaller;
 * escape: a waypoint inside the minimum turning circle on either side cannot
   be reached by turning towards it (the vessel would orbit it). The reference
   then holds the present heading until the waypoint is outside both circles,
@@ -71,12 +75,13 @@ class Guidance:
         last = self.course.n - 1
         i = min(self.active, last)
         escape = self.inside_turning_circle(xy0, psi0, self.course.waypoints_m[i])
+        turn_round = None if escape else self._turn_round(xy0, psi0, i, c)
         seg = np.empty(n, dtype=int)
         mode = np.empty(n, dtype=int)  # 0 LOS, 1 pursuit, 2 fixed heading
         for k in range(n):
             px, py = xy_pred[k]
             seg[k] = i
-            if escape and i == self.active:
+            if (escape or turn_round is not None) and i == self.active:
                 mode[k] = 2
             else:
                 along = (px - c["p0"][i, 0]) * c["t"][i, 0] + (py - c["p0"][i, 1]) * c["t"][i, 1]
@@ -92,9 +97,22 @@ class Guidance:
         out[:, W_CTE] = mode == 0
         out[:, M_PUR] = mode == 1
         out[:, M_FIX] = mode == 2
-        out[mode == 2, HX] = np.cos(psi0)
-        out[mode == 2, HY] = np.sin(psi0)
+        psi_fix = psi0 if turn_round is None else psi0 + turn_round * np.pi / 2
+        out[mode == 2, HX] = np.cos(psi_fix)
+        out[mode == 2, HY] = np.sin(psi_fix)
         return out
+
+    def _turn_round(self, xy0: np.ndarray, psi0: float, i: int, c: dict) -> float | None:
+        """+1 (starboard) or -1 (port) if the LOS reference at the vessel lies more than 135 deg off its heading."""
+        p0, t = c["p0"][i], c["t"][i]
+        e = -(xy0[0] - p0[0]) * t[1] + (xy0[1] - p0[1]) * t[0]
+        ref = self.lookahead_m * t - e * np.array([-t[1], t[0]])
+        h = np.array([np.cos(psi0), np.sin(psi0)])
+        if np.dot(ref, h) >= np.cos(np.radians(135)) * np.linalg.norm(ref):
+            return None
+        to_wp = self.course.waypoints_m[i] - xy0
+        side = h[0] * to_wp[1] - h[1] * to_wp[0]  # > 0: the waypoint lies to starboard
+        return -1.0 if side < -1e-9 else 1.0
 
     def _segments(self) -> dict:
         if not hasattr(self, "_seg_cache"):

@@ -1,0 +1,117 @@
+"""``python -m kbctrl.mpc --waypoints path.yaml``: steer the Knifebot through a course with the NMPC.
+
+The MPC chooses f, x_br and alpha at every sample (configs/mpc.yaml); the plant
+is integrated at 0.01 s with the input held in between. Writes log.csv,
+trajectory.csv and summary.json into --out (default a new folder under runs/),
+and with --plot the figures. Every input file is checked before anything runs.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from .course import load_course
+from .errors import UserError, run_cli
+from .io import write_json
+from .mission import default_t_max_s, run_mission
+from .nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
+from .params import DEFAULT_CONFIG, REPO_ROOT, load_params
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line and exit 2, like every other user error
+        raise UserError(f"{self.prog}: {message}")
+
+
+def parse_args(argv):
+    ap = _Parser(prog="python -m kbctrl.mpc", description=__doc__.splitlines()[0])
+    ap.add_argument("--waypoints", type=Path, required=True, help="course file (YAML)")
+    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
+    ap.add_argument("--mpc", type=Path, default=DEFAULT_MPC_CONFIG, help="MPC settings (YAML)")
+    ap.add_argument("--solver", help=f"one of {', '.join(SOLVERS)} (default: the MPC config's, rti)")
+    ap.add_argument("--t-max", type=float, help="time limit in s (default: from the course's length)")
+    ap.add_argument("--rays", action="store_true", help="keep x_br on the robot's ray positions k L_fin / 15")
+    ap.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
+    ap.add_argument("--json", type=Path, help="also write the summary JSON here")
+    ap.add_argument("--plot", action="store_true", help="write path, states, inputs and solve-time PNGs")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    return ap.parse_args(argv)
+
+
+class Progress:
+    """A one-line progress bar on stderr, only on a terminal."""
+
+    def __init__(self, t_max_s: float, enabled: bool):
+        self.t_max_s = t_max_s
+        self.enabled = enabled and sys.stderr.isatty()
+        self.last = 0.0
+
+    def __call__(self, t: float, mpc) -> None:
+        if not self.enabled or time.monotonic() - self.last < 0.1:
+            return
+        self.last = time.monotonic()
+        g = mpc.guidance
+        frac = max(len(g.reached_at_s) / g.course.n, t / self.t_max_s)
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30}] t = {t:6.1f} s  waypoint {min(g.active + 1, g.course.n)}/{g.course.n}  "
+                         f"failures {mpc.failures}")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _default_out(course_name: str) -> Path:
+    base = REPO_ROOT / "runs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{course_name}"
+    out, k = base, 1
+    while out.exists():
+        k += 1
+        out = base.with_name(f"{base.name}-{k}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    params = load_params(args.config)
+    settings = load_mpc_settings(args.mpc, params)
+    course = load_course(args.waypoints)
+    solver = args.solver or settings.solver
+    if solver not in SOLVERS:
+        raise UserError(f"--solver {solver!r}: expected one of {', '.join(SOLVERS)}")
+    if args.t_max is not None and not (math.isfinite(args.t_max) and args.t_max > 0):
+        raise UserError(f"--t-max must be a positive number of seconds, got {args.t_max:g}")
+    t_max = args.t_max if args.t_max is not None else default_t_max_s(course, settings)
+    out = args.out or _default_out(course.name)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a folder")
+
+    progress = Progress(t_max, not args.quiet)
+    res = run_mission(params, course, settings, solver=solver, t_max_s=t_max, rays=args.rays, on_step=progress)
+    progress.close()
+    summary = res.summary()
+    summary.update({"waypoints_file": str(args.waypoints), "rays": args.rays})
+    paths = res.write(out)
+    write_json(paths["summary"], summary)
+    if args.json:
+        write_json(args.json, summary)
+    if args.plot:
+        from .mpc_plots import plot_mission
+        plot_mission(res, out)
+    s = summary
+    state = "finished" if s["finished"] else f"NOT finished within {t_max:.0f} s"
+    print(f"kbctrl.mpc [{solver}{', rays' if args.rays else ''}] {course.name}: {state}: "
+          f"{s['waypoints_reached']}/{s['waypoints_total']} waypoints in {s['time_s']:.1f} s")
+    print(f"  cross-track RMS {s['cte_rms_m']:.3f} m, max {s['cte_max_m']:.3f} m; energy {s['energy_j']:.1f} J")
+    print(f"  MPC step: median {s['solve_ms']['median']:.2f} ms, p95 {s['solve_ms']['p95']:.2f} ms, "
+          f"p99 {s['solve_ms']['p99']:.2f} ms, max {s['solve_ms']['max']:.2f} ms over {s['n_steps']} steps; "
+          f"{s['solver_failures']} solver failures; horizon {s['horizon']} x {s['dt_s']:g} s")
+    print(f"  largest constraint violation {s['max_constraint_violation']:.2e}; wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    run_cli(main)
