@@ -368,6 +368,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--vessel", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
     ap.add_argument("--heading-step", type=float, default=30.0, help="heading step in deg; default 30")
     ap.add_argument("--surge-step", type=float, default=0.05, help="surge-speed step in m/s; default 0.05")
+    ap.add_argument("--t-heading", type=float, help="heading-step run length in s; default 100 x max(1, 2 Hz / f0)")
+    ap.add_argument("--t-surge", type=float, help="surge-step run length in s; default 30 x max(1, 2 Hz / f0)")
     ap.add_argument("--scheduled", action="store_true", help="LQR: run the steps with the whole gain schedule")
     ap.add_argument("--no-anti-windup", action="store_true", help="switch the integrators' anti-windup off")
     ap.add_argument("--json", type=Path, help="write the analysis JSON here")
@@ -385,6 +387,13 @@ def main(argv: list[str] | None = None) -> int:
             raise UserError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(args, name)}")
     if not 0 < abs(args.heading_step) < 180:
         raise UserError(f"--heading-step must satisfy 0 < |step| < 180 deg, got {args.heading_step:g}")
+    # Heading authority falls ~ f0^2 and the loops slow down with it: longer runs at low f0.
+    stretch = max(1.0, DEFAULT_F0_HZ / args.f) if args.f > 0 else 1.0
+    t_heading = 100.0 * stretch if args.t_heading is None else args.t_heading
+    t_surge = 30.0 * stretch if args.t_surge is None else args.t_surge
+    for name, value in (("--t-heading", t_heading), ("--t-surge", t_surge)):
+        if not (math.isfinite(value) and 1.0 <= value <= 3600.0):
+            raise UserError(f"{name} must lie in [1, 3600] s, got {value:g}")
     if args.surge_step == 0:
         raise UserError("--surge-step must be non-zero")
     if args.write_gains is not None and args.controller != "pid":
@@ -405,7 +414,7 @@ def main(argv: list[str] | None = None) -> int:
     trim_u = setup.lin.trim.u0_m_s
     if trim_u + args.surge_step <= 0:
         raise UserError(f"--surge-step {args.surge_step:g} m/s would ask for u <= 0 from u0 = {trim_u:.3f} m/s")
-    result = analyse(params, setup, math.radians(args.heading_step), args.surge_step,
+    result = analyse(params, setup, math.radians(args.heading_step), args.surge_step, t_heading, t_surge,
                      anti_windup=not args.no_anti_windup, envelope_cfg=cfg)
     result.meta = {"config": str(cfg_path), "vessel": str(args.vessel), "fidelity": "paper", "f0_hz": args.f,
                    "x_br0_m": x_br0, "xbr_frac": args.xbr_frac, "anti_windup": not args.no_anti_windup}

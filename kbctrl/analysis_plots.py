@@ -130,7 +130,10 @@ def plot_analysis(res: Analysis, out_dir: str | Path) -> list[Path]:
     out_dir = Path(out_dir)
     kind = res.setup.kind.upper()
     trim = res.setup.lin.trim
-    tag = f"{kind} at f0 = {trim.f0_hz:g} Hz, x_br0 = {trim.x_br0_m * 1000:.1f} mm"
+    d = res.setup.lin.damping
+    damping = "no added damping" if d.method == "none" else \
+        f"design damping: describing function at {d.amplitude_frac:g} x full turn"
+    tag = f"{kind} at f0 = {trim.f0_hz:g} Hz, x_br0 = {trim.x_br0_m * 1000:.1f} mm ({damping})"
     paths = [plot_bode([res.loops], [kind], out_dir / "bode.png", title=f"Loops of the {tag}"),
              plot_steps([res.steps], [kind], out_dir / "steps.png", title=f"Steps of the {tag}")]
     if res.envelope:

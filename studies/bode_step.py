@@ -45,7 +45,8 @@ for name, res in results.items():
               f"{st.linear['overshoot_pct']:6.1f} {f(st.linear['settling_s'], '7.1f'):>7s}")
 
 plot_bode([r.loops for r in results.values()], list(results), OUT / "bode.png",
-          title=f"Loops broken at each actuator, f0 = {F0_HZ:g} Hz, x_br0 = {x_br0 * 1000:.1f} mm")
+          title=f"Loops broken at each actuator, f0 = {F0_HZ:g} Hz, x_br0 = {x_br0 * 1000:.1f} mm; design damping: "
+                f"describing function at {lin.damping.amplitude_frac:g} x full turn")
 plot_steps([r.steps for r in results.values()], list(results), OUT / "steps.png",
            title="30 deg heading and 0.05 m/s surge steps: linear closed loop (dashed) and nonlinear vessel (solid)")
 plot_envelope(results["LQR"].envelope, OUT / "envelope_lqr.png", title="LQR: scheduled designs over the envelope")

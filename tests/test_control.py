@@ -189,6 +189,17 @@ def test_cli_json_has_the_public_keys(tmp_path, capsys):
     np.testing.assert_allclose(data["B"], lin.B)
 
 
+def test_cli_pid_gains_written_and_read_back(tmp_path, capsys):
+    gains_path, a, b = tmp_path / "gains.yaml", tmp_path / "a.json", tmp_path / "b.json"
+    assert _cli(["--controller", "pid", "--json", str(a), "--write-gains", str(gains_path)], capsys)[0] == 0
+    assert _cli(["--controller", "pid", "--config", str(gains_path), "--json", str(b)], capsys)[0] == 0
+    da, db = json.loads(a.read_text()), json.loads(b.read_text())
+    assert da["design"]["tuned"] and not db["design"]["tuned"]
+    for loop, gains in da["design"]["gains"].items():
+        assert db["design"]["gains"][loop] == pytest.approx(gains, rel=1e-12)
+    assert db["loops"]["heading"]["pm_deg"] == pytest.approx(PID_CFG.heading.phase_margin_deg, abs=0.1)
+
+
 def _write(tmp_path, name, text):
     path = tmp_path / name
     path.write_text(text)

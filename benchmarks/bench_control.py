@@ -1,0 +1,43 @@
+"""Benchmark: linearisation, LQR/PID design and closed-loop nonlinear steps at cruise (2 Hz, x_br0 = 13.3 % L_fin).
+
+Prints medians over repeated calls after a first (warm-up, compile) call. The
+closed-loop step is 100 s of simulation at 0.01 s with the controller sampled
+at 0.05 s (2,000 controller calls, 10,000 RK4 steps).
+"""
+import math
+import statistics
+import time
+
+from kbctrl import analysis, lqr, pid
+from kbctrl.linearize import linearize, trim_straight
+from kbctrl.params import load_params
+
+REPEATS = 7
+params = load_params()
+x_br0 = analysis.DEFAULT_XBR_FRAC * params.l_fin_m
+lqr_cfg, pid_cfg = lqr.load_lqr_config(), pid.load_pid_config()
+
+
+def median_ms(fn, repeats=REPEATS):
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+trim = trim_straight(params, 2.0, x_br0)
+lin = linearize(params, trim)
+print(f"trim_straight (Newton on the surge balance):           median {median_ms(lambda: trim_straight(params, 2.0, x_br0)):8.2f} ms")
+print(f"linearize (exact Jacobians + describing function):    median {median_ms(lambda: linearize(params, trim)):8.2f} ms")
+print(f"design_lqr (control.lqr on the augmented model):      median {median_ms(lambda: lqr.design_lqr(lin, lqr_cfg.q, lqr_cfg.r)):8.2f} ms")
+print(f"schedule_lqr (7 trims, linearisations and designs):   median {median_ms(lambda: lqr.schedule_lqr(params, lqr_cfg, x_br0)):8.2f} ms")
+print(f"pid.tune (loop shaping, both loops):                  median {median_ms(lambda: pid.tune(lin, pid_cfg)):8.2f} ms")
+setups = {"lqr": analysis.setup_lqr(params, lqr_cfg, 2.0, x_br0), "pid": analysis.setup_pid(params, pid_cfg, 2.0, x_br0)}
+for kind, su in setups.items():
+    ms = median_ms(lambda: analysis.step_run(params, su, "heading", math.radians(30), 100.0))
+    print(f"{kind} 30 deg heading step, 100 s, linear + nonlinear: median {ms:8.2f} ms")
+ms = median_ms(lambda: analysis.analyse(params, setups["lqr"], envelope_cfg=lqr_cfg), repeats=3)
+print(f"analyse (LQR: loops, both steps, envelope of 7):      median {ms:8.2f} ms")
