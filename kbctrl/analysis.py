@@ -323,6 +323,8 @@ class Analysis:
             "A": lin.A,
             "B": lin.B,
             "A_design": lin.A_design,
+            "discrete": {"dt_s": self.setup.dt_s, "method": "zoh", "A": (sd := lin.discrete(self.setup.dt_s)).A,
+                         "B": sd.B, "of": "the design model A_design, B"},
             "damping": lin.damping.as_dict(),
             "limits": self.setup.limits.as_dict(),
             "dt_s": self.setup.dt_s,

@@ -231,3 +231,17 @@ def test_cli_non_positive_definite_weight(old, new, tmp_path, capsys):
     code, cap = _cli(["--controller", "lqr", "--config", cfg, "--json", str(out)], capsys)
     assert code == 2 and "positive definite" in cap.err and len(cap.err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_scheduled_lqr_tracks_a_speed_change_across_the_table():
+    """From the 1 Hz trim to a speed whose trim is near 2 Hz: the gains are interpolated along the way."""
+    trim = trim_straight(P, 1.0, X_BR0)
+    u_target = trim_straight(P, 1.9, X_BR0).u0_m_s
+    ctrl = lqr.controller_from_config(P, LQR_CFG, 1.0, X_BR0, u_ref=u_target, psi_ref=0.0, scheduled=True)
+    assert len(ctrl.designs) == len(LQR_CFG.schedule_f0_hz)
+    from kbctrl.simulate import Simulator
+    res = Simulator(P).run(trim.s, ctrl, 40.0)
+    assert abs(res.states[-1, 3] - u_target) < 0.02 * (u_target - trim.u0_m_s)
+    assert res.inputs[-1, 0] == pytest.approx(1.9, abs=0.02)  # the trim frequency of the new speed
+    assert np.max(np.abs(res.states[:, 2])) < 1e-9  # heading untouched by a speed change
+    _check_log(res, ctrl.limits)
