@@ -59,12 +59,13 @@ SETTLING_BAND = 0.02   # step_info's default: 2 % of the step
 def margins(L: control.StateSpace, w_max_rad_s: float) -> dict:
     """Margins of the SISO loop ``L`` by control.stability_margins, phase crossings above w_max dropped.
 
-    Returns gm_db (inf: no phase crossing), pm_deg, wc_rad_s (gain crossover),
-    w180_rad_s (the phase crossover of gm), sm (the smallest |1 + L|, the vector margin).
+    Returns gm_db (inf, null in JSON: no phase crossing below w_max), pm_deg, wc_rad_s
+    (gain crossover), w180_rad_s (the phase crossover of gm), sm (the smallest |1 + L|
+    for 1e-4 <= w <= w_max, the vector margin, 1 / max |S|).
     """
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
-        gm, pm, sm, w180, wc, _ = control.stability_margins(L, returnall=True)
+        gm, pm, _, w180, wc, _ = control.stability_margins(L, returnall=True)
         gm, pm, w180, wc = (np.atleast_1d(x) for x in (gm, pm, w180, wc))
     keep = w180 <= w_max_rad_s
     gm, w180 = gm[keep], w180[keep]
@@ -78,8 +79,11 @@ def margins(L: control.StateSpace, w_max_rad_s: float) -> dict:
         pm_deg, w_c = float(pm[j]), float(wc[j])
     else:
         pm_deg, w_c = math.inf, math.nan
-    return {"gm_db": gm_db, "pm_deg": pm_deg, "wc_rad_s": w_c, "w180_rad_s": w_g,
-            "sm": float(np.min(np.atleast_1d(sm))) if np.size(sm) else math.inf}
+    # The vector margin min |1 + L| (= 1 / peak |S|) on a dense grid up to w_max: stability_margins
+    # only finds it at interior minima and reports inf for a monotone |1 + L|.
+    w = np.logspace(-4, math.log10(w_max_rad_s), 2000)
+    sm_grid = float(np.min(np.abs(1 + np.asarray(L(1j * w)).ravel())))
+    return {"gm_db": gm_db, "pm_deg": pm_deg, "wc_rad_s": w_c, "w180_rad_s": w_g, "sm": sm_grid}
 
 
 def step_metrics(t_s: np.ndarray, y: np.ndarray, step: float) -> dict:

@@ -164,6 +164,9 @@ def test_margins_ignore_crossings_beyond_the_nyquist_frequency():
     L = control.tf([1.0], [1.0, 1.0, 0.0]) * control.tf([1.0], [1e-6, 1.0])  # -180 deg near 1e3 rad/s
     assert math.isfinite(analysis.margins(control.ss(L), 1e6)["gm_db"])
     assert analysis.margins(control.ss(L), 10.0)["gm_db"] == math.inf
+    m = analysis.margins(control.ss(control.tf([1.0], [1.0, 0.0])), 100.0)  # L = 1/s
+    assert m["pm_deg"] == pytest.approx(90.0) and m["wc_rad_s"] == pytest.approx(1.0)
+    assert m["gm_db"] == math.inf and m["sm"] == pytest.approx(1.0, abs=1e-4)  # |1 + 1/(jw)| >= 1
 
 
 def _cli(argv, capsys):
