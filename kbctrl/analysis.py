@@ -442,7 +442,8 @@ def _flat_gains(g: dict) -> dict:
             "heading_td_s": g["heading"]["td_s"], "heading_n": g["heading"]["n"]}
 
 
-def _fmt(x, spec=".2f", unit="") -> str:
+def fmt(x, spec=".2f", unit="") -> str:
+    """A number for the summary, or "-" for None, inf and NaN."""
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:{spec}}{unit}"
 
 
@@ -458,15 +459,15 @@ def _print_summary(res: Analysis, params: VesselParams) -> None:
               f"r_amp {math.degrees(d.r_amp_rad_s):.2f} deg/s): d_v = {d.sway_1_s:.4f} 1/s, d_r = {d.yaw_1_s:.4f} 1/s")
     for name, loop in res.loops.items():
         m = loop.margins
-        print(f"  {name:7s} loop (at {loop.channel}): GM {_fmt(m['gm_db'], '.1f', ' dB')}, PM {_fmt(m['pm_deg'], '.1f', ' deg')}, "
-              f"crossover {_fmt(m['wc_rad_s'], '.3f', ' rad/s')}")
+        print(f"  {name:7s} loop (at {loop.channel}): GM {fmt(m['gm_db'], '.1f', ' dB')}, PM {fmt(m['pm_deg'], '.1f', ' deg')}, "
+              f"crossover {fmt(m['wc_rad_s'], '.3f', ' rad/s')}")
     for name, st in res.steps.items():
         scale, unit = (180 / math.pi, "deg") if name == "heading" else (1.0, "m/s")
         nl, li = st.nonlinear, st.linear
-        print(f"  {name:7s} step {st.amplitude * scale:g} {unit}: nonlinear rise {_fmt(nl['rise_s'], '.1f', ' s')}, "
-              f"overshoot {_fmt(nl['overshoot_pct'], '.1f', ' %')}, settling {_fmt(nl['settling_s'], '.1f', ' s')}"
-              f" | linear {_fmt(li['rise_s'], '.1f', ' s')}, {_fmt(li['overshoot_pct'], '.1f', ' %')}, "
-              f"{_fmt(li['settling_s'], '.1f', ' s')}")
+        print(f"  {name:7s} step {st.amplitude * scale:g} {unit}: nonlinear rise {fmt(nl['rise_s'], '.1f', ' s')}, "
+              f"overshoot {fmt(nl['overshoot_pct'], '.1f', ' %')}, settling {fmt(nl['settling_s'], '.1f', ' s')}"
+              f" | linear {fmt(li['rise_s'], '.1f', ' s')}, {fmt(li['overshoot_pct'], '.1f', ' %')}, "
+              f"{fmt(li['settling_s'], '.1f', ' s')}")
     print(f"  slowest closed-loop pole: {max(res.poles.real):.4f} 1/s")
     if res.envelope:
         worst = min(res.envelope, key=lambda r: r["heading"]["pm_deg"])

@@ -8,7 +8,6 @@ the linear closed loop and on the nonlinear vessel. Then heading and surge
 steps of growing size show where the two part ways. Figures go to
 studies/out/bode_step/.
 """
-import math
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +37,7 @@ print(f"{'':5s} {'loop':8s} {'GM [dB]':>8s} {'PM [deg]':>9s} {'wc [rad/s]':>11s}
 for name, res in results.items():
     for loop in ("heading", "surge"):
         m, st = res.loops[loop].margins, res.steps[loop]
-        f = analysis._fmt
+        f = analysis.fmt
         print(f"{name:5s} {loop:8s} {f(m['gm_db'], '8.1f'):>8s} {m['pm_deg']:9.1f} {m['wc_rad_s']:11.3f} | "
               f"{f(st.nonlinear['rise_s'], '6.1f'):>12s} {st.nonlinear['overshoot_pct']:6.1f} "
               f"{f(st.nonlinear['settling_s'], '7.1f'):>7s}              {f(st.linear['rise_s'], '6.1f'):>6s} "
