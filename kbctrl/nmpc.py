@@ -84,7 +84,7 @@ class MPCSettings:
     lookahead_m: float = 2.5
     turn_margin: float = 1.15
     w_cross_track: float = 2.0
-    w_heading: float = 4.0
+    w_heading: float = 2.0
     w_speed: float = 50.0
     w_f: float = 0.01
     w_x_br: float = 1.0
@@ -96,6 +96,7 @@ class MPCSettings:
     w_slack: float = 100.0
     osqp_eps: float = 1e-3
     osqp_max_iter: int = 400
+    sqp_iterations: int = 1
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
 
@@ -109,7 +110,7 @@ class MPCSettings:
         return dataclasses.replace(self, **changes)
 
 
-_INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter"}
+_INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations"}
 _SIGNED_FIELDS = {"f_min_hz"}
 _NONNEG_FIELDS = {f.name for f in fields(MPCSettings) if f.name.startswith("w_")} | {"x_br_nominal_m"}
 
@@ -308,12 +309,23 @@ class RTISolver:
         self.ub_all = np.concatenate([ocp.ubg, ocp.ubx[ocp.bound_idx]])
         self.n_g = len(ocp.lbg)
         self.solver = None
-        self._settings = dict(eps_abs=s.osqp_eps, eps_rel=s.osqp_eps, max_iter=s.osqp_max_iter, polish=False,
+        self._settings = dict(eps_abs=s.osqp_eps, eps_rel=s.osqp_eps, max_iter=s.osqp_max_iter, polishing=False,
                               verbose=False, warm_starting=True, adaptive_rho=True, check_termination=10)
         self._H = _csc(ocp.H_sp, n, n)
         self._A = _csc(ocp.A_sp, len(self.lb_all), n)
 
     def solve(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+        """``sqp_iterations`` Gauss-Newton SQP iterations from ``w_bar`` (one: real-time iteration)."""
+        w, iters = w_bar, 0
+        for _ in range(self.ocp.settings.sqp_iterations):
+            w_new, info = self._iterate(w, P)
+            iters += info.iterations
+            if not info.ok:
+                return w_bar, SolveInfo(False, info.status, iters)
+            w = w_new
+        return w, SolveInfo(True, info.status, iters)
+
+    def _iterate(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
         Hx, q, Ax, g = self.ocp.qp_data(w_bar, P)
         Hx, q, Ax, g = Hx.ravel(), q.ravel(), Ax.ravel(), g.ravel()
         lin = np.concatenate([g, w_bar[self.ocp.bound_idx]])
@@ -326,7 +338,7 @@ class RTISolver:
             self.solver.setup(H0, q, A0, lo, hi, **self._settings)
         else:
             self.solver.update(Px=Hx, Ax=Ax, q=q, l=lo, u=hi)
-        res = self.solver.solve()
+        res = self.solver.solve(raise_error=False)
         status = str(res.info.status)
         ok = res.info.status_val in (1, 2) and np.all(np.isfinite(res.x))  # solved, solved inaccurate
         if not ok:
@@ -401,6 +413,8 @@ class PathMPC:
         r_min = min_turn_radius(ctrl_params, settings.alpha_max_deg)
         self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin)
         self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
+        if self.rays is not None:
+            self.a_prev[1] = self.rays[np.argmin(np.abs(self.rays - settings.x_br_nominal_m))]
         self.w = None
         self.logs: list[StepLog] = []
         self.failures = 0
@@ -462,18 +476,20 @@ class PathMPC:
         s, p = self.settings, self.params
         lo_rate, hi_rate = self.a_prev - s.rates, self.a_prev + s.rates
         f = float(np.clip(a[0], max(s.f_min_hz, lo_rate[0]), min(s.f_max_hz, hi_rate[0])))
-        x_br = float(np.clip(a[1], max(0.0, lo_rate[1]), min(p.l_fin_m, hi_rate[1])))
-        if self.rays is not None:
-            reachable = self.rays[(self.rays >= lo_rate[1] - 1e-12) & (self.rays <= hi_rate[1] + 1e-12)]
-            if reachable.size:
-                x_br = float(reachable[np.argmin(np.abs(reachable - x_br))])
         a_lim = math.radians(s.alpha_max_deg)
         alpha_lo, alpha_hi = max(-a_lim, lo_rate[2]), min(a_lim, hi_rate[2])
-        # If the coupling at this x_br leaves no alpha within the rate limits, shorten the segment
-        # no further than the previous input allowed (that input was feasible).
+        # The smallest |alpha| the rate limit allows bounds x_br through the coupling; the
+        # previous input was feasible, so this bound is never below the previous x_br.
         least = min(abs(alpha_lo), abs(alpha_hi)) if alpha_lo * alpha_hi > 0 else 0.0
-        if least > 0 and x_br * math.tan(least) > p.coupling_limit_m:
-            x_br = p.coupling_limit_m / math.tan(least)
+        x_hi = min(p.l_fin_m, hi_rate[1])
+        if least > 0:
+            x_hi = min(x_hi, p.coupling_limit_m / math.tan(least))
+        x_lo = max(0.0, lo_rate[1])
+        x_br = float(np.clip(a[1], x_lo, x_hi))
+        if self.rays is not None:
+            reachable = self.rays[(self.rays >= x_lo - 1e-12) & (self.rays <= x_hi + 1e-12)]
+            if reachable.size:
+                x_br = float(reachable[np.argmin(np.abs(reachable - x_br))])
         bound = math.atan2(p.coupling_limit_m, x_br)
         alpha = float(np.clip(a[2], max(alpha_lo, -bound), min(alpha_hi, bound)))
         return np.array([f, x_br, alpha])

@@ -1,0 +1,150 @@
+"""The NMPC in closed loop: courses finished, constraints held in every logged step, failures survived."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import REPO, run_module
+from kbctrl.course import load_course
+from kbctrl.fin import ray_positions
+from kbctrl.mission import run_mission
+from kbctrl.nmpc import IpoptSolver, PathMPC, RTISolver, load_mpc_settings
+
+PATHS = REPO / "configs" / "paths"
+TOL = 1e-9  # constraint tolerance on logged inputs
+
+
+@pytest.fixture(scope="module")
+def settings(params):
+    return load_mpc_settings(params=params)
+
+
+@pytest.fixture(scope="module")
+def runs(params, settings):
+    cache = {}
+
+    def get(name, **kw):
+        key = (name, tuple(sorted(kw.items())))
+        if key not in cache:
+            cache[key] = run_mission(params, load_course(PATHS / f"{name}.yaml"), settings, **kw)
+        return cache[key]
+    return get
+
+
+@pytest.mark.parametrize("name,cte_max", [("square", 2.0), ("zigzag", 2.5), ("uturn", 2.0),
+                                          ("behind", 3.5), ("close", 5.0)])
+def test_course_finished(runs, name, cte_max):
+    # "close" has to leave the line on purpose: its first waypoint lies inside the turning circle.
+    res = runs(name)
+    s = res.summary()
+    assert s["finished"] and s["waypoints_reached"] == s["waypoints_total"]
+    assert s["time_s"] < res.t_max_s
+    assert s["cte_max_m"] < cte_max
+    # each waypoint was reached in order, each within its acceptance circle
+    assert np.all(np.diff(res.reached_at_s) > 0)
+    traj = res.trajectory
+    for (x, y), r, t in zip(res.course.waypoints_m, res.course.radii_m, res.reached_at_s):
+        k = int(round(t / traj.dt_s))
+        assert math.hypot(traj.states[k, 0] - x, traj.states[k, 1] - y) <= r + 1e-9
+
+
+def check_logged_inputs(res, settings, params):
+    a = res.log_inputs
+    f, x_br, alpha = a.T
+    assert np.all(f >= settings.f_min_hz - TOL) and np.all(f <= settings.f_max_hz + TOL)
+    assert np.all(x_br >= -TOL) and np.all(x_br <= params.l_fin_m + TOL)
+    assert np.all(x_br * np.abs(np.tan(alpha)) <= params.h_ref_m * math.sin(params.theta_end_max_rad) + TOL)
+    a0 = np.array([0.0, settings.x_br_nominal_m, 0.0])
+    steps = np.abs(np.diff(np.vstack([a0, a]), axis=0))
+    limits = np.array([settings.rate_f_hz_s, settings.rate_x_br_m_s, math.radians(settings.rate_alpha_deg_s)])
+    assert np.all(steps <= limits * settings.dt_s + TOL)
+    # and the plant really received these inputs, held between samples
+    n_sub = int(round(settings.dt_s / res.trajectory.dt_s))
+    np.testing.assert_array_equal(res.trajectory.inputs[:-1:n_sub], a)
+
+
+@pytest.mark.parametrize("name", ["square", "zigzag", "close"])
+def test_constraints_hold_in_every_logged_step(runs, settings, params, name):
+    res = runs(name)
+    check_logged_inputs(res, settings, params)
+    assert res.summary()["max_constraint_violation"] <= TOL
+    # the controller does use all three inputs
+    assert np.ptp(res.log_inputs[:, 0]) > 0.5 and np.ptp(res.log_inputs[:, 1]) > 0.01
+    assert np.max(np.abs(res.log_inputs[:, 2])) > math.radians(20)
+
+
+def test_rays_keep_x_br_on_a_ray(runs, settings, params):
+    res = runs("uturn", rays=True)
+    assert res.summary()["finished"]
+    rays = ray_positions(params)
+    assert np.all(np.min(np.abs(res.log_inputs[:, [1]] - rays[None, :]), axis=1) < 1e-12)
+    check_logged_inputs(res, settings, params)
+
+
+def test_forced_solver_failure_is_survived_and_counted(params, settings):
+    course = load_course(PATHS / "uturn.yaml")
+    mpc = PathMPC(params, settings, course)
+    forced = range(60, 68)
+    mpc.force_failure_at(forced)
+    res = run_mission(params, course, settings, mpc=mpc)
+    s = res.summary()
+    assert s["finished"]
+    assert s["solver_failures"] >= len(forced)
+    assert all(res.log_status[k] == "forced failure (test)" and not res.log_ok[k] for k in forced)
+    check_logged_inputs(res, settings, params)
+
+
+def test_time_limit_ends_an_unfinished_run(params, settings):
+    res = run_mission(params, load_course(PATHS / "square.yaml"), settings, t_max_s=20.0)
+    s = res.summary()
+    assert not s["finished"] and s["waypoints_reached"] == 0
+    assert s["time_s"] == pytest.approx(20.0) and s["n_steps"] == 80
+
+
+def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
+    # Two methods on the same NLP: repeated Gauss-Newton SQP steps (the RTI's QP, iterated)
+    # reach the KKT point IPOPT finds, from the same state and warm start.
+    course = load_course(PATHS / "square.yaml")
+    mpc = PathMPC(params, settings.replace(osqp_eps=1e-6, osqp_max_iter=50000), course)
+    s = np.array([5.0, 0.4, math.radians(-10), 0.14, 0.0, 0.0])
+    mpc.a_prev = np.array([1.7, 0.04, 0.05])
+    w = mpc._initial_plan(s)
+    o = mpc.ocp
+    xy = np.array([w[iz[:2]] for iz in o.iz])
+    P = o.parameters(np.r_[s, mpc.a_prev], mpc.guidance.stage_params(xy, s[:2], s[2]))
+    w_ip, info = IpoptSolver(o).solve(w, P)
+    assert info.ok
+    rti = RTISolver(o)
+    costs = []
+    for _ in range(15):
+        w, step = rti._iterate(w, P)
+        assert step.ok, step.status
+        costs.append(float(o.cost(w, P)))
+    assert costs[-1] == pytest.approx(float(o.cost(w_ip, P)), rel=1e-4)
+    assert abs(costs[-1] - costs[-2]) < 1e-6 * costs[-1]  # a fixed point, not a passing value
+    np.testing.assert_allclose(w[o.ia[0]], w_ip[o.ia[0]], atol=1e-3)
+
+
+def test_cli_writes_log_summary_and_plots(tmp_path):
+    out = tmp_path / "run"
+    proc = run_module("kbctrl.mpc", "--waypoints", str(PATHS / "uturn.yaml"), "--out", str(out), "--plot",
+                      "--quiet", "--json", str(tmp_path / "summary.json"))
+    assert proc.returncode == 0, proc.stderr
+    assert "finished" in proc.stdout
+    data = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("waypoints_reached", "waypoints_total", "time_s", "cte_rms_m", "cte_max_m", "energy_j",
+                "solver_failures", "n_steps", "horizon", "dt_s", "max_constraint_violation"):
+        assert isinstance(data[key], (int, float)) and math.isfinite(data[key]), key
+    assert data["finished"] is True and data["waypoints_reached"] == data["waypoints_total"] == 3
+    assert set(data["solve_ms"]) == {"median", "p95", "p99", "max"}
+    assert all(isinstance(v, float) and v > 0 for v in data["solve_ms"].values())
+    assert data["horizon"] * data["dt_s"] >= 5.0
+    assert json.loads((out / "summary.json").read_text())["n_steps"] == data["n_steps"]
+    log = np.genfromtxt(out / "log.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert len(log) == data["n_steps"]
+    for col in ("t_s", "x_m", "y_m", "psi_rad", "u_m_s", "v_m_s", "r_rad_s", "f_hz", "x_br_m", "alpha_rad",
+                "cross_track_m", "solve_ms", "solver_status"):
+        assert col in log.dtype.names
+    for png in ("path.png", "states.png", "inputs.png", "solve_times.png"):
+        assert (out / png).stat().st_size > 10_000
