@@ -1,9 +1,11 @@
 # Nonlinear MPC defaults (kbctrl.nmpc). Units in the keys; the reason for each value beside it.
 
 # Sampling and horizon
-dt_s: 0.25          # MPC sample time: the yaw dynamics' time constant is 3-10 s, so 4 Hz resolves them with margin
-horizon: 24         # stages: 24 x 0.25 s = 6 s of prediction, about one steady-turn radius of travel at cruise
-rk4_substeps: 1     # RK4 steps per stage in the prediction: at 0.25 s the fastest mode (surge, ~1 /s) is well resolved
+dt_s: 0.4           # MPC sample time: the yaw dynamics' time constants are 3-10 s, so 2.5 Hz resolves them
+horizon: 25         # stages: 25 x 0.4 s = 10 s of prediction. A 90 deg turn takes ~13 s at full authority; with
+                    # a 6 s horizon the MPC turned myopic (it slowed down in a turn downstream of a current, where
+                    # every metre swum first takes it further off), with 10 s it completes its turns (measured)
+rk4_substeps: 1     # RK4 steps per stage in the prediction: at 0.4 s the fastest mode (surge, ~1 /s) is resolved
 solver: rti         # rti: SQP real-time iteration with OSQP (default); ipopt: the full NLP to convergence (reference)
 
 # Input limits (the vessel's own f_max, x_br <= L_fin and the x_br-alpha coupling come from configs/knifebot.yaml)
@@ -11,7 +13,7 @@ f_min_hz: -1.0      # a reversed wave up to 1 Hz may brake and back; set 0 to fo
 f_max_hz: 3.0       # the fastest wave the paper tested; must not exceed knifebot.yaml's f_max
 alpha_max_deg: 80.0 # box on |alpha| so tan(alpha) stays finite; the coupling is the real limit below this
 rate_f_hz_s: 1.5    # wave-frequency slew: the firmware ramps f smoothly, ~2 s from rest to full speed
-rate_x_br_m_s: 0.10 # breaking-point slew: one ray (20 mm) in 0.2 s, the whole fin in 3 s
+rate_x_br_m_s: 0.10 # breaking-point slew: the whole fin in 3 s, two rays (40 mm) per 0.4 s sample
 rate_alpha_deg_s: 60.0  # trailing-segment slew: the ray motors move the mean angle well faster; 60 deg/s keeps
                         # the fin's mean shape quasi-steady, as the force model assumes
 

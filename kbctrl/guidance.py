@@ -12,10 +12,13 @@ horizon this module sets the stage's parameters from the previous plan:
   direction ``lookahead * t - e * n``, with cross-track cost), or pursuit of the
   waypoint itself over the last lookahead of the segment (so a short segment or
   an overshoot still ends in the acceptance circle);
-* turn round: when the reference points more than 135 deg away from the
-  heading, the chordal heading cost has (almost) no gradient telling which way
-  to turn, so the reference is set 90 deg off the present heading, on the side
-  of the waypoint (starboard when it is dead astern), until the error is smaller;
+* turn round: when the reference points more than TURN_ROUND_DEG away from the
+  heading, the vessel points away from its path. The chordal heading cost then
+  has little gradient telling which way to turn (none dead astern), and over a
+  6 s horizon the cross-track cost prefers not to move at all, since every
+  metre swum first takes it further off. The reference is then set 90 deg off
+  the present heading, on the side of the waypoint (starboard when it is dead
+  astern), without cross-track cost, until the error is smaller;
 * escape: a waypoint inside the minimum turning circle on either side cannot
   be reached by turning towards it (the vessel would orbit it). The reference
   then holds the present heading until the waypoint is outside both circles,
@@ -34,6 +37,7 @@ from .course import Course
 # Layout of one stage's parameter vector.
 P0X, P0Y, TX, TY, WX, WY, M_LOS, M_PUR, M_FIX, HX, HY, W_CTE, U_SCALE = range(13)
 N_STAGE_PARAMS = 13
+TURN_ROUND_DEG = 100.0
 
 
 @dataclass
@@ -103,12 +107,12 @@ class Guidance:
         return out
 
     def _turn_round(self, xy0: np.ndarray, psi0: float, i: int, c: dict) -> float | None:
-        """+1 (starboard) or -1 (port) if the LOS reference at the vessel lies more than 135 deg off its heading."""
+        """+1 (starboard) or -1 (port) if the LOS reference lies more than TURN_ROUND_DEG off the heading."""
         p0, t = c["p0"][i], c["t"][i]
         e = -(xy0[0] - p0[0]) * t[1] + (xy0[1] - p0[1]) * t[0]
         ref = self.lookahead_m * t - e * np.array([-t[1], t[0]])
         h = np.array([np.cos(psi0), np.sin(psi0)])
-        if np.dot(ref, h) >= np.cos(np.radians(135)) * np.linalg.norm(ref):
+        if np.dot(ref, h) >= np.cos(np.radians(TURN_ROUND_DEG)) * np.linalg.norm(ref):
             return None
         to_wp = self.course.waypoints_m[i] - xy0
         side = h[0] * to_wp[1] - h[1] * to_wp[0]  # > 0: the waypoint lies to starboard

@@ -50,6 +50,10 @@ class MissionResult:
     trajectory: SimResult
     t_max_s: float
     violations: dict = field(default_factory=dict)
+    observer: object | None = None
+
+    def estimator_report(self) -> dict:
+        return {"kind": "truth"} if self.observer is None else self.observer.report()
 
     @property
     def time_s(self) -> float:
@@ -122,7 +126,7 @@ def constraint_violations(inputs: np.ndarray, a0: np.ndarray, settings: MPCSetti
 
 def run_mission(params: VesselParams, course: Course, settings: MPCSettings, solver: str | None = None,
                 t_max_s: float | None = None, rays: bool = False, plant: Simulator | None = None,
-                mpc: PathMPC | None = None,
+                mpc: PathMPC | None = None, sensor=None,
                 on_step: Callable[[float, "PathMPC"], None] | None = None) -> MissionResult:
     """Steer the simulated vessel through ``course`` with the MPC.
 
@@ -134,6 +138,9 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
         A plant that differs from the model (parameters, fidelity, current).
     mpc : PathMPC, optional
         A prepared controller (e.g. with a forced failure for testing).
+    sensor : observer, optional
+        What the MPC sees (kbctrl.estimator.EKFObserver): without one it reads the true state.
+        With an observer that estimates the current, the MPC predicts with its estimate.
     on_step : callable, optional
         Called after every MPC step with (t, mpc), e.g. for a progress bar.
     """
@@ -144,6 +151,7 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
     n_max = int(math.ceil(t_max_s / settings.dt_s))
     s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
     a0 = mpc.a_prev.copy()
+    plant.reset(a0)
     states = [s[None, :]]
     inputs = []
     log = {"t": [], "s": [], "a": [], "cte": [], "active": [], "cost": []}
@@ -152,14 +160,21 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
         t = k * settings.dt_s
         active = mpc.guidance.active
         a_before = mpc.a_prev.copy()
-        a = mpc(t, s)
+        if sensor is None:
+            a = mpc(t, s)
+        else:
+            s_hat, c_hat = sensor.estimate(t, s, plant.current_at(s[0], s[1]))
+            if sensor.estimate_current:
+                mpc.current = c_hat
+            a = mpc(t, s_hat)
+            sensor.applied(a)
         log["t"].append(t); log["s"].append(s); log["a"].append(a); log["active"].append(active)
         log["cte"].append(float(course.cross_track_m(active, s[:2])[0]))
-        log["cost"].append(mpc.ocp.stage_cost(np.r_[s, a_before], a, mpc.stage[0]))
+        log["cost"].append(mpc.ocp.stage_cost(np.r_[s, a_before], a, mpc.stage[0], mpc.current))
         traj = plant.advance(s, a, n_sub)
         mpc.guidance.update(t + plant.dt_s * np.arange(1, n_sub + 1), traj[:, :2])
         states.append(traj)
-        inputs.append(np.tile(a, (n_sub, 1)))
+        inputs.append(plant.last_inputs)
         s = traj[-1]
         k += 1
         if on_step is not None:
@@ -175,4 +190,4 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
         log_inputs=log_inputs, log_cte_m=np.array(log["cte"]), log_active=np.array(log["active"], dtype=float),
         log_solve_s=np.array([lg.solve_s for lg in mpc.logs]), log_status=[lg.status for lg in mpc.logs],
         log_ok=np.array([lg.ok for lg in mpc.logs]), log_stage_cost=np.array(log["cost"]), trajectory=trajectory,
-        t_max_s=t_max_s, violations=constraint_violations(log_inputs, a0, settings, mpc.params))
+        t_max_s=t_max_s, violations=constraint_violations(log_inputs, a0, settings, mpc.params), observer=sensor)

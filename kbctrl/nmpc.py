@@ -54,7 +54,7 @@ from .codegen import Native
 from .config import check_keys, number, read_yaml
 from .errors import ConfigError, UserError
 from .fin import ray_positions
-from .model import NP, NU, NX, build_model, param_vector
+from .model import NC, NP, NU, NX, CoupledTerms, build_model, param_vector
 from .params import VesselParams
 from .simulate import rk4_step
 from .steady import min_turn_radius, steady_state
@@ -70,8 +70,8 @@ NS = 2                # coupling slacks per stage
 class MPCSettings:
     """MPC settings (configs/mpc.yaml); every field is documented there."""
 
-    dt_s: float = 0.25
-    horizon: int = 24
+    dt_s: float = 0.4
+    horizon: int = 25
     rk4_substeps: int = 1
     solver: str = "rti"
     f_min_hz: float = -1.0
@@ -164,10 +164,11 @@ def check_against_vessel(s: MPCSettings, params: VesselParams, where: str = "MPC
 class OCP:
     """The optimal control problem's symbols and Functions, built once per (settings, model)."""
 
-    def __init__(self, settings: MPCSettings, params: VesselParams, fidelity: str = "paper"):
+    def __init__(self, settings: MPCSettings, params: VesselParams, fidelity: str = "paper",
+                 terms: CoupledTerms | None = None):
         self.settings = s = settings
         self.N = N = s.horizon
-        model = build_model(fidelity)
+        model = build_model(fidelity, terms)
         self.step = step = rk4_step(model, s.dt_s, s.rk4_substeps)
         c_limit = params.coupling_limit_m
         # ---- variables, stage by stage: z_0, a_0, sl_0, z_1, ..., z_N
@@ -183,17 +184,18 @@ class OCP:
                 parts.append(SL[k]); self.isl.append(np.arange(offset, offset + NS)); offset += NS
         w = ca.vertcat(*parts)
         self.nw = offset
-        # ---- parameters: measured z, stage parameters, vessel parameters
+        # ---- parameters: measured z, stage parameters, vessel parameters, the current's estimate
         z_init = ca.SX.sym("z_init", NZ)
         SP = ca.SX.sym("stage", G.N_STAGE_PARAMS, N + 1)
         p = ca.SX.sym("p", NP)
-        P = ca.vertcat(z_init, ca.vec(SP), p)
+        current = ca.SX.sym("c", NC)
+        P = ca.vertcat(z_init, ca.vec(SP), p, current)
         self.np_ = P.numel()
         # ---- constraints: initial value, dynamics, rates, coupling
         g, lbg, ubg = [Z[0] - z_init], [np.zeros(NZ)], [np.zeros(NZ)]
         rates = s.rates
         for k in range(N):
-            s_next = step(Z[k][:NX], A[k], p, ca.DM.zeros(2))
+            s_next = step(Z[k][:NX], A[k], p, current)
             g.append(Z[k + 1] - ca.vertcat(s_next, A[k]))
             lbg.append(np.zeros(NZ)); ubg.append(np.zeros(NZ))
             g.append(A[k] - Z[k][NX:])
@@ -215,9 +217,9 @@ class OCP:
             self.lbx[isl] = 0.0
         # ---- cost: least-squares residuals per stage, L1 on the slacks
         # The centre of f's regulariser: the wave that swims steadily at u_ref (u is linear in f).
-        f_cruise = s.u_ref_m_s / steady_state(params, (1.0, 0.0, 0.0), fidelity).u
+        f_cruise = s.u_ref_m_s / steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u
         self.stage_residual = self._stage_residual_function(s, f_cruise)
-        res = [self.stage_residual(Z[k], A[k] if k < N else Z[k][NX:], SP[:, k]) for k in range(N + 1)]
+        res = [self.stage_residual(Z[k], A[k] if k < N else Z[k][NX:], SP[:, k], current) for k in range(N + 1)]
         R = ca.vertcat(*res)
         slack = ca.vertcat(*SL)
         J = 0.5 * ca.sumsqr(R) + s.w_slack * ca.sum1(slack)
@@ -247,6 +249,7 @@ class OCP:
         z = ca.SX.sym("z", NZ)
         a = ca.SX.sym("a", NU)
         sp_ = ca.SX.sym("sp", G.N_STAGE_PARAMS)
+        c = ca.SX.sym("c", NC)
         x, y, psi, u = z[0], z[1], z[2], z[3]
         a_prev = z[NX:]
         t = ca.vertcat(sp_[G.TX], sp_[G.TY])
@@ -257,12 +260,18 @@ class OCP:
         to_wp = ca.vertcat(sp_[G.WX] - x, sp_[G.WY] - y)
         # Pursuit direction, its length tapered inside 0.1 m so it is smooth at the waypoint itself.
         pursuit = to_wp / ca.sqrt(ca.sumsqr(to_wp) + 0.01)
-        h_ref = sp_[G.M_LOS] * los + sp_[G.M_PUR] * pursuit + sp_[G.M_FIX] * ca.vertcat(sp_[G.HX], sp_[G.HY])
+        course = sp_[G.M_LOS] * los + sp_[G.M_PUR] * pursuit + sp_[G.M_FIX] * ca.vertcat(sp_[G.HX], sp_[G.HY])
+        # The guidance gives a course over ground; in a current c the vessel must head along
+        # u_ref * course - c (the crab angle) for its track over ground to follow it. With no
+        # current h_ref is the course itself. (Assumes a current slower than u_ref.)
+        water = s.u_ref_m_s * course - c
+        h_ref = ca.norm_2(course) * water / ca.norm_2(water)
         h = ca.vertcat(ca.cos(psi), ca.sin(psi))
         r = ca.vertcat(
             math.sqrt(s.w_cross_track) * sp_[G.W_CTE] * e,
             math.sqrt(s.w_heading) * (h - h_ref),
-            math.sqrt(s.w_speed) * (u - sp_[G.U_SCALE] * s.u_ref_m_s),
+            # Speed through the water, which is what gives the fin its authority.
+            math.sqrt(s.w_speed) * (u - (c[0] * ca.cos(psi) + c[1] * ca.sin(psi)) - sp_[G.U_SCALE] * s.u_ref_m_s),
             math.sqrt(s.w_f) * (a[0] - f_cruise),
             math.sqrt(s.w_x_br) * (a[1] - s.x_br_nominal_m),
             math.sqrt(s.w_alpha) * a[2],
@@ -270,21 +279,24 @@ class OCP:
             math.sqrt(s.w_rate_x_br) * (a[1] - a_prev[1]) / s.dt_s,
             math.sqrt(s.w_rate_alpha) * (a[2] - a_prev[2]) / s.dt_s,
         )
-        return ca.Function("kb_mpc_stage_residual", [z, a, sp_], [r])
+        return ca.Function("kb_mpc_stage_residual", [z, a, sp_, c], [r])
 
-    def parameters(self, z_init: np.ndarray, stage: np.ndarray, p_vessel: np.ndarray | None = None) -> np.ndarray:
-        """The parameter vector P; ``stage`` is (N + 1, 13), one row per stage."""
+    def parameters(self, z_init: np.ndarray, stage: np.ndarray, p_vessel: np.ndarray | None = None,
+                   current: np.ndarray | None = None) -> np.ndarray:
+        """The parameter vector P; ``stage`` is (N + 1, 13), one row per stage; ``current`` (north, east) m/s."""
         pv = self.p_vessel if p_vessel is None else p_vessel
-        return np.concatenate([z_init, stage.ravel(order="C"), pv])
+        c = np.zeros(NC) if current is None else np.asarray(current, dtype=float)
+        return np.concatenate([z_init, stage.ravel(order="C"), pv, c])
 
-    def stage_cost(self, z: np.ndarray, a: np.ndarray, stage: np.ndarray) -> float:
+    def stage_cost(self, z: np.ndarray, a: np.ndarray, stage: np.ndarray, current=(0.0, 0.0)) -> float:
         """0.5 |residual|^2 of one stage: the closed-loop cost adds these up."""
-        return 0.5 * float(ca.sumsqr(self.stage_residual(z, a, stage)))
+        return 0.5 * float(ca.sumsqr(self.stage_residual(z, a, stage, current)))
 
 
 @functools.lru_cache(maxsize=8)
-def build_ocp(settings: MPCSettings, params: VesselParams, fidelity: str = "paper") -> OCP:
-    return OCP(settings, params, fidelity)
+def build_ocp(settings: MPCSettings, params: VesselParams, fidelity: str = "paper",
+              terms: CoupledTerms | None = None) -> OCP:
+    return OCP(settings, params, fidelity, terms)
 
 
 # --------------------------------------------------------------------------- solvers
@@ -401,16 +413,18 @@ class PathMPC:
     """
 
     def __init__(self, params: VesselParams, settings: MPCSettings, course, solver: str | None = None,
-                 rays: bool = False, model_params: VesselParams | None = None, fidelity: str = "paper"):
+                 rays: bool = False, fidelity: str = "paper", terms: CoupledTerms | None = None):
         check_against_vessel(settings, params)
         self.params = params
         self.settings = settings
         self.dt_s = settings.dt_s
-        ctrl_params = model_params or params
-        self.ocp = build_ocp(settings, ctrl_params, fidelity)
+        ctrl_params = params
+        self.ocp = build_ocp(settings, ctrl_params, fidelity, terms)
+        self.current = np.zeros(NC)
+        """The current (north, east) the prediction assumes: an estimator's, or zero."""
         self.solver = make_solver(solver or settings.solver, self.ocp)
         self.rays = ray_positions(params) if rays else None
-        r_min = min_turn_radius(ctrl_params, settings.alpha_max_deg)
+        r_min = min_turn_radius(ctrl_params, settings.alpha_max_deg, fidelity, terms)
         self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin)
         self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
         if self.rays is not None:
@@ -433,7 +447,7 @@ class PathMPC:
             w[o.iz[k]] = z
             if k < o.N:
                 w[o.ia[k]] = self.a_prev
-                z = np.r_[np.asarray(o.step(z[:NX], self.a_prev, o.p_vessel, np.zeros(2))).ravel(), self.a_prev]
+                z = np.r_[np.asarray(o.step(z[:NX], self.a_prev, o.p_vessel, self.current)).ravel(), self.a_prev]
         return w
 
     def _shift(self, w: np.ndarray) -> np.ndarray:
@@ -456,7 +470,7 @@ class PathMPC:
         w_bar = self.w
         xy_pred = np.array([w_bar[iz[:2]] for iz in o.iz])
         self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2])
-        P = o.parameters(z_init, self.stage)
+        P = o.parameters(z_init, self.stage, current=self.current)
         if len(self.logs) in self._fail_steps:
             w_new, info = w_bar, SolveInfo(False, "forced failure (test)", 0)
         else:

@@ -43,6 +43,34 @@ def rk4_step(model: Model, dt_s: float, n_sub: int = 1) -> ca.Function:
     return ca.Function(f"kb_rk4_{tag}", [s, a, p, c], [x], ["s", "a", "p", "c"], ["s_next"])
 
 
+def plant_step(model: Model, dt_s: float) -> ca.Function:
+    """RK4 step of the plant with a current field and a first-order input lag.
+
+    (z[9], a_cmd[3], p, q[N_FIELD + 3]) -> z_next, with z = (s, a_act): the six
+    states and the fin's actual input. The actual input moves towards the
+    command by the exact discrete first-order lag, a_act += k (a_cmd - a_act),
+    k = 1 - exp(-dt / tau) (k = 1: no lag), and is held over the step; the
+    current is evaluated at each RK4 stage's position from the field vector.
+    """
+    from .disturbance import N_FIELD, field_expression
+    z = ca.SX.sym("z", NX + NU)
+    a_cmd = ca.SX.sym("a", NU)
+    p = ca.SX.sym("p", NP)
+    q = ca.SX.sym("q", N_FIELD + NU)
+    a = z[NX:] + q[N_FIELD:] * (a_cmd - z[NX:])
+
+    def f(x):
+        return model.dynamics(x, a, p, field_expression(q[:N_FIELD], x[0], x[1]))
+    x = z[:NX]
+    k1 = f(x)
+    k2 = f(x + dt_s / 2 * k1)
+    k3 = f(x + dt_s / 2 * k2)
+    k4 = f(x + dt_s * k3)
+    x_next = x + dt_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    tag = f"{model.key}_{int(round(dt_s * 1e6))}us".replace("-", "_")
+    return ca.Function(f"kb_plant_{tag}", [z, a_cmd, p, q], [ca.vertcat(x_next, a)], ["z", "a", "p", "q"], ["z_next"])
+
+
 class Controller(Protocol):
     """What the simulator needs of a controller."""
 
@@ -137,22 +165,41 @@ class Simulator:
         The coupled fidelity's additions (all on by default).
     dt_s : float
         Integration step in s.
-    current : (2,) array_like
-        Water current (north, east) in m/s, world frame; only the coupled fidelity feels it.
+    current : (2,) array_like or CurrentField
+        Water current in m/s, world frame: (north, east), or a field that varies in space
+        (kbctrl.disturbance.CurrentField). Only the coupled fidelity feels it.
+    input_lag_s : (3,) array_like, optional
+        Time constants (s) of a first-order lag on f, x_br and alpha; 0 means none.
+        The actual inputs are what ``last_inputs`` and the results record.
     """
 
     def __init__(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None,
-                 dt_s: float = DT_PAPER_S, current: Sequence[float] = (0.0, 0.0)):
+                 dt_s: float = DT_PAPER_S, current=(0.0, 0.0), input_lag_s: Sequence[float] | None = None):
+        from .disturbance import CurrentField
         if not dt_s > 0:
             raise ValueError(f"dt_s must be positive, got {dt_s}")
         self.params = params
         self.model = build_model(fidelity, terms)
         self.dt_s = float(dt_s)
         self.p = param_vector(params)
-        self.current = np.asarray(current, dtype=float).reshape(NC)
-        self._chain = _step_chain(self.model, self.dt_s)
+        self.field = current if isinstance(current, CurrentField) else CurrentField.uniform(*current)
+        self.current = np.asarray(self.field.a_ne, dtype=float)
+        lag = np.zeros(NU) if input_lag_s is None else np.asarray(input_lag_s, dtype=float)
+        # Exact discrete lag factor per step; tau = 0 gives 1 (the input acts at once).
+        self.lag_factor = np.where(lag > 0, -np.expm1(-self.dt_s / np.where(lag > 0, lag, 1.0)), 1.0)
+        self.extended = not self.field.is_uniform or np.any(lag > 0)
+        if self.extended:
+            self._chain = _plant_chain(self.model, self.dt_s)
+            self._q = np.r_[self.field.vector(), self.lag_factor]
+        else:
+            self._chain = _step_chain(self.model, self.dt_s)
         self._forces = _force_map(self.model)
         self._power = power_function(params)
+        self.a_act: np.ndarray | None = None
+        self.last_inputs: np.ndarray | None = None
+
+    def current_at(self, north_m, east_m) -> np.ndarray:
+        return self.field.at(north_m, east_m)
 
     def advance(self, s: Sequence[float], a: np.ndarray, n_steps: int | None = None) -> np.ndarray:
         """States after each of the steps (shape (n, 6)); ``a`` is (3,) held for n_steps, or (n, 3)."""
@@ -162,7 +209,19 @@ class Simulator:
                 raise ValueError("n_steps is needed with a single input")
             a = np.broadcast_to(a.reshape(1, NU), (n_steps, NU))
         self._check_inputs(a)
-        return self._chain(np.asarray(s, dtype=float), np.asfortranarray(a.T), self.p, self.current).T
+        s = np.asarray(s, dtype=float)
+        if not self.extended:
+            self.last_inputs = a
+            return self._chain(s, np.asfortranarray(a.T), self.p, self.current).T
+        a_act = a[0] if self.a_act is None else self.a_act
+        z = self._chain(np.r_[s, a_act], np.asfortranarray(a.T), self.p, self._q).T
+        self.a_act = z[-1, NX:].copy()
+        self.last_inputs = z[:, NX:]
+        return z[:, :NX]
+
+    def reset(self, a_act: Sequence[float] | None = None) -> None:
+        """Set the fin's actual input before a run with input lag (default: the first command)."""
+        self.a_act = None if a_act is None else np.asarray(a_act, dtype=float).copy()
 
     def _check_inputs(self, a: np.ndarray) -> None:
         if not np.all(np.isfinite(a)):
@@ -183,6 +242,7 @@ class Simulator:
         if isinstance(inputs, Schedule):
             a = inputs.sample(t)
             states = np.vstack([s0, self.advance(s0, a[:-1])])
+            a = np.vstack([self.last_inputs, self.last_inputs[-1:]])
         else:
             states, a = self._closed_loop(s0, inputs, n, stop)
             t = t[: len(states)]
@@ -203,14 +263,15 @@ class Simulator:
             a_k = np.asarray(controller(t, states[k].copy()), dtype=float).reshape(NU)
             m = min(n_sub, n - k)
             states[k + 1:k + 1 + m] = self.advance(states[k], a_k, m)
-            a[k:k + m] = a_k
+            a[k:k + m] = self.last_inputs
             k += m
         a[k] = a[k - 1] if k > 0 else 0.0
         return states[: k + 1], a[: k + 1]
 
     def result(self, t: np.ndarray, states: np.ndarray, a: np.ndarray, integrator: str = "rk4") -> SimResult:
         """Fin forces, power and energy along a trajectory (vectorised with Function.map)."""
-        tau, f1, f2 = self._forces(np.asfortranarray(states.T), np.asfortranarray(a.T), self.p, self.current)
+        tau, f1, f2 = self._forces(np.asfortranarray(states.T), np.asfortranarray(a.T), self.p,
+                                   np.asfortranarray(self.current_at(states[:, 0], states[:, 1]).T))
         # Inputs are piecewise constant: evaluate the power table once per distinct f.
         f_values, where = np.unique(a[:, 0], return_inverse=True)
         power = np.array([float(self._power(f)) for f in f_values])[where.ravel()]
@@ -220,7 +281,12 @@ class Simulator:
 
     def run_cvodes(self, s0: Sequence[float], schedule: Schedule, t_end_s: float,
                    rtol: float = 1e-10, atol: float = 1e-10) -> SimResult:
-        """The same run with CVODES (adaptive BDF), sampled on the RK4 grid: a reference to check RK4."""
+        """The same run with CVODES (adaptive BDF), sampled on the RK4 grid: a reference to check RK4.
+
+        Covers a uniform current and no input lag (the plain simulator's cases).
+        """
+        if self.extended:
+            raise ValueError("the CVODES reference covers a uniform current and no input lag")
         n = int(round(t_end_s / self.dt_s))
         t = np.arange(n + 1) * self.dt_s
         s_sym = ca.MX.sym("s", NX)
@@ -257,12 +323,13 @@ class _Chunked:
         self.chunks = [(n, Native(self._wrap(fn, n))) for n in sorted(set(sizes) | {1}, reverse=True)]
 
     def _wrap(self, fn: ca.Function, n: int) -> ca.Function:
-        s = ca.MX.sym("s", NX, 1 if self.accumulate else n)
-        a = ca.MX.sym("a", NU, n)
-        p = ca.MX.sym("p", NP)
-        c = ca.MX.sym("c", NC)
+        # Chains carry one state and share p and c; maps take a state and a current per column.
+        s = ca.MX.sym("s", fn.size1_in(0), 1 if self.accumulate else n)
+        a = ca.MX.sym("a", fn.size1_in(1), n)
+        p = ca.MX.sym("p", fn.size1_in(2))
+        c = ca.MX.sym("c", fn.size1_in(3), 1 if self.accumulate else n)
         mapped = fn.mapaccum(n) if self.accumulate else fn.map(n)
-        out = mapped(s, a, ca.repmat(p, 1, n), ca.repmat(c, 1, n))
+        out = mapped(s, a, ca.repmat(p, 1, n), ca.repmat(c, 1, n) if self.accumulate else c)
         out = out if isinstance(out, (list, tuple)) else [out]
         return ca.Function(f"{fn.name()}_x{n}{'acc' if self.accumulate else 'map'}", [s, a, p, c], list(out))
 
@@ -274,7 +341,7 @@ class _Chunked:
         while k < n:
             m, fn = next((m, fn) for m, fn in self.chunks if m <= n - k)
             s_in = state if self.accumulate else s[:, k:k + m]
-            res = fn(s_in, a[:, k:k + m], p, c)
+            res = fn(s_in, a[:, k:k + m], p, c if self.accumulate else c[:, k:k + m])
             for o, r in zip(outs, res):
                 o[:, k:k + m] = r
             if self.accumulate:
@@ -286,6 +353,11 @@ class _Chunked:
 @functools.lru_cache(maxsize=None)
 def _step_chain(model: Model, dt_s: float) -> _Chunked:
     return _Chunked(rk4_step(model, dt_s), sizes=(100, 25, 5), accumulate=True)
+
+
+@functools.lru_cache(maxsize=None)
+def _plant_chain(model: Model, dt_s: float) -> _Chunked:
+    return _Chunked(plant_step(model, dt_s), sizes=(100, 25, 5), accumulate=True)
 
 
 @functools.lru_cache(maxsize=None)

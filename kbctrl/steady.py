@@ -147,7 +147,8 @@ def _settle(model: Model, a: np.ndarray, p: np.ndarray) -> np.ndarray:
     return nu
 
 
-def min_turn_radius(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper") -> float:
+def min_turn_radius(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper",
+                    terms: CoupledTerms | None = None) -> float:
     """Smallest steady turning radius (m) over the ray positions at the largest deflection.
 
     At each ray x_br the trailing segment is deflected as far as the coupling
@@ -159,7 +160,7 @@ def min_turn_radius(params: VesselParams, alpha_max_deg: float = 90.0, fidelity:
     best = math.inf
     for x_br in ray_positions(params):
         alpha = min(float(alpha_max(x_br, params)), math.radians(alpha_max_deg))
-        radius = steady_state(params, (params.f_max_hz, x_br, alpha), fidelity).turn_radius_m
+        radius = steady_state(params, (params.f_max_hz, x_br, alpha), fidelity, terms).turn_radius_m
         if radius is not None:  # a segment centred on midship (x_br = 2 l_te) exerts no moment
             best = min(best, radius)
     return best

@@ -99,7 +99,7 @@ def test_time_limit_ends_an_unfinished_run(params, settings):
     res = run_mission(params, load_course(PATHS / "square.yaml"), settings, t_max_s=20.0)
     s = res.summary()
     assert not s["finished"] and s["waypoints_reached"] == 0
-    assert s["time_s"] == pytest.approx(20.0) and s["n_steps"] == 80
+    assert s["time_s"] == pytest.approx(20.0) and s["n_steps"] == math.ceil(20.0 / settings.dt_s)
 
 
 def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):

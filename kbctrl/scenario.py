@@ -1,0 +1,137 @@
+"""One run of a campaign: a course under disturbances, noise and model mismatch.
+
+A :class:`Scenario` is plain data (JSON-able, picklable), so a campaign can
+ship it to a local process or a Dask worker; :func:`run_scenario` runs it and
+returns a plain dict. The same scenario with the same seed always gives the
+same result.
+
+What a scenario can switch on (all off by default):
+
+* ``current``: a water current in the world frame, uniform or a shear layer
+  (see :class:`kbctrl.disturbance.CurrentField`). The plant then uses the
+  coupled fidelity with the current term (``plant_terms``); the rest of the
+  paper model is unchanged unless ``plant_terms`` says otherwise.
+* ``noise``: measurement noise on position, heading and yaw rate. The MPC then
+  reads an extended Kalman filter's estimate instead of the true state.
+* ``plant_scale``: the plant's parameters differ from the controller's model by
+  these factors (e.g. ``{"c_t": 0.8, "c_d_surge": 1.2}``).
+* ``input_lag_s``: a first-order lag on each fin input (f, x_br, alpha).
+* ``estimator``: ``"truth"`` (the true state, no filter), ``"ekf"`` (the
+  vessel's six states) or ``"ekf-current"`` (offset-free: the filter also
+  estimates the current, and the MPC predicts with the estimate).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import check_keys, number
+from .errors import ConfigError
+from .params import REPO_ROOT
+
+ESTIMATORS = ("truth", "ekf", "ekf-current")
+SCALABLE = ("c_t", "c_d_surge", "c_dc", "c_d_fin", "m_kg", "i_z_kg_m2", "a_surge", "a_sway", "a_yaw")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one run needs. Paths are relative to the repository unless absolute."""
+
+    course: str
+    seed: int = 0
+    run_id: int = 0
+    vessel_config: str = "configs/knifebot.yaml"
+    mpc_config: str = "configs/mpc.yaml"
+    solver: str = "rti"
+    t_max_s: float | None = None
+    rays: bool = False
+    current: dict | None = None
+    noise: dict | None = None
+    plant_scale: dict = field(default_factory=dict)
+    input_lag_s: tuple[float, float, float] | None = None
+    estimator: str | None = None
+    """Default: "truth" without noise, "ekf-current" with a current and noise, else "ekf"."""
+    plant_terms: tuple[bool, bool, bool] | None = None
+    """CoupledTerms (coriolis, current, fin_yaw_damping) of the plant; default: only the current, if any."""
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "scenario") -> "Scenario":
+        names = [f.name for f in dataclasses.fields(cls)]
+        check_keys(data, where, required=("course",), optional=names)
+        d = dict(data)
+        for key in ("input_lag_s", "plant_terms"):
+            if d.get(key) is not None:
+                d[key] = tuple(d[key])
+        sc = cls(**d)
+        sc.validate(where)
+        return sc
+
+    def resolved(self, path: str) -> Path:
+        p = Path(path)
+        return p if p.is_absolute() else REPO_ROOT / p
+
+    @property
+    def estimator_name(self) -> str:
+        if self.estimator is not None:
+            return self.estimator
+        if self.noise is None:
+            return "truth"
+        return "ekf-current" if self.current is not None else "ekf"
+
+    def validate(self, where: str = "scenario") -> None:
+        if self.estimator is not None and self.estimator not in ESTIMATORS:
+            raise ConfigError(f"{where}: 'estimator' must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
+        for key, value in self.plant_scale.items():
+            if key not in SCALABLE:
+                raise ConfigError(f"{where}: plant_scale '{key}' is not a scalable parameter "
+                                  f"(expected one of {', '.join(SCALABLE)})")
+            number(value, f"{where}: plant_scale.{key}", positive=True)
+        if self.input_lag_s is not None:
+            if len(self.input_lag_s) != 3:
+                raise ConfigError(f"{where}: 'input_lag_s' needs three time constants (f, x_br, alpha)")
+            for i, tau in enumerate(self.input_lag_s):
+                number(tau, f"{where}: input_lag_s[{i}]", nonneg=True)
+        if self.noise is not None:
+            check_keys(self.noise, f"{where}: noise", required=("position_m", "heading_deg", "yaw_rate_deg_s"))
+            for key, value in self.noise.items():
+                number(value, f"{where}: noise.{key}", nonneg=True)
+        if self.current is not None:
+            from .disturbance import CurrentField
+            CurrentField.from_dict(self.current, f"{where}: current")
+        if self.t_max_s is not None and not (math.isfinite(self.t_max_s) and self.t_max_s > 0):
+            raise ConfigError(f"{where}: 't_max_s' must be positive, got {self.t_max_s!r}")
+
+
+def run_scenario(scenario: Scenario | dict[str, Any]) -> dict:
+    """Run one scenario; returns the mission summary plus estimator figures and a 1 Hz path."""
+    from .course import load_course
+    from .disturbance import setup_run
+    from .mission import run_mission
+    from .nmpc import load_mpc_settings
+    from .params import load_params
+
+    sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
+    params = load_params(sc.resolved(sc.vessel_config))
+    settings = load_mpc_settings(sc.resolved(sc.mpc_config), params)
+    course = load_course(sc.resolved(sc.course))
+    run = setup_run(sc, params, settings, course)
+    res = run_mission(params, course, settings, solver=sc.solver, t_max_s=sc.t_max_s, rays=sc.rays,
+                      plant=run.plant, mpc=run.mpc, sensor=run.sensor)
+    out = res.summary()
+    out["run_id"] = sc.run_id
+    out["seed"] = sc.seed
+    out["scenario"] = sc.to_dict()
+    out["estimator"] = res.estimator_report()
+    tr = res.trajectory
+    step = max(1, int(round(1.0 / tr.dt_s)))
+    out["path"] = {"t_s": tr.t_s[::step].round(3).tolist(), "x_m": tr.states[::step, 0].round(4).tolist(),
+                   "y_m": tr.states[::step, 1].round(4).tolist()}
+    return out
