@@ -28,11 +28,16 @@ H_ROWS = (0, 1, 2, 5)  # measured states: x, y, psi, r
 
 @dataclass(frozen=True)
 class EKFTuning:
-    """Process noise per sample (standard deviations) and the initial uncertainty."""
+    """Process noise per sample (standard deviations) and the initial uncertainty.
 
-    q_position_m: float = 0.002
+    Sized so that the six-state filter stays consistent (mean NIS near 4, the
+    number of measurements) when an unmodelled 0.05 m/s current pushes the
+    vessel; the augmented filter then sees NIS near 3.
+    """
+
+    q_position_m: float = 0.01
     q_heading_rad: float = 0.002
-    q_velocity_m_s: float = 0.003
+    q_velocity_m_s: float = 0.01
     q_yaw_rate_rad_s: float = 0.005
     q_current_m_s: float = 0.002
     """Random walk of the current per sample: lets the estimate follow a shear layer in ~10 s."""

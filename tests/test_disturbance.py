@@ -1,0 +1,139 @@
+"""Disturbances: current fields and input lag in the plant, the EKF, offset-free MPC, scenarios."""
+import math
+
+import numpy as np
+import pytest
+
+from kbctrl.disturbance import CurrentField, Sensor
+from kbctrl.errors import ConfigError
+from kbctrl.model import CoupledTerms
+from kbctrl.scenario import Scenario, run_scenario
+from kbctrl.simulate import Schedule, Simulator
+
+CURRENT_ONLY = CoupledTerms(coriolis=False, current=True, fin_yaw_damping=False)
+NOISE = {"position_m": 0.1, "heading_deg": 1.0, "yaw_rate_deg_s": 0.2}
+
+
+def test_shear_layer_field():
+    f = CurrentField((0.0, 0.0), (0.0, 0.1), normal_deg=90.0, offset_m=5.0, width_m=0.5)
+    assert f.at(0.0, 5.0) == pytest.approx([0.0, 0.05])          # the layer's centre: the mean
+    np.testing.assert_allclose(f.at(3.0, -10.0), [0.0, 0.0], atol=1e-12)  # far west: side a
+    np.testing.assert_allclose(f.at(-3.0, 20.0), [0.0, 0.1], atol=1e-12)  # far east: side b
+    assert CurrentField.uniform(0.02, -0.03).is_uniform and not f.is_uniform
+
+
+@pytest.mark.parametrize("bad,fragment", [
+    ({"kind": "vortex"}, "'kind'"),
+    ({"kind": "uniform", "north": 0.1}, "missing key 'east'"),
+    ({"kind": "shear", "a": [0, 0], "b": [0, 0.1], "normal_deg": 90, "offset_m": 0, "width_m": 0}, "width_m"),
+    ({"kind": "shear", "a": [0], "b": [0, 0.1], "normal_deg": 90, "offset_m": 0, "width_m": 1}, "a"),
+])
+def test_bad_current_field(bad, fragment):
+    with pytest.raises(ConfigError, match=fragment):
+        CurrentField.from_dict(bad)
+
+
+def test_field_path_equals_plain_path_for_a_uniform_current(params):
+    # The extended plant (current evaluated per RK4 stage, input lag) reduces to the plain one
+    # for a uniform current and a lag too short to matter.
+    a = Schedule((0.0, 5.0), ((2.0, 0.04, 0.0), (2.0, 0.04, 0.4)))
+    plain = Simulator(params, "coupled", CURRENT_ONLY, current=(0.03, 0.04)).run(np.zeros(6), a, 20.0)
+    ext = Simulator(params, "coupled", CURRENT_ONLY, current=(0.03, 0.04), input_lag_s=(1e-9, 1e-9, 1e-9))
+    assert ext.extended
+    np.testing.assert_allclose(ext.run(np.zeros(6), a, 20.0).states, plain.states, atol=1e-12)
+
+
+def test_vessel_drifts_with_the_local_current_of_a_shear_layer(params):
+    field = CurrentField((0.0, 0.0), (0.08, 0.0), normal_deg=90.0, offset_m=0.0, width_m=0.3)
+    sim = Simulator(params, "coupled", CURRENT_ONLY, current=field)
+    for east, expected in [(-3.0, 0.0), (3.0, 0.08)]:
+        res = sim.run(np.array([0.0, east, 0.0, 0, 0, 0]), Schedule.constant((0.0, 0.0, 0.0)), 400.0)
+        psi, u, v = res.states[-1, 2:5]
+        assert u * math.cos(psi) - v * math.sin(psi) == pytest.approx(expected, abs=3e-3)
+
+
+def test_first_order_input_lag(params):
+    tau = (1.0, 0.5, 2.0)
+    sim = Simulator(params, input_lag_s=tau)
+    sim.reset((0.0, 0.0, 0.0))
+    res = sim.run(np.zeros(6), Schedule.constant((2.0, 0.1, 0.2)), 4.0)
+    k = int(round(1.0 / sim.dt_s))  # the actual input after 1 s of a step command
+    # exact discrete lag: a_k = a_cmd (1 - exp(-k dt / tau)), applied from the first step on
+    for i, target in enumerate((2.0, 0.1, 0.2)):
+        assert res.inputs[k - 1, i] == pytest.approx(target * -math.expm1(-k * sim.dt_s / tau[i]), rel=1e-9)
+    # and the plant feels the lagged input: slower start than without lag
+    fast = Simulator(params).run(np.zeros(6), Schedule.constant((2.0, 0.1, 0.2)), 4.0)
+    assert res.states[-1, 3] < fast.states[-1, 3]
+    assert res.energy_j[-1] < fast.energy_j[-1]  # the power follows the actual wave frequency
+
+
+def test_sensor_noise_statistics():
+    sensor = Sensor(0.1, 1.0, 0.2, np.random.default_rng(3))
+    s = np.array([1.0, 2.0, 0.5, 0.1, 0.0, 0.02])
+    ys = np.array([sensor.measure(s) for _ in range(4000)])
+    np.testing.assert_allclose(ys.mean(axis=0), [1.0, 2.0, 0.5, 0.02], atol=0.01)
+    np.testing.assert_allclose(ys.std(axis=0), sensor.sigma, rtol=0.05)
+
+
+def cross_current(estimator, seed, east=0.05):
+    return run_scenario({"course": "configs/paths/uturn.yaml", "seed": seed, "noise": NOISE, "estimator": estimator,
+                         "current": {"kind": "uniform", "north": 0.0, "east": east}})
+
+
+@pytest.fixture(scope="module")
+def current_runs():
+    return {(est, seed): cross_current(est, seed) for est in ("ekf", "ekf-current") for seed in (0, 1)}
+
+
+def test_ekf_estimate_converges_on_a_noisy_run(current_runs):
+    for seed in (0, 1):
+        rep = current_runs[("ekf-current", seed)]["estimator"]
+        # after 60 s: position better than one fix (0.1 m), current to 0.02 m/s, converged within 30 s
+        assert rep["position_rms_m"] < 0.1
+        assert rep["current_rms_m_s"] < 0.02 and rep["current_final_error_m_s"] < 0.02
+        assert rep["current_converged_s"] is not None and rep["current_converged_s"] < 30.0
+        assert rep["current_final_estimate"][1] == pytest.approx(0.05, abs=0.02)
+        assert 1.5 < rep["nis_mean"] < 6.0  # consistent: about the 4 measurements
+
+
+def test_offset_free_mpc_beats_the_mpc_without_the_estimate(current_runs):
+    for seed in (0, 1):
+        with_estimate = current_runs[("ekf-current", seed)]
+        without = current_runs[("ekf", seed)]
+        assert with_estimate["finished"]
+        assert with_estimate["cte_rms_m"] < without["cte_rms_m"]
+        assert with_estimate["time_s"] <= without["time_s"]
+
+
+def test_scenario_is_deterministic_and_plain_data():
+    sc = {"course": "configs/paths/uturn.yaml", "seed": 4, "t_max_s": 30.0, "noise": NOISE,
+          "plant_scale": {"c_t": 0.8, "c_d_surge": 1.2}, "input_lag_s": [0.3, 0.1, 0.2]}
+    a, b = run_scenario(sc), run_scenario(Scenario.from_dict(sc))
+    assert a["path"] == b["path"] and a["cte_rms_m"] == b["cte_rms_m"] and a["estimator"] == b["estimator"]
+    assert a["scenario"]["plant_scale"] == {"c_t": 0.8, "c_d_surge": 1.2}
+    other = run_scenario({**sc, "seed": 5})
+    assert other["path"] != a["path"]  # the seed drives the noise
+
+
+def test_plant_mismatch_slows_the_plant(params):
+    from kbctrl.course import load_course
+    from kbctrl.disturbance import setup_run
+    from kbctrl.nmpc import load_mpc_settings
+    sc = Scenario.from_dict({"course": "configs/paths/uturn.yaml", "plant_scale": {"c_t": 0.8, "m_kg": 1.1}})
+    run = setup_run(sc, params, load_mpc_settings(params=params), load_course(sc.resolved(sc.course)))
+    assert run.plant.params.c_t == pytest.approx(0.8 * params.c_t)
+    assert run.plant.params.m_kg == pytest.approx(1.1 * params.m_kg)
+    assert run.mpc.params == params and run.sensor is None
+
+
+@pytest.mark.parametrize("bad,fragment", [
+    ({"estimator": "oracle"}, "estimator"),
+    ({"plant_scale": {"colour": 1.1}}, "colour"),
+    ({"plant_scale": {"c_t": -1}}, "positive"),
+    ({"input_lag_s": [0.1, 0.2]}, "three"),
+    ({"noise": {"position_m": 0.1}}, "heading_deg"),
+    ({"wind": 3}, "unknown key 'wind'"),
+])
+def test_bad_scenario(bad, fragment):
+    with pytest.raises(ConfigError, match=fragment):
+        Scenario.from_dict({"course": "configs/paths/uturn.yaml", **bad})
