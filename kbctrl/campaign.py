@@ -440,34 +440,35 @@ def _import_distributed():
     return distributed
 
 
-def run_dask(tasks: list[Task], on_result: Callable[[dict], None], address: str | None = None,
-             n_workers: int = 2) -> None:
-    """Run the tasks on a Dask cluster at ``address``, or on a new LocalCluster of ``n_workers`` processes.
+def dask_client(address: str | None = None, n_workers: int = 2):
+    """A Dask client of the scheduler at ``address``, or of a new LocalCluster of ``n_workers`` processes.
 
-    A remote cluster's workers need kbctrl installed and the repository's config and
-    course files at the same relative paths (scenarios name their files).
+    Returns (client, cluster); cluster is None for a remote scheduler. A remote
+    cluster's workers need kbctrl installed and the repository's config and course
+    files at the same paths (scenarios name their files relative to the repository).
     """
     distributed = _import_distributed()
-    cluster = None
     if address is None:
         cluster = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                            dashboard_address=None, silence_logs=40)
-        client = distributed.Client(cluster)
-    else:
-        try:
-            client = distributed.Client(address, timeout=10)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise UserError(f"--dask {address}: cannot connect to a Dask scheduler ({exc})") from None
+        return distributed.Client(cluster), cluster
     try:
-        futures = [client.submit(execute, t, pure=False, key=f"kbctrl-run-{t.run_id}-{time.time_ns()}")
-                   for t in tasks]
+        return distributed.Client(address, timeout=10), None
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UserError(f"--dask {address}: cannot connect to a Dask scheduler ({' '.join(str(exc).split())})") from None
+
+
+def run_dask(tasks: list[Task], on_result: Callable[[dict], None], client) -> None:
+    """Run the tasks on the Dask cluster of ``client``, handing each record over as it arrives."""
+    distributed = _import_distributed()
+    stamp = time.time_ns()
+    futures = [client.submit(execute, t, pure=False, key=f"kbctrl-run-{t.run_id}-{stamp}") for t in tasks]
+    try:
         for fut in distributed.as_completed(futures):
             on_result(fut.result())
             fut.release()
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        client.cancel(futures)
 
 
 # --------------------------------------------------------------------------- summary
@@ -565,7 +566,7 @@ class Progress:
             sys.stderr.write("\n")
 
 
-def prepare_out(spec: CampaignSpec, spec_text: str, out: Path, resume: bool) -> list[dict]:
+def prepare_out(spec: CampaignSpec, out: Path, resume: bool) -> list[dict]:
     """Check the output folder (before anything is written) and return the records already there."""
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
@@ -612,11 +613,15 @@ def run_campaign(spec: CampaignSpec, out: str | Path, spec_text: str | None = No
     import yaml
 
     out = Path(out)
-    if dask is not None or dask_local:
+    use_dask = dask is not None or dask_local
+    if use_dask:
         _import_distributed()
-    records = prepare_out(spec, spec_text or "", out, resume)
+    records = prepare_out(spec, out, resume)
     done = {r["run_id"] for r in unique_records(records, spec)}
     todo = spec.pending(done)
+    client = cluster = None
+    if use_dask and todo:  # connect before writing anything: a wrong address leaves no folder behind
+        client, cluster = dask_client(dask, workers)
     out.mkdir(parents=True, exist_ok=True)
     if not (out / SPEC_FILE).exists():
         atomic_write_text(out / SPEC_FILE, spec_text if spec_text is not None else yaml.safe_dump(spec.raw))
@@ -632,12 +637,15 @@ def run_campaign(spec: CampaignSpec, out: str | Path, spec_text: str | None = No
 
     old = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
     try:
-        if todo:
-            if dask is not None or dask_local:
-                run_dask(todo, on_result, address=dask, n_workers=workers if dask_local else 0)
-            else:
-                run_local(todo, workers, on_result)
+        if client is not None:
+            run_dask(todo, on_result, client)
+        elif todo:
+            run_local(todo, workers, on_result)
     finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
         log.close()
         bar.close()
         if old is not None:
@@ -687,10 +695,10 @@ def _default_out(name: str) -> Path:
     return out
 
 
-def _fmt(st: dict, scale: float = 1.0, digits: int = 3) -> str:
+def _fmt(st: dict, unit: str = "", digits: int = 3) -> str:
     if not st["n"]:
-        return "no runs"
-    return " / ".join(f"{st[f'p{q}'] * scale:.{digits}f}" for q in PERCENTILES)
+        return "n/a (no runs)"
+    return " / ".join(f"{st[f'p{q}']:.{digits}f}" for q in PERCENTILES) + (f" {unit}" if unit else "")
 
 
 def describe(summary: dict) -> str:
@@ -698,19 +706,21 @@ def describe(summary: dict) -> str:
     s = summary
     head = f"kbctrl.campaign {s['campaign']} ({s['kind']}): {s['runs_recorded']}/{s['runs_total']} runs recorded"
     if s["runs_error"]:
-        head += f", {s['runs_error']} raised an error"
+        head += f", {s['runs_error']} raised an error (see summary.json 'errors')"
     if s["kind"] == "breakpoint":
-        return "\n".join([head, f"  x_br_opt / L_fin p5 / p50 / p95: {_fmt(s['xbr_opt_frac'])}; "
-                                f"value ({s['unit']}) {_fmt(s['value'], digits=5)}"])
+        return "\n".join([head, f"  p5 / p50 / p95: x_br_opt / L_fin {_fmt(s['xbr_opt_frac'])}, "
+                                f"value {_fmt(s['value'], s['unit'] or '', digits=5)}"])
     rate = "n/a" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f} %"
+    crit = ", ".join(f"{k} <= {v:g}" for k, v in s["success_criteria"].items() if k != "finished")
+    sm = s["solve_ms"]
     return "\n".join([
         head,
-        f"  success {s['successes']}/{s['runs_recorded']} ({rate}); solver failures {s['solver_failures']} steps",
-        f"  p5 / p50 / p95: cross-track RMS {_fmt(s['cte_rms_m'])} m, max {_fmt(s['cte_max_m'])} m",
-        f"                  time {_fmt(s['time_s'], digits=1)} s, energy {_fmt(s['energy_j'], digits=1)} J "
-        f"(successful runs)",
-        f"  MPC step median {_fmt(s['solve_ms']['median'], digits=2)} ms, p99 {_fmt(s['solve_ms']['p99'], digits=2)} ms,"
-        f" max {s['solve_ms']['max'] or float('nan'):.2f} ms"])
+        f"  success {s['successes']}/{s['runs_recorded']} ({rate}; finished{', ' + crit if crit else ''}); "
+        f"{s['finished']} finished; {s['solver_failures']} MPC steps with a solver failure",
+        f"  p5 / p50 / p95: cross-track RMS {_fmt(s['cte_rms_m'], 'm')}, max {_fmt(s['cte_max_m'], 'm')}",
+        f"    successful runs: time {_fmt(s['time_s'], 's', 1)}, energy {_fmt(s['energy_j'], 'J', 1)}",
+        f"    MPC step, run medians {_fmt(sm['median'], 'ms', 2)}, run p99s {_fmt(sm['p99'], 'ms', 2)}"
+        + (f"; max {sm['max']:.2f} ms" if sm["max"] is not None else "")])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -731,4 +741,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    run_cli(main)
+    # Run the imported module's main, not this __main__ copy's: the tasks and the function sent
+    # to Dask workers must be kbctrl.campaign's, which a remote worker can import.
+    from kbctrl.campaign import main as _main
+    run_cli(_main)

@@ -66,6 +66,18 @@ def plot_paths(spec, records, path: str | Path) -> Path:
     return save(fig, path)
 
 
+def _unit(name: str) -> str:
+    """The unit of a drawn value, from its spec name."""
+    if name.startswith("current.") or name.startswith("current["):
+        return "m/s"
+    if name.startswith("plant_scale."):
+        return "factor, -"
+    for suffix, unit in (("_m_s", "m/s"), ("_deg_s", "deg/s"), ("_m", "m"), ("_s", "s"), ("_deg", "deg"), ("_hz", "Hz")):
+        if name.split("[")[0].endswith(suffix):
+            return unit
+    return "-"
+
+
 def plot_sensitivity(spec, records, path: str | Path) -> Path | None:
     """Cross-track RMS against each drawn number (the spec's distributions), one panel each."""
     ok = [r for r in records if "error" not in r]
@@ -74,19 +86,21 @@ def plot_sensitivity(spec, records, path: str | Path) -> Path | None:
     if not names:
         return None
     n = min(len(names), 6)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(max(5.5, 4.2 * n), 4.2), squeeze=False)
+    from .campaign import is_success
+
     for ax, name in zip(axes[0], names[:n]):
+        ax.tick_params(axis="x", labelrotation=30)
         for finished, color, label in ((True, SUCCESS_COLOR, "success"), (False, FAILURE_COLOR, "failure")):
-            from .campaign import is_success
             pts = [(r["drawn"][name], r["cte_rms_m"]) for r in ok
                    if name in r.get("drawn", {}) and is_success(r, spec.success) == finished]
             if pts:
                 x, y = np.array(pts).T
                 ax.plot(x, y, "o", color=color, ms=4, label=label)
-        ax.set_xlabel(f"{name} (drawn) [spec units]")
+        ax.set_xlabel(f"{name} (drawn) [{_unit(name)}]")
         ax.set_ylabel("cross-track RMS [m]")
         ax.legend(loc="best")
-    fig.suptitle(f"campaign {spec.name}: cross-track RMS against the drawn values")
+    fig.suptitle(f"{spec.name}: cross-track RMS against the drawn values")
     return save(fig, path)
 
 

@@ -96,6 +96,21 @@ def test_same_spec_and_seed_give_the_same_runs_on_every_engine(engines):
     assert all(runs["local1"][i]["estimator"]["position_rms_m"] > 0 for i in range(4))
 
 
+def test_cli_on_a_dask_scheduler_address_gives_the_same_runs(engines, tmp_path):
+    # The CLI's tasks must unpickle on a worker that never ran `python -m kbctrl.campaign`.
+    distributed = pytest.importorskip("distributed")
+    _, outs = engines
+    spec = write_spec(tmp_path / "two.yaml", {**SMALL, "runs": 2})
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        proc = run_module("kbctrl.campaign", "--spec", str(spec), "--out", str(tmp_path / "out"),
+                          "--dask", cluster.scheduler_address, "--no-plots")
+    assert proc.returncode == 0, proc.stderr
+    local = {r["run_id"]: strip_timing(r) for r in read_records(outs["local1"])}
+    for rec in read_records(tmp_path / "out"):
+        assert_same(local[rec["run_id"]], strip_timing(rec), f"remote run {rec['run_id']}")
+
+
 def test_a_run_is_drawn_from_its_own_seed_and_index_only():
     four = spec_from_dict(SMALL, "small")
     six = spec_from_dict({**SMALL, "runs": 6}, "small")
