@@ -5,27 +5,21 @@ closed-loop step is 100 s of simulation at 0.01 s with the controller sampled
 at 0.05 s (2,000 controller calls, 10,000 RK4 steps).
 """
 import math
-import statistics
 import time
 
 from kbctrl import analysis, lqr, pid
 from kbctrl.linearize import linearize, trim_straight
 from kbctrl.params import load_params
+from _timing import median_ms as _median_ms  # noqa: E402
 
 REPEATS = 7
-params = load_params()
-x_br0 = analysis.DEFAULT_XBR_FRAC * params.l_fin_m
-lqr_cfg, pid_cfg = lqr.load_lqr_config(), pid.load_pid_config()
 
 
 def median_ms(fn, repeats=REPEATS):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    return _median_ms(fn, repeats)
+params = load_params()
+x_br0 = analysis.DEFAULT_XBR_FRAC * params.l_fin_m
+lqr_cfg, pid_cfg = lqr.load_lqr_config(), pid.load_pid_config()
 
 
 trim = trim_straight(params, 2.0, x_br0)

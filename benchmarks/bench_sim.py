@@ -6,7 +6,6 @@ comparison (RK45 at rtol = 1e-3 and 1e-8, atol = rtol / 1000, right-hand side
 from the same CasADi Function).
 """
 import os
-import statistics
 import tempfile
 import time
 
@@ -16,23 +15,13 @@ os.environ["KBCTRL_CACHE"] = tempfile.mkdtemp(prefix="kbctrl-bench-")
 
 from scipy.integrate import solve_ivp  # noqa: E402
 
+from _timing import median_ms  # noqa: E402
 from kbctrl import codegen  # noqa: E402
 from kbctrl.params import load_params  # noqa: E402
 from kbctrl.simulate import Schedule, Simulator  # noqa: E402
 
-REPEATS = 30
 params = load_params()
 schedule = Schedule((0.0, 10.0), ((2.0, 0.04, 0.0), (2.0, 0.04, 0.5134)))
-
-
-def median_ms(fn, repeats=REPEATS):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 t0 = time.perf_counter()

@@ -5,8 +5,9 @@ import numpy as np
 
 
 def ssa(angle_rad):
-    """Smallest signed angle: wrap to [-pi, pi) (Fossen's ``ssa``)."""
-    return (np.asarray(angle_rad) + np.pi) % (2 * np.pi) - np.pi
+    """Smallest signed angle: wrap to [-pi, pi) (Fossen's ``ssa``); a float for a scalar."""
+    wrapped = (np.asarray(angle_rad, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+    return float(wrapped) if wrapped.ndim == 0 else wrapped
 
 
 def fit_circle(north_m: np.ndarray, east_m: np.ndarray) -> tuple[float, float, float]:

@@ -289,9 +289,3 @@ def linearize(params: VesselParams, trim: Trim, fidelity: str = "paper", terms: 
     A, B = np.asarray(A), np.asarray(B)
     eq = equivalent_damping(params, trim, A, damping, amplitude_frac, fidelity, terms)
     return Linearization(trim, A, B, eq, fidelity)
-
-
-def ssa(angle_rad):
-    """Smallest signed angle: ``angle`` wrapped to [-pi, pi) (rad); floats or arrays."""
-    return (np.asarray(angle_rad) + np.pi) % (2 * np.pi) - np.pi if np.ndim(angle_rad) else \
-        (float(angle_rad) + math.pi) % (2 * math.pi) - math.pi

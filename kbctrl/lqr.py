@@ -35,7 +35,8 @@ import numpy as np
 
 from .config import check_keys, number, number_list, read_yaml
 from .errors import ConfigError, UserError
-from .linearize import (CRUISE_F_HZ, DAMPING_METHODS, I_F, I_U, Linearization, linearize, ssa,
+from .geometry import ssa
+from .linearize import (CRUISE_F_HZ, DAMPING_METHODS, I_F, I_U, Linearization, linearize,
                         trim_straight)
 from .params import REPO_ROOT, VesselParams
 from .servo import PLANT_STATES, InputLimits, LinearLaw, Signal, plant, signal

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .fin import alpha_max
+from .geometry import ssa
 from .plots import plt, save
 
 
@@ -46,7 +47,7 @@ def plot_states(res, path: str | Path) -> Path:
     axes[0].set_ylabel("velocity [m/s]")
     axes[1].plot(tr.t_s, np.degrees(tr.states[:, 5]), label="yaw rate r")
     axes[1].set_ylabel("yaw rate [deg/s]")
-    axes[2].plot(tr.t_s, np.degrees((tr.states[:, 2] + np.pi) % (2 * np.pi) - np.pi), label="heading psi")
+    axes[2].plot(tr.t_s, np.degrees(ssa(tr.states[:, 2])), label="heading psi")
     axes[2].set_ylabel("heading [deg]")
     axes[3].plot(res.log_t_s, res.log_cte_m, label="cross-track error")
     axes[3].set_ylabel("cross-track [m]")

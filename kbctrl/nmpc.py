@@ -97,6 +97,7 @@ class MPCSettings:
     osqp_eps: float = 1e-3
     osqp_max_iter: int = 400
     sqp_iterations: int = 1
+    sqp_step_tol: float = 0.0
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
 
@@ -184,6 +185,7 @@ class OCP:
                 parts.append(SL[k]); self.isl.append(np.arange(offset, offset + NS)); offset += NS
         w = ca.vertcat(*parts)
         self.nw = offset
+        self.ia_all = np.concatenate(self.ia)
         # ---- parameters: measured z, stage parameters, vessel parameters, the current's estimate
         z_init = ca.SX.sym("z_init", NZ)
         SP = ca.SX.sym("stage", G.N_STAGE_PARAMS, N + 1)
@@ -329,12 +331,19 @@ class RTISolver:
     def solve(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
         """``sqp_iterations`` Gauss-Newton SQP iterations from ``w_bar`` (one: real-time iteration)."""
         w, iters = w_bar, 0
-        for _ in range(self.ocp.settings.sqp_iterations):
+        s = self.ocp.settings
+        ia = self.ocp.ia_all
+        for _ in range(s.sqp_iterations):
             w_new, info = self._iterate(w, P)
             iters += info.iterations
             if not info.ok:
                 return w_bar, SolveInfo(False, info.status, iters)
+            # Another iteration only while the plan's inputs still move by more than the tolerance
+            # (a fraction of one sample's rate limit): after a reference switch, not in steady tracking.
+            step = np.max(np.abs(w_new[ia] - w[ia]).reshape(-1, NU) / s.rates)
             w = w_new
+            if step < s.sqp_step_tol:
+                break
         return w, SolveInfo(True, info.status, iters)
 
     def _iterate(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:

@@ -40,7 +40,8 @@ from scipy.optimize import brentq, minimize_scalar
 from .config import check_keys, number, read_yaml
 from .errors import ConfigError, UserError
 from .io import atomic_write_text
-from .linearize import Linearization, ssa
+from .geometry import ssa
+from .linearize import Linearization
 from .lqr import _damping
 from .params import REPO_ROOT
 from .servo import PLANT_STATES, InputLimits, LinearLaw, Signal, plant, signal

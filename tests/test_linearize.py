@@ -6,7 +6,8 @@ import pytest
 import scipy.linalg
 
 from kbctrl.errors import UserError
-from kbctrl.linearize import (I_R, I_V, describing_function, linearize, ssa, trim_straight, trim_turn)
+from kbctrl.geometry import ssa
+from kbctrl.linearize import (I_R, I_V, describing_function, linearize, trim_straight, trim_turn)
 from kbctrl.model import INPUT_NAMES, STATE_NAMES, build_model, param_vector
 from kbctrl.params import load_params
 
