@@ -58,6 +58,7 @@ def plot_paths(spec, records, path: str | Path) -> Path:
             p = r.get("path") or {}
             ax.plot(p.get("y_m", []), p.get("x_m", []), color=color, lw=0.8, alpha=0.5,
                     label=f"{label}s ({len(group)})" if k == 0 else None)
+    _current_arrow(ax, records)
     ax.set_xlabel("east y [m]")
     ax.set_ylabel("north x [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -76,6 +77,21 @@ def _unit(name: str) -> str:
         if name.split("[")[0].endswith(suffix):
             return unit
     return "-"
+
+
+def _current_arrow(ax, records) -> None:
+    """The runs' mean uniform current as an arrow at the lower left (length 10 m per m/s)."""
+    cur = [(r.get("scenario") or {}).get("current") for r in records]
+    ne = [(c["north"], c["east"]) for c in cur if isinstance(c, dict) and c.get("kind") == "uniform"]
+    if not ne:
+        return
+    n, e = np.mean(ne, axis=0)
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    ax.annotate("", xy=(x0 + 0.08 * (x1 - x0) + 10 * e, y0 + 0.08 * (y1 - y0) + 10 * n),
+                xytext=(x0 + 0.08 * (x1 - x0), y0 + 0.08 * (y1 - y0)),
+                arrowprops=dict(arrowstyle="->", color="tab:purple", lw=2))
+    ax.plot([], [], color="tab:purple", lw=2, label=f"mean current {np.hypot(n, e):.3f} m/s (arrow: 10 m per m/s)")
 
 
 def plot_sensitivity(spec, records, path: str | Path) -> Path | None:

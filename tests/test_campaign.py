@@ -292,13 +292,17 @@ def test_breakpoint_sweep_records_the_optimiser_at_each_grid_point(tmp_path, par
 
 
 def test_shipped_specs_are_valid():
-    for name in ("current_005", "current_010", "mismatch", "noise", "breakpoint_sweep"):
+    for name in ("current_005", "current_010", "current_010_ekf", "mismatch", "noise", "breakpoint_sweep"):
         spec = load_spec(REPO / "configs" / "campaigns" / f"{name}.yaml")
         assert spec.name == name and 1 <= spec.runs <= 50
     c10 = load_spec(REPO / "configs" / "campaigns" / "current_010.yaml")
     east = np.array([t.payload["current"]["east"] for t in c10.tasks])
     north = np.array([t.payload["current"]["north"] for t in c10.tasks])
     assert np.all(east == 0.10) and np.all(np.abs(north) <= 0.01) and np.ptp(north) > 0
+    # The no-estimate counterpart draws exactly the same runs.
+    plain = load_spec(REPO / "configs" / "campaigns" / "current_010_ekf.yaml")
+    assert [t.drawn for t in plain.tasks] == [t.drawn for t in c10.tasks]
+    assert {t.payload["estimator"] for t in plain.tasks} == {"ekf"}
     mm = load_spec(REPO / "configs" / "campaigns" / "mismatch.yaml")
     for key in ("c_t", "c_d_surge"):
         x = np.array([t.payload["plant_scale"][key] for t in mm.tasks])

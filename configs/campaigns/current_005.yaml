@@ -5,7 +5,7 @@
 # noise.yaml and steers with the offset-free MPC: the EKF also estimates the current and the
 # MPC predicts with the estimate. Each run draws its own noise and direction (the same
 # seed as the other current spec: run i sees the same noise and direction in both).
-# 20 runs of about 4 s each: ~80 s on 1 worker, ~45 s with --workers 2.
+# 20 runs: 47 s with --workers 2 on the 2-core (shared) development machine, ~1.5x that on 1.
 name: current_005
 course: configs/paths/square.yaml
 runs: 20

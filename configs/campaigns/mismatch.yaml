@@ -4,7 +4,7 @@
 # way round). Still water, the true state measured: only the mismatch differs between runs.
 # Set estimator: ekf-current to see how much the offset-free MPC's disturbance estimate
 # absorbs of it (the same seed draws the same plants).
-# 30 runs of about 2 s each: ~60 s on 1 worker, ~35 s with --workers 2.
+# 30 runs: 40 s with --workers 2 on the 2-core (shared) development machine, ~1.5x that on 1.
 name: mismatch
 course: configs/paths/square.yaml
 runs: 30
