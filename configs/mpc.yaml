@@ -24,7 +24,8 @@ turn_margin: 1.15   # a waypoint inside 1.15 x the minimum turning circle is tre
 
 # Cost weights (each on a squared residual; scales: 1 m cross-track ~ 0.14 m/s speed error ~ 1 rad heading)
 w_cross_track: 2.0
-w_heading: 2.0      # on |h(psi) - h_ref|^2, h the unit heading vector (chordal, no angle wrapping); with 2.0 the one-iteration RTI stays within 1 % of the converged NLP
+w_heading: 1.0      # on |h(psi) - h_ref|^2, h the unit heading vector (chordal, no angle wrapping). Heavier heading
+                    # weights made the one-iteration RTI slow down in sharp turns where the converged NLP speeds up
 w_speed: 50.0
 w_f: 0.01           # regularisation of f towards its cruise value
 w_x_br: 1.0         # weak regularisation of x_br towards x_br_nominal_m, leaving the MPC free to move the break

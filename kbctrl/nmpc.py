@@ -84,7 +84,7 @@ class MPCSettings:
     lookahead_m: float = 2.5
     turn_margin: float = 1.15
     w_cross_track: float = 2.0
-    w_heading: float = 2.0
+    w_heading: float = 1.0
     w_speed: float = 50.0
     w_f: float = 0.01
     w_x_br: float = 1.0
