@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -65,14 +64,19 @@ def assert_same(a, b, where="record"):
 
 @pytest.fixture(scope="module")
 def engines(tmp_path_factory):
-    """The SMALL campaign on 1 local process, 2 local processes and a 2-worker Dask LocalCluster."""
+    """The SMALL campaign on 1 local process, 2 local processes and (if installed) a 2-worker Dask LocalCluster."""
     base = tmp_path_factory.mktemp("engines")
     spec = spec_from_dict(SMALL, "small")
     outs = {}
-    for name, kw in (("local1", dict(workers=1)), ("local2", dict(workers=2)),
-                     ("dask", dict(workers=2, dask_local=True))):
+    engines = [("local1", dict(workers=1)), ("local2", dict(workers=2))]
+    try:
+        import distributed  # noqa: F401
+        engines.append(("dask", dict(workers=2, dask_local=True)))
+    except ImportError:
+        pass
+    for name, kw in engines:
         outs[name] = base / name
-        run_campaign(spec, outs[name], workers=kw["workers"], dask_local=kw.get("dask_local", False), plots=False)
+        run_campaign(spec, outs[name], plots=False, **kw)
     return spec, outs
 
 
@@ -84,9 +88,8 @@ def test_same_spec_and_seed_give_the_same_runs_on_every_engine(engines):
         assert sorted(r["run_id"] for r in recs) == [0, 1, 2, 3], name
         assert not any("error" in r for r in recs), [r.get("error") for r in recs]
         runs[name] = {r["run_id"]: strip_timing(r) for r in recs}
-    for name in ("local2", "dask"):
-        for rid in range(4):
-            assert_same(runs["local1"][rid], runs[name][rid], f"{name} run {rid}")
+    for rid in range(4):
+        assert_same(runs["local1"][rid], runs["local2"][rid], f"local2 run {rid}")
     # The runs really differ from each other (drawn current, plant, noise seed), so equality means something.
     east = [runs["local1"][i]["scenario"]["current"]["east"] for i in range(4)]
     assert len(set(east)) == 4 and all(0.02 <= e <= 0.06 for e in east)
@@ -94,6 +97,10 @@ def test_same_spec_and_seed_give_the_same_runs_on_every_engine(engines):
     assert len({round(runs["local1"][i]["cte_rms_m"], 9) for i in range(4)}) == 4
     # The noise was on: the estimator has a non-zero position error.
     assert all(runs["local1"][i]["estimator"]["position_rms_m"] > 0 for i in range(4))
+    if "dask" not in outs:
+        pytest.skip("dask.distributed is not installed (pip install 'kbctrl[cluster]'): Dask engine not compared")
+    for rid in range(4):
+        assert_same(runs["local1"][rid], runs["dask"][rid], f"dask run {rid}")
 
 
 def test_cli_on_a_dask_scheduler_address_gives_the_same_runs(engines, tmp_path):
