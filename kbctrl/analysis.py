@@ -37,7 +37,7 @@ from typing import Callable
 import control
 import numpy as np
 
-from .errors import UserError, run_cli
+from .errors import ArgumentParser, UserError, run_cli
 from .io import write_json
 from .linearize import Linearization, check_operating_point, linearize, trim_straight
 from .params import DEFAULT_CONFIG, VesselParams, load_params
@@ -357,15 +357,8 @@ def analyse(params: VesselParams, setup: Setup, heading_step_rad: float = math.r
 # The command line
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse whose mistakes are one-line UserErrors (exit 2, no usage dump)."""
-
-    def error(self, message):
-        raise UserError(message)
-
-
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = _Parser(prog="python -m kbctrl.analysis", description=__doc__.splitlines()[0])
+    ap = ArgumentParser(prog="python -m kbctrl.analysis", description=__doc__.splitlines()[0])
     ap.add_argument("--controller", required=True, help="lqr or pid")
     ap.add_argument("--f", type=float, default=DEFAULT_F0_HZ, help="trim wave frequency f0 in Hz; default 2")
     ap.add_argument("--xbr-frac", type=float, default=DEFAULT_XBR_FRAC,

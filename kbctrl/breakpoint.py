@@ -521,11 +521,9 @@ def main(argv: list[str] | None = None) -> int:
     from .model import FIDELITIES
     from .params import DEFAULT_CONFIG, load_params
 
-    class Parser(argparse.ArgumentParser):
-        def error(self, message):  # one line and exit 2, like every kbctrl CLI
-            raise UserError(message)
+    from .errors import ArgumentParser
 
-    ap = Parser(prog="python -m kbctrl.breakpoint",
+    ap = ArgumentParser(prog="python -m kbctrl.breakpoint",
                 description="The breaking point x_br that maximises yaw authority for a fin deflection.")
     ap.add_argument("--theta-end", type=float, required=True, metavar="DEG",
                     help="mean deflection of the last ray theta_end,mean in deg, in (0, 90)")

@@ -41,7 +41,6 @@ and counts as a failure; it is not retried by ``--resume``.
 """
 from __future__ import annotations
 
-import argparse
 import functools
 import itertools
 import json
@@ -57,7 +56,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from .config import check_keys, number, read_yaml
-from .errors import ConfigError, UserError, run_cli
+from .errors import ConfigError, ArgumentParser, UserError, run_cli
 from .io import atomic_write_text, jsonable, write_json
 from .params import REPO_ROOT
 from .scenario import Scenario
@@ -666,13 +665,8 @@ def _main_thread() -> bool:
 
 # --------------------------------------------------------------------------- command line
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line and exit 2, like every other user error
-        raise UserError(f"{self.prog}: {message}")
-
-
 def parse_args(argv):
-    ap = _Parser(prog="python -m kbctrl.campaign", description=__doc__.splitlines()[0])
+    ap = ArgumentParser(prog="python -m kbctrl.campaign", description=__doc__.splitlines()[0])
     ap.add_argument("--spec", type=Path, required=True, help="campaign spec (YAML), e.g. configs/campaigns/NAME.yaml")
     ap.add_argument("--workers", type=int, help="local processes, or LocalCluster workers with --dask-local "
                                                 "(default 1 locally, 2 with --dask-local)")

@@ -1,6 +1,7 @@
 """Errors a user can cause, and how the command-line modules report them."""
 from __future__ import annotations
 
+import argparse
 import sys
 from typing import Callable
 
@@ -26,3 +27,10 @@ def run_cli(main: Callable[[list[str] | None], int], argv: list[str] | None = No
         print(f"error: {msg}", file=sys.stderr)
         sys.exit(2)
     sys.exit(status or 0)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose mistakes (unknown option, missing value) are one-line UserErrors, exit 2."""
+
+    def error(self, message):
+        raise UserError(f"{self.prog}: {message}")

@@ -7,27 +7,21 @@ and with --plot the figures. Every input file is checked before anything runs.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
 from pathlib import Path
 
 from .course import load_course
-from .errors import UserError, run_cli
+from .errors import ArgumentParser, UserError, run_cli
 from .io import write_json
 from .mission import default_t_max_s, run_mission
 from .nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
 from .params import DEFAULT_CONFIG, REPO_ROOT, load_params
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line and exit 2, like every other user error
-        raise UserError(f"{self.prog}: {message}")
-
-
 def parse_args(argv):
-    ap = _Parser(prog="python -m kbctrl.mpc", description=__doc__.splitlines()[0])
+    ap = ArgumentParser(prog="python -m kbctrl.mpc", description=__doc__.splitlines()[0])
     ap.add_argument("--waypoints", type=Path, required=True, help="course file (YAML)")
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
     ap.add_argument("--mpc", type=Path, default=DEFAULT_MPC_CONFIG, help="MPC settings (YAML)")

@@ -69,6 +69,8 @@ class Scenario:
         d = dict(data)
         for key in ("input_lag_s", "plant_terms"):
             if d.get(key) is not None:
+                if not isinstance(d[key], (list, tuple)):
+                    raise ConfigError(f"{where}: '{key}' must be a list, got {d[key]!r}")
                 d[key] = tuple(d[key])
         sc = cls(**d)
         sc.validate(where)
@@ -87,6 +89,23 @@ class Scenario:
         return "ekf-current" if self.current is not None else "ekf"
 
     def validate(self, where: str = "scenario") -> None:
+        for key in ("course", "vessel_config", "mpc_config", "solver"):
+            if not isinstance(getattr(self, key), str):
+                raise ConfigError(f"{where}: '{key}' must be a string, got {getattr(self, key)!r}")
+        for key in ("seed", "run_id"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ConfigError(f"{where}: '{key}' must be a whole number >= 0, got {v!r}")
+        if not isinstance(self.rays, bool):
+            raise ConfigError(f"{where}: 'rays' must be true or false, got {self.rays!r}")
+        for key in ("plant_scale", "noise", "current"):
+            v = getattr(self, key)
+            if v is not None and not isinstance(v, dict):
+                raise ConfigError(f"{where}: '{key}' must be a mapping, got {v!r}")
+        if self.plant_terms is not None and (len(self.plant_terms) != 3
+                                             or not all(isinstance(b, bool) for b in self.plant_terms)):
+            raise ConfigError(f"{where}: 'plant_terms' must be three booleans (coriolis, current, "
+                              f"fin_yaw_damping), got {self.plant_terms!r}")
         if self.estimator is not None and self.estimator not in ESTIMATORS:
             raise ConfigError(f"{where}: 'estimator' must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
         for key, value in self.plant_scale.items():

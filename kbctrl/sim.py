@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError, run_cli
+from .errors import ArgumentParser, UserError, run_cli
 from .fin import alpha_from_theta_end, coupling_excess, theta_end_from_alpha
 from .io import write_json
 from .model import FIDELITIES
@@ -24,7 +24,7 @@ from .steady import steady_state
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m kbctrl.sim", description=__doc__.splitlines()[0])
+    ap = ArgumentParser(prog="python -m kbctrl.sim", description=__doc__.splitlines()[0])
     ap.add_argument("--f", type=float, default=2.0, help="wave frequency in Hz (negative: reversed wave); default 2")
     ap.add_argument("--turn-at", type=float, default=10.0, help="time of the deflection in s; default 10")
     ap.add_argument("--xbr-frac", type=float, default=0.133, help="trailing-segment length as a fraction of L_fin; default 0.133")

@@ -133,6 +133,11 @@ def test_plant_mismatch_slows_the_plant(params):
     ({"input_lag_s": [0.1, 0.2]}, "three"),
     ({"noise": {"position_m": 0.1}}, "heading_deg"),
     ({"wind": 3}, "unknown key 'wind'"),
+    ({"plant_scale": [1.1]}, "mapping"),
+    ({"noise": 0.1}, "mapping"),
+    ({"seed": -1}, "seed"),
+    ({"input_lag_s": 0.3}, "list"),
+    ({"plant_terms": [True, "yes", False]}, "booleans"),
 ])
 def test_bad_scenario(bad, fragment):
     with pytest.raises(ConfigError, match=fragment):
