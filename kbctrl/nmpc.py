@@ -443,6 +443,12 @@ class PathMPC:
         self.failures = 0
         self.stage = None
         self._fail_steps: set[int] = set()
+        o = self.ocp
+        self._xy_idx = np.array([iz[:2] for iz in o.iz])
+        dst = [o.iz[k] for k in range(o.N)] + [o.ia[k] for k in range(o.N - 1)] + [o.isl[k] for k in range(o.N - 1)]
+        src = [o.iz[k + 1] for k in range(o.N)] + [o.ia[k + 1] for k in range(o.N - 1)] + \
+            [o.isl[k + 1] for k in range(o.N - 1)]
+        self._shift_dst, self._shift_src = np.concatenate(dst), np.concatenate(src)
 
     def force_failure_at(self, steps) -> None:
         """Testing hook: make the solver report failure at these step numbers."""
@@ -460,13 +466,9 @@ class PathMPC:
         return w
 
     def _shift(self, w: np.ndarray) -> np.ndarray:
-        o = self.ocp
+        """The plan moved one stage on; the last stage repeats (warm start for the next sample)."""
         out = w.copy()
-        for k in range(o.N):
-            out[o.iz[k]] = w[o.iz[k + 1]]
-            if k < o.N - 1:
-                out[o.ia[k]] = w[o.ia[k + 1]]
-                out[o.isl[k]] = w[o.isl[k + 1]]
+        out[self._shift_dst] = w[self._shift_src]
         return out
 
     def __call__(self, t: float, s: np.ndarray) -> np.ndarray:
@@ -477,7 +479,7 @@ class PathMPC:
         if self.w is None:
             self.w = self._initial_plan(s)
         w_bar = self.w
-        xy_pred = np.array([w_bar[iz[:2]] for iz in o.iz])
+        xy_pred = w_bar[self._xy_idx]
         self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2])
         P = o.parameters(z_init, self.stage, current=self.current)
         if len(self.logs) in self._fail_steps:
