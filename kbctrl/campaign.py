@@ -56,9 +56,10 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from .config import check_keys, number, read_yaml
-from .errors import ConfigError, ArgumentParser, UserError, run_cli
+from .errors import ArgumentParser, ConfigError, UserError, run_cli
 from .io import atomic_write_text, jsonable, write_json
 from .params import REPO_ROOT
+from .progress import ProgressBar
 from .scenario import Scenario
 
 KINDS = ("scenarios", "breakpoint")
@@ -536,11 +537,11 @@ def summarise(spec: CampaignSpec, records: list[dict]) -> dict:
 # --------------------------------------------------------------------------- the campaign
 
 class Progress:
-    """A one-line progress bar on stderr, only on a terminal."""
+    """Runs done of the campaign, failures and the time left."""
 
     def __init__(self, total: int, done: int, enabled: bool):
         self.total, self.done, self.start_done = total, done, done
-        self.enabled = enabled and sys.stderr.isatty()
+        self.bar = ProgressBar(enabled, interval_s=0.0)
         self.t0 = time.monotonic()
         self.failed = 0
         self.draw()
@@ -551,18 +552,13 @@ class Progress:
         self.draw()
 
     def draw(self) -> None:
-        if not self.enabled:
-            return
         frac = self.done / self.total if self.total else 1.0
         rate = (self.done - self.start_done) / max(time.monotonic() - self.t0, 1e-9)
         eta = f"{(self.total - self.done) / rate:5.0f} s left" if rate > 0 else "      "
-        sys.stderr.write(f"\r[{'#' * int(30 * frac):<30}] {self.done}/{self.total} runs  "
-                         f"{self.failed} failed  {eta}")
-        sys.stderr.flush()
+        self.bar.show(frac, f"{self.done}/{self.total} runs  {self.failed} failed  {eta}")
 
     def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
+        self.bar.close()
 
 
 def prepare_out(spec: CampaignSpec, out: Path, resume: bool) -> list[dict]:

@@ -8,7 +8,6 @@ and with --plot the figures. Every input file is checked before anything runs.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -18,6 +17,7 @@ from .io import write_json
 from .mission import default_t_max_s, run_mission
 from .nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
 from .params import DEFAULT_CONFIG, REPO_ROOT, load_params
+from .progress import ProgressBar
 
 
 def parse_args(argv):
@@ -36,27 +36,20 @@ def parse_args(argv):
 
 
 class Progress:
-    """A one-line progress bar on stderr, only on a terminal."""
+    """The course run's progress: waypoints reached or time used, whichever is further."""
 
     def __init__(self, t_max_s: float, enabled: bool):
         self.t_max_s = t_max_s
-        self.enabled = enabled and sys.stderr.isatty()
-        self.last = 0.0
+        self.bar = ProgressBar(enabled)
 
     def __call__(self, t: float, mpc) -> None:
-        if not self.enabled or time.monotonic() - self.last < 0.1:
-            return
-        self.last = time.monotonic()
         g = mpc.guidance
-        frac = max(len(g.reached_at_s) / g.course.n, t / self.t_max_s)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r[{bar:<30}] t = {t:6.1f} s  waypoint {min(g.active + 1, g.course.n)}/{g.course.n}  "
-                         f"failures {mpc.failures}")
-        sys.stderr.flush()
+        self.bar.show(max(len(g.reached_at_s) / g.course.n, t / self.t_max_s),
+                      f"t = {t:6.1f} s  waypoint {min(g.active + 1, g.course.n)}/{g.course.n}  "
+                      f"failures {mpc.failures}")
 
     def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
+        self.bar.close()
 
 
 def _default_out(course_name: str) -> Path:
