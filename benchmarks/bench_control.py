@@ -5,7 +5,6 @@ closed-loop step is 100 s of simulation at 0.01 s with the controller sampled
 at 0.05 s (2,000 controller calls, 10,000 RK4 steps).
 """
 import math
-import time
 
 from kbctrl import analysis, lqr, pid
 from kbctrl.linearize import linearize, trim_straight

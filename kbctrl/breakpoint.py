@@ -515,7 +515,6 @@ def describe(res: BreakpointResult, params: VesselParams) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
     from pathlib import Path
 
     from .model import FIDELITIES

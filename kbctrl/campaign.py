@@ -47,7 +47,6 @@ import json
 import math
 import os
 import signal
-import sys
 import time
 from dataclasses import dataclass, field, fields
 from pathlib import Path

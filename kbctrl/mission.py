@@ -16,7 +16,7 @@ import numpy as np
 
 from .course import Course
 from .fin import coupling_excess
-from .io import write_csv, write_json
+from .io import atomic_write_text, write_json
 from .model import STATE_NAMES
 from .nmpc import MPCSettings, PathMPC
 from .params import VesselParams
@@ -102,7 +102,6 @@ class MissionResult:
         lines = [",".join(names + ["solver_status"])]
         for k in range(len(self.log_t_s)):
             lines.append(",".join(f"{cols[n][k]:.10g}" for n in names) + f",{self.log_status[k].replace(',', ';')}")
-        from .io import atomic_write_text
         paths = {"log": atomic_write_text(out / "log.csv", "\n".join(lines) + "\n"),
                  "trajectory": self.trajectory.to_csv(out / "trajectory.csv"),
                  "summary": write_json(out / "summary.json", self.summary())}

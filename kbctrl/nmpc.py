@@ -427,13 +427,12 @@ class PathMPC:
         self.params = params
         self.settings = settings
         self.dt_s = settings.dt_s
-        ctrl_params = params
-        self.ocp = build_ocp(settings, ctrl_params, fidelity, terms)
+        self.ocp = build_ocp(settings, params, fidelity, terms)
         self.current = np.zeros(NC)
         """The current (north, east) the prediction assumes: an estimator's, or zero."""
         self.solver = make_solver(solver or settings.solver, self.ocp)
         self.rays = ray_positions(params) if rays else None
-        r_min = min_turn_radius(ctrl_params, settings.alpha_max_deg, fidelity, terms)
+        r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)
         self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin)
         self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
         if self.rays is not None:

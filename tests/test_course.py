@@ -1,5 +1,4 @@
 """Course files: the shipped courses load, and each class of mistake is refused clearly."""
-from pathlib import Path
 
 import numpy as np
 import pytest

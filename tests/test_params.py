@@ -4,7 +4,7 @@ import math
 import pytest
 import yaml
 
-from conftest import REPO, assert_user_error, run_module
+from conftest import assert_user_error, run_module
 from kbctrl.errors import ConfigError
 from kbctrl.params import DEFAULT_CONFIG, load_params
 
