@@ -1,4 +1,4 @@
-# The Knifebot: every parameter of the 3-DOF model (shared/DESIGN.md).
+# The Knifebot: every parameter of the 3-DOF model (docs/model.md states the equations).
 # Each entry has its value, its unit and its source. ESTIMATE marks a value the
 # paper does not state; change it here, never in code.
 
@@ -28,9 +28,16 @@ c_d_fin:   {value: 1.0, unit: "-", source: "paper: fin drag coefficient in sway"
 # Mass and inertia
 mass:    {value: 2.6, unit: kg, source: "ESTIMATE: neutrally buoyant, displaced volume between the inscribed ellipsoid (2.33 L) and the elliptic cylinder (3.49 L)"}
 i_z:     {value: 0.0475, unit: kg m^2, source: "ESTIMATE: box, m (L_hull^2 + W_hull^2) / 12"}
-a_surge: {value: 0.065, unit: "-", source: "ESTIMATE: Lamb's k1, prolate spheroid L/D = 4.7, D = sqrt(W_hull H_hull)"}
-a_sway:  {value: 0.885, unit: "-", source: "ESTIMATE: Lamb's k2, prolate spheroid L/D = 4.7"}
-a_yaw:   {value: 0.676, unit: "-", source: "ESTIMATE: Lamb's k', prolate spheroid L/D = 4.7"}
+# Added masses: the hull as the prolate spheroid of its length and equivalent diameter
+# D = sqrt(W_hull H_hull) = 0.0981 m (L/D = 4.7), neutrally buoyant, so its displaced
+# mass is m (Lamb, Hydrodynamics, sec. 373; Newman, Marine Hydrodynamics, ch. 4).
+a_surge: {value: 0.065, unit: "-", source: "ESTIMATE: Lamb's k1 = 0.065 for a prolate spheroid of L/D = 4.7: m_u = k1 m"}
+a_sway:  {value: 0.885, unit: "-", source: "ESTIMATE: Lamb's k2 = 0.885 for a prolate spheroid of L/D = 4.7: m_v = k2 m"}
+a_yaw:   {value: 0.4129, unit: "-", source: "ESTIMATE: Lamb's k' = 0.676 times the displaced spheroid's moment of inertia m (a^2 + b^2) / 5, a = L_hull/2 = 0.231 m, b = D/2 = 0.0490 m: N_rdot = 0.676 x 2.6 x 0.05577 / 5 = 0.01961 kg m^2 = 0.4129 I_z"}
+
+# Coupled fidelity only (the paper fidelity ignores these).
+k_munk: {value: 0.7, unit: "-", source: "ESTIMATE: viscous reduction of the potential-flow Munk moment; bodies at small incidence carry a fraction of it once the flow separates aft (Hoerner and Borst, Fluid-Dynamic Lift, 1985; Allen and Perkins, NACA Report 1048, 1951); 0.7 is mid-range, not measured on this hull"}
+k_lift: {value: 1.0, unit: "-", source: "slender-body theory (Newman, Marine Hydrodynamics, 1977, sec. 7; Jones, NACA Report 835, 1946): the fin of height H_fin on the hull, the hull a reflection plane, has sectional sway added mass rho pi H_fin^2 / 2; 1.0 = theory, not measured"}
 
 # Measured mean electrical power of the robot, interpolated in f at the
 # configured wavelength (linear in f and in wavelength; 0 W at f = 0).

@@ -55,7 +55,7 @@ import numpy as np
 from .errors import UserError
 from .fin import alpha_from_theta_end
 from .io import write_json
-from .model import NP, CoupledTerms, build_model, param_vector
+from .model import NP, CoupledTerms, model_for, param_vector
 from .params import VesselParams
 from .steady import SteadyStateError, steady_state, velocity_residual
 
@@ -119,7 +119,7 @@ def yaw_moment_function(params: VesselParams, fidelity: str = "paper",
     the trailing-segment angle alpha = alpha_from_theta_end(theta_end, x_br); the
     derivative is CasADi's exact one (in N m per m).
     """
-    model = build_model(fidelity, terms)
+    model = model_for(params, fidelity, terms)
     x_br = ca.SX.sym("x_br")
     q = ca.SX.sym("q", 4)
     p = ca.SX.sym("p", NP)
@@ -143,7 +143,7 @@ def _yaw_moment_map(params: VesselParams, fidelity: str, terms, n: int) -> ca.Fu
     The flow state and p enter once and are repeated inside, so a call passes
     only the two rows that vary.
     """
-    model = build_model(fidelity, terms)
+    model = model_for(params, fidelity, terms)
     x_br = ca.SX.sym("x_br")
     q = ca.SX.sym("q", 4)
     p = ca.SX.sym("p", NP)
@@ -158,7 +158,7 @@ def _yaw_moment_map(params: VesselParams, fidelity: str, terms, n: int) -> ca.Fu
 
 @functools.lru_cache(maxsize=None)
 def _yaw_moment_solver(params: VesselParams, fidelity: str, terms) -> ca.Function:
-    model = build_model(fidelity, terms)
+    model = model_for(params, fidelity, terms)
     x_br = ca.SX.sym("x_br")
     q = ca.SX.sym("q", 4)
     p = ca.SX.sym("p", NP)
@@ -218,7 +218,7 @@ def yaw_moment_map(params: VesselParams, x_br_m: np.ndarray, theta_end_rad: np.n
 @functools.lru_cache(maxsize=None)
 def _turn_functions(params: VesselParams, fidelity: str, terms):
     """Newton for the steady (u, v, r) at (x_br, theta_end, f), and the two turning NLPs."""
-    model = build_model(fidelity, terms)
+    model = model_for(params, fidelity, terms)
     res = velocity_residual(model)
     x_br = ca.SX.sym("x_br")
     nu = ca.SX.sym("nu", 3)

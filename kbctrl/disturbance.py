@@ -6,10 +6,10 @@ A current field is uniform or a shear layer between two uniform currents::
 
 with n the layer's unit normal (a NED heading), d its offset from the origin
 along n and w its width. The plant evaluates it at every RK4 stage's position.
-The model's added-mass term uses the rate of the current in the body frame for
-a current constant in the world frame; across a shear layer this leaves out
-the current's spatial gradient times the vessel's velocity (a term of order
-m_A |c_b - c_a| U / w, noted here as the approximation it is).
+The model takes the current as uniform at the vessel's position: its body-frame
+rate is that of a current constant in the world. Across a shear layer this
+leaves out the current's spatial gradient times the vessel's velocity (a term
+of order m_A |c_b - c_a| U / w, noted here as the approximation it is).
 """
 from __future__ import annotations
 
@@ -113,7 +113,13 @@ class RunSetup:
 
 
 def setup_run(sc, params, settings, course) -> RunSetup:
-    """The plant, the MPC and the observer for a scenario (kbctrl.scenario.Scenario)."""
+    """The plant, the MPC and the observer for a scenario (kbctrl.scenario.Scenario).
+
+    The MPC predicts with ``sc.fidelity``; the plant runs ``sc.plant_fidelity``
+    (by default the same) with ``sc.plant_terms`` when it is coupled. Every
+    fidelity takes the current; the MPC and the filter feel one only if the
+    filter estimates it.
+    """
     from .estimator import EKFObserver
     from .model import CoupledTerms
     from .nmpc import PathMPC
@@ -121,27 +127,19 @@ def setup_run(sc, params, settings, course) -> RunSetup:
 
     current = CurrentField.from_dict(sc.current) if sc.current is not None else None
     plant_params = params.replace(**{k: getattr(params, k) * v for k, v in sc.plant_scale.items()})
-    if sc.plant_terms is not None:
-        fidelity, terms = "coupled", CoupledTerms(*sc.plant_terms)
-    elif current is not None:
-        fidelity, terms = "coupled", CoupledTerms(coriolis=False, current=True, fin_yaw_damping=False)
-    else:
-        fidelity, terms = "paper", None
-    plant = Simulator(plant_params, fidelity=fidelity, terms=terms,
+    plant_fidelity = sc.plant_fidelity or sc.fidelity
+    plant_terms = None
+    if plant_fidelity == "coupled":
+        plant_terms = CoupledTerms(**sc.plant_terms) if sc.plant_terms is not None else CoupledTerms()
+    plant = Simulator(plant_params, fidelity=plant_fidelity, terms=plant_terms,
                       current=current if current is not None else (0.0, 0.0), input_lag_s=sc.input_lag_s)
     estimator = sc.estimator_name
-    # The MPC predicts with the plant's structure; it feels a current only if it estimates one.
-    if terms is None:
-        mpc_fidelity, mpc_terms = "paper", None
-    else:
-        t = CoupledTerms(terms.coriolis, estimator == "ekf-current", terms.fin_yaw_damping)
-        mpc_fidelity, mpc_terms = ("paper", None) if t == CoupledTerms(False, False, False) else ("coupled", t)
-    mpc = PathMPC(params, settings, course, solver=sc.solver, rays=sc.rays, fidelity=mpc_fidelity, terms=mpc_terms)
+    mpc = PathMPC(params, settings, course, solver=sc.solver, rays=sc.rays, fidelity=sc.fidelity)
     observer = None
     if estimator != "truth":
         noise = sc.noise or {"position_m": 0.0, "heading_deg": 0.0, "yaw_rate_deg_s": 0.0}
         sensor = Sensor(noise["position_m"], noise["heading_deg"], noise["yaw_rate_deg_s"],
                         np.random.default_rng([sc.seed, sc.run_id]))
         observer = EKFObserver(params, settings.dt_s, sensor, estimate_current=(estimator == "ekf-current"),
-                               fidelity=mpc_fidelity, terms=mpc_terms)
+                               fidelity=sc.fidelity)
     return RunSetup(plant, mpc, observer)

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from .geometry import ssa
-from .model import NC, NP, NU, NX, CoupledTerms, build_model, param_vector
+from .model import NC, NP, NU, NX, CoupledTerms, Tables, build_model, param_vector, tables_of
 from .params import VesselParams
 from .simulate import rk4_step
 
@@ -46,8 +46,9 @@ class EKFTuning:
 
 
 @functools.lru_cache(maxsize=None)
-def _process(fidelity: str, terms: CoupledTerms | None, dt_s: float, estimate_current: bool) -> ca.Function:
-    model = build_model(fidelity, terms)
+def _process(fidelity: str, terms: CoupledTerms | None, tables: Tables, dt_s: float,
+             estimate_current: bool) -> ca.Function:
+    model = build_model(fidelity, terms, tables)
     step = rk4_step(model, dt_s, n_sub=5)
     nx = NX + (NC if estimate_current else 0)
     x = ca.SX.sym("x", nx)
@@ -71,7 +72,7 @@ class EKFObserver:
         self.sensor = sensor
         self.estimate_current = estimate_current
         self.kind = "ekf-current" if estimate_current else "ekf"
-        self.process = _process(fidelity, terms, dt_s, estimate_current)
+        self.process = _process(fidelity, terms, tables_of(params), dt_s, estimate_current)
         self.p = param_vector(params)
         self.n = NX + (NC if estimate_current else 0)
         t = tuning

@@ -52,7 +52,7 @@ import numpy as np
 
 from .errors import UserError
 from .fin import alpha_max
-from .model import INPUT_NAMES, NC, NP, NU, NX, STATE_NAMES, CoupledTerms, Model, build_model, param_vector
+from .model import INPUT_NAMES, NC, NP, NU, NX, STATE_NAMES, CoupledTerms, Model, model_for, param_vector
 from .params import VesselParams
 from .steady import steady_state
 
@@ -238,7 +238,7 @@ def equivalent_damping(params: VesselParams, trim: Trim, A: np.ndarray, method: 
     turn = steady_state(params, (trim.f0_hz, trim.x_br0_m, a_full), fidelity=fidelity, terms=terms)
     v_amp = amplitude_frac * abs(turn.v)
     r_amp = amplitude_frac * abs(turn.r)
-    model = build_model(fidelity, terms)
+    model = model_for(params, fidelity, terms)
     d_v = float(A[I_V, I_V]) - describing_function(model, params, trim, I_V, v_amp)
     d_r = float(A[I_R, I_R]) - describing_function(model, params, trim, I_R, r_amp)
     return EquivalentDamping(method, amplitude_frac, v_amp, r_amp, d_v, d_r, d_v * m_v, d_r * i_r,
@@ -284,7 +284,7 @@ def linearize(params: VesselParams, trim: Trim, fidelity: str = "paper", terms: 
         ``A`` (6, 6) and ``B`` (6, 3) in DESIGN.md's order s = (x, y, psi, u, v, r),
         a = (f, x_br, alpha); ``damping`` as :func:`equivalent_damping`.
     """
-    model = build_model(fidelity, terms)
+    model = model_for(params, fidelity, terms)
     A, B = jacobian_function(model)(trim.s, trim.a, param_vector(params), np.zeros(NC))
     A, B = np.asarray(A), np.asarray(B)
     eq = equivalent_damping(params, trim, A, damping, amplitude_frac, fidelity, terms)

@@ -54,7 +54,7 @@ from .codegen import Native
 from .config import check_keys, number, read_yaml
 from .errors import ConfigError, UserError
 from .fin import ray_positions
-from .model import NC, NP, NU, NX, CoupledTerms, build_model, param_vector
+from .model import NC, NP, NU, NX, CoupledTerms, model_for, param_vector
 from .params import VesselParams
 from .simulate import rk4_step
 from .steady import min_turn_radius, steady_state
@@ -169,7 +169,7 @@ class OCP:
                  terms: CoupledTerms | None = None):
         self.settings = s = settings
         self.N = N = s.horizon
-        model = build_model(fidelity, terms)
+        model = model_for(params, fidelity, terms)
         self.step = step = rk4_step(model, s.dt_s, s.rk4_substeps)
         c_limit = params.coupling_limit_m
         # ---- variables, stage by stage: z_0, a_0, sl_0, z_1, ..., z_N

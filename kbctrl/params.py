@@ -23,6 +23,22 @@ DEFAULT_CONFIG = REPO_ROOT / "configs" / "knifebot.yaml"
 
 
 @dataclass(frozen=True)
+class CoefficientTable:
+    """A measured coefficient against one variable, for a smooth (PCHIP) interpolation.
+
+    ``x`` is V_wave / L_fin for C_t and log10(Re) for C_D,surge (Re = |u| L_hull / nu);
+    ``nominal`` is the config's constant ``value``, by which the model divides
+    the parameter vector's value to scale the table.
+    """
+
+    x: tuple[float, ...]
+    y: tuple[float, ...]
+    nominal: float
+    nu_m2_s: float = 1.0e-6
+    source: str = ""
+
+
+@dataclass(frozen=True)
 class VesselParams:
     """Knifebot parameters in SI units (angles in radians)."""
 
@@ -50,10 +66,18 @@ class VesselParams:
     a_surge: float
     a_sway: float
     a_yaw: float
+    k_munk: float
+    """Coupled fidelity: the Munk moment's viscous reduction factor."""
+    k_lift: float
+    """Coupled fidelity: the fin's lift relative to slender-body theory."""
     power_f_hz: tuple[float, ...]
     power_wavelength_m: tuple[float, ...]
     power_w: tuple[tuple[float, ...], ...]
     source: str = "<defaults>"
+    c_t_table: CoefficientTable | None = None
+    """C_t against V_wave / L_fin (paper Fig. 4); None: the constant c_t."""
+    c_d_surge_table: CoefficientTable | None = None
+    """C_D,surge against log10(Re) (paper Fig. 3); None: the constant c_d_surge."""
 
     def replace(self, **changes) -> "VesselParams":
         """A copy with some fields changed (e.g. a perturbed plant)."""
@@ -104,14 +128,19 @@ _SCALARS: dict[str, tuple[str, str, str]] = {
     "a_surge": ("a_surge", "-", "nonneg"),
     "a_sway": ("a_sway", "-", "nonneg"),
     "a_yaw": ("a_yaw", "-", "nonneg"),
+    # Coupled fidelity only: a factor of 0 removes the Munk moment or the fin's lift.
+    "k_munk": ("k_munk", "-", "nonneg"),
+    "k_lift": ("k_lift", "-", "nonneg"),
 }
+# Coefficients that may carry a measured table: YAML key -> (x column, y column).
+_TABLES: dict[str, tuple[str, str]] = {"c_t": ("v_wave_per_l_fin", "c_t"), "c_d_surge": ("re", "c_d")}
 
 
 def _scalar(entry, key: str, unit: str, kind: str, where: str) -> float:
     at = f"{where}: '{key}'"
     if not isinstance(entry, dict):
         raise ConfigError(f"{at}: expected a mapping {{value, unit, source}}, got {entry!r}")
-    check_keys(entry, at, required=("value", "unit"), optional=("source",))
+    check_keys(entry, at, required=("value", "unit"), optional=("source", "table") if key in _TABLES else ("source",))
     if entry["unit"] != unit:
         raise ConfigError(f"{at}: unit must be '{unit}', got {entry['unit']!r}")
     value = entry["value"]
@@ -124,6 +153,29 @@ def _scalar(entry, key: str, unit: str, kind: str, where: str) -> float:
             raise ConfigError(f"{at} value: expected at least 2 rays, got {value!r}")
         return int(n)
     return number(value, f"{at} value", positive=(kind == "positive"), nonneg=(kind == "nonneg"))
+
+
+def _table(entry, key: str, where: str) -> CoefficientTable | None:
+    """The optional measured table of a coefficient entry."""
+    table = entry.get("table") if isinstance(entry, dict) else None
+    if table is None:
+        return None
+    at = f"{where}: '{key}' table"
+    x_name, y_name = _TABLES[key]
+    if not isinstance(table, dict):
+        raise ConfigError(f"{at}: expected a mapping with '{x_name}' and '{y_name}', got {table!r}")
+    optional = ("source", "nu_m2_s") if key == "c_d_surge" else ("source",)
+    check_keys(table, at, required=(x_name, y_name), optional=optional)
+    x = number_list(table[x_name], f"{at} {x_name}", positive=True)
+    y = number_list(table[y_name], f"{at} {y_name}", positive=True)
+    if len(x) != len(y) or len(x) < 2:
+        raise ConfigError(f"{at}: '{x_name}' and '{y_name}' need the same length, at least 2 (got {len(x)} and {len(y)})")
+    if any(b <= a for a, b in zip(x, x[1:])):
+        raise ConfigError(f"{at}: '{x_name}' must be strictly increasing")
+    nu = number(table.get("nu_m2_s", 1.0e-6), f"{at} nu_m2_s", positive=True)
+    if key == "c_d_surge":
+        x = [math.log10(v) for v in x]
+    return CoefficientTable(tuple(x), tuple(y), float(entry["value"]), nu, str(table.get("source", "")))
 
 
 def _power(entry, where: str) -> dict:
@@ -155,6 +207,7 @@ def params_from_dict(data: dict, where: str = "<config>") -> VesselParams:
     fields = {field: _scalar(data[key], key, unit, kind, where)
               for key, (field, unit, kind) in _SCALARS.items()}
     fields.update(_power(data["power"], where))
+    fields.update({f"{key}_table": _table(data[key], key, where) for key in _TABLES})
     p = VesselParams(**fields, source=where)
     # Relations between entries: the fin sits on the hull, on the centreline.
     if p.l_fin_m > p.l_hull_m:

@@ -8,9 +8,12 @@ same result.
 What a scenario can switch on (all off by default):
 
 * ``current``: a water current in the world frame, uniform or a shear layer
-  (see :class:`kbctrl.disturbance.CurrentField`). The plant then uses the
-  coupled fidelity with the current term (``plant_terms``); the rest of the
-  paper model is unchanged unless ``plant_terms`` says otherwise.
+  (see :class:`kbctrl.disturbance.CurrentField`); every fidelity takes it
+  through the velocity relative to the water.
+* ``fidelity``: the MPC's model, ``"paper"`` (default) or ``"coupled"``;
+  ``plant_fidelity``: the plant's (default: the MPC's), so a paper-model MPC
+  can steer the coupled plant; ``plant_terms``: the coupled plant's terms
+  (a mapping of :class:`kbctrl.model.CoupledTerms` fields, default all on).
 * ``noise``: measurement noise on position, heading and yaw rate. The MPC then
   reads an extended Kalman filter's estimate instead of the true state.
 * ``plant_scale``: the plant's parameters differ from the controller's model by
@@ -55,8 +58,12 @@ class Scenario:
     input_lag_s: tuple[float, float, float] | None = None
     estimator: str | None = None
     """Default: "truth" without noise, "ekf-current" with a current and noise, else "ekf"."""
-    plant_terms: tuple[bool, bool, bool] | None = None
-    """CoupledTerms (coriolis, current, fin_yaw_damping) of the plant; default: only the current, if any."""
+    fidelity: str = "paper"
+    """The MPC's (and the filter's) model."""
+    plant_fidelity: str | None = None
+    """The plant's model; default: the MPC's."""
+    plant_terms: dict | None = None
+    """The coupled plant's CoupledTerms as a mapping (e.g. {"lift": false}); default: all on."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -66,7 +73,7 @@ class Scenario:
         names = [f.name for f in dataclasses.fields(cls)]
         check_keys(data, where, required=("course",), optional=names)
         d = dict(data)
-        for key in ("input_lag_s", "plant_terms"):
+        for key in ("input_lag_s",):
             if d.get(key) is not None:
                 if not isinstance(d[key], (list, tuple)):
                     raise ConfigError(f"{where}: '{key}' must be a list, got {d[key]!r}")
@@ -101,10 +108,21 @@ class Scenario:
             v = getattr(self, key)
             if v is not None and not isinstance(v, dict):
                 raise ConfigError(f"{where}: '{key}' must be a mapping, got {v!r}")
-        if self.plant_terms is not None and (len(self.plant_terms) != 3
-                                             or not all(isinstance(b, bool) for b in self.plant_terms)):
-            raise ConfigError(f"{where}: 'plant_terms' must be three booleans (coriolis, current, "
-                              f"fin_yaw_damping), got {self.plant_terms!r}")
+        from .model import FIDELITIES, TERM_NAMES
+        for key in ("fidelity", "plant_fidelity"):
+            v = getattr(self, key)
+            if (v is not None or key == "fidelity") and v not in FIDELITIES:
+                raise ConfigError(f"{where}: '{key}' must be one of {', '.join(FIDELITIES)}, got {v!r}")
+        if self.plant_terms is not None:
+            if not isinstance(self.plant_terms, dict):
+                raise ConfigError(f"{where}: 'plant_terms' must be a mapping of {', '.join(TERM_NAMES)} "
+                                  f"to true/false, got {self.plant_terms!r}")
+            if (self.plant_fidelity or self.fidelity) != "coupled":
+                raise ConfigError(f"{where}: 'plant_terms' needs plant_fidelity: coupled")
+            check_keys(self.plant_terms, f"{where}: plant_terms", required=(), optional=TERM_NAMES)
+            for key, b in self.plant_terms.items():
+                if not isinstance(b, bool):
+                    raise ConfigError(f"{where}: plant_terms.{key} must be true or false, got {b!r}")
         if self.estimator is not None and self.estimator not in ESTIMATORS:
             raise ConfigError(f"{where}: 'estimator' must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
         for key, value in self.plant_scale.items():

@@ -19,7 +19,7 @@ import numpy as np
 
 from .codegen import Native
 from .io import write_csv, write_json
-from .model import INPUT_NAMES, NC, NP, NU, NX, STATE_NAMES, CoupledTerms, Model, build_model, param_vector, power_function
+from .model import INPUT_NAMES, NC, NP, NU, NX, STATE_NAMES, CoupledTerms, Model, model_for, param_vector, power_function
 from .params import VesselParams
 
 DT_PAPER_S = 0.01  # the paper's integration step
@@ -167,7 +167,7 @@ class Simulator:
         Integration step in s.
     current : (2,) array_like or CurrentField
         Water current in m/s, world frame: (north, east), or a field that varies in space
-        (kbctrl.disturbance.CurrentField). Only the coupled fidelity feels it.
+        (kbctrl.disturbance.CurrentField). Every fidelity feels it through the velocity relative to the water.
     input_lag_s : (3,) array_like, optional
         Time constants (s) of a first-order lag on f, x_br and alpha; 0 means none.
         The actual inputs are what ``last_inputs`` and the results record.
@@ -179,7 +179,7 @@ class Simulator:
         if not dt_s > 0:
             raise ValueError(f"dt_s must be positive, got {dt_s}")
         self.params = params
-        self.model = build_model(fidelity, terms)
+        self.model = model_for(params, fidelity, terms)
         self.dt_s = float(dt_s)
         self.p = param_vector(params)
         self.field = current if isinstance(current, CurrentField) else CurrentField.uniform(*current)

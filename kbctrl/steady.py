@@ -24,7 +24,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .model import NP, NU, NX, CoupledTerms, Model, build_model, param_vector
+from .model import NP, NU, NX, CoupledTerms, Model, model_for, param_vector
 from .params import VesselParams
 
 SETTLE_TIME_S = 400.0   # pseudo-transient run that gives Newton its start
@@ -107,7 +107,7 @@ def steady_state(params: VesselParams, a: Sequence[float], fidelity: str = "pape
     SteadyStateError
         If the vessel does not settle (for instance an unstable coupled turn).
     """
-    model = build_model(fidelity, terms)
+    model = model_for(params, fidelity, terms)
     a = np.asarray(a, dtype=float).reshape(NU)
     p = param_vector(params)
     res = velocity_residual(model)

@@ -6,11 +6,9 @@ import pytest
 
 from kbctrl.disturbance import CurrentField, Sensor
 from kbctrl.errors import ConfigError
-from kbctrl.model import CoupledTerms
 from kbctrl.scenario import Scenario, run_scenario
 from kbctrl.simulate import Schedule, Simulator
 
-CURRENT_ONLY = CoupledTerms(coriolis=False, current=True, fin_yaw_damping=False)
 NOISE = {"position_m": 0.1, "heading_deg": 1.0, "yaw_rate_deg_s": 0.2}
 
 
@@ -37,15 +35,15 @@ def test_field_path_equals_plain_path_for_a_uniform_current(params):
     # The extended plant (current evaluated per RK4 stage, input lag) reduces to the plain one
     # for a uniform current and a lag too short to matter.
     a = Schedule((0.0, 5.0), ((2.0, 0.04, 0.0), (2.0, 0.04, 0.4)))
-    plain = Simulator(params, "coupled", CURRENT_ONLY, current=(0.03, 0.04)).run(np.zeros(6), a, 20.0)
-    ext = Simulator(params, "coupled", CURRENT_ONLY, current=(0.03, 0.04), input_lag_s=(1e-9, 1e-9, 1e-9))
+    plain = Simulator(params, "paper", current=(0.03, 0.04)).run(np.zeros(6), a, 20.0)
+    ext = Simulator(params, "paper", current=(0.03, 0.04), input_lag_s=(1e-9, 1e-9, 1e-9))
     assert ext.extended
     np.testing.assert_allclose(ext.run(np.zeros(6), a, 20.0).states, plain.states, atol=1e-12)
 
 
 def test_vessel_drifts_with_the_local_current_of_a_shear_layer(params):
     field = CurrentField((0.0, 0.0), (0.08, 0.0), normal_deg=90.0, offset_m=0.0, width_m=0.3)
-    sim = Simulator(params, "coupled", CURRENT_ONLY, current=field)
+    sim = Simulator(params, "paper", current=field)
     for east, expected in [(-3.0, 0.0), (3.0, 0.08)]:
         res = sim.run(np.array([0.0, east, 0.0, 0, 0, 0]), Schedule.constant((0.0, 0.0, 0.0)), 400.0)
         psi, u, v = res.states[-1, 2:5]
@@ -137,7 +135,10 @@ def test_plant_mismatch_slows_the_plant(params):
     ({"noise": 0.1}, "mapping"),
     ({"seed": -1}, "seed"),
     ({"input_lag_s": 0.3}, "list"),
-    ({"plant_terms": [True, "yes", False]}, "booleans"),
+    ({"plant_fidelity": "coupled", "plant_terms": {"lift": "yes"}}, "true or false"),
+    ({"plant_fidelity": "coupled", "plant_terms": {"rudder": True}}, "unknown key 'rudder'"),
+    ({"plant_terms": {"lift": False}}, "plant_fidelity: coupled"),
+    ({"plant_fidelity": "exact"}, "plant_fidelity"),
 ])
 def test_bad_scenario(bad, fragment):
     with pytest.raises(ConfigError, match=fragment):

@@ -91,7 +91,7 @@ def test_straight_trim_has_no_sway_or_yaw_damping_and_yaw_authority_by_hand():
 def test_describing_function_damping_matches_closed_form():
     lin = linearize(P, trim_straight(P, 2.0, X_BR0), amplitude_frac=0.5)
     d = lin.damping
-    _, _, y_vv, n_rr, _ = (float(c) for c in build_model().coefficients(param_vector(P)))
+    _, _, y_vv, n_rr, _, _ = (float(c) for c in build_model().coefficients(param_vector(P)))
     df = 8 / (3 * math.pi)
     assert d.sway_1_s == pytest.approx(df * y_vv * d.v_amp_m_s / (P.m_kg * (1 + P.a_sway)), rel=1e-10)
     assert d.yaw_1_s == pytest.approx(df * n_rr * d.r_amp_rad_s / (P.i_z_kg_m2 * (1 + P.a_yaw)), rel=1e-10)

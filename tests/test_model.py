@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from kbctrl.model import CoupledTerms, build_model, param_vector, power_function
+from kbctrl.model import NO_TERMS, CoupledTerms, build_model, param_vector, power_function
 from kbctrl.steady import steady_state
 
 C0 = np.zeros(2)
@@ -21,12 +21,13 @@ def test_coefficients_by_hand(pv):
     x_uu_hand = 0.5 * 1000 * 0.86 * (math.pi * 0.125 * 0.077 / 4)      # 3.2506 kg/m
     y_vv_hand = 0.5 * 1000 * 0.86 * 0.125 * 0.462 + 0.5 * 1000 * 1.0 * 0.070 * 0.300  # 35.3325 kg/m
     n_rr_hand = 0.5 * 1000 * 0.86 * 0.125 * 0.462 ** 4 / 32           # 0.07652 kg m^2
-    k, x_uu, y_vv, n_rr, n_rr_fin = (float(v) for v in build_model().coefficients(pv))
+    k, x_uu, y_vv, n_rr, n_rr_fin, m22_fin = (float(v) for v in build_model().coefficients(pv))
     assert k == pytest.approx(17.5) and k == pytest.approx(k_hand)
     assert x_uu == pytest.approx(x_uu_hand) and x_uu == pytest.approx(3.2506, abs=1e-4)
     assert y_vv == pytest.approx(y_vv_hand) and y_vv == pytest.approx(35.3325)
     assert n_rr == pytest.approx(n_rr_hand) and n_rr == pytest.approx(0.076524, rel=1e-4)
     assert n_rr_fin == pytest.approx(0.5 * 1000 * 1.0 * 0.07 * 0.3 ** 4 / 32)
+    assert m22_fin == pytest.approx(1000 * math.pi * 0.07 ** 2 / 2)       # 7.697 kg/m
 
 
 def test_fin_forces_by_hand(pv):
@@ -112,7 +113,7 @@ def test_every_drag_term_opposes_its_velocity(pv, axis, index):
 
 def test_coupled_with_extra_terms_zeroed_equals_paper(pv):
     paper = build_model("paper").dynamics
-    bare = build_model("coupled", CoupledTerms(coriolis=False, current=False, fin_yaw_damping=False)).dynamics
+    bare = build_model("coupled", NO_TERMS).dynamics
     full = build_model("coupled").dynamics
     rng = np.random.default_rng(7)
     for _ in range(50):
@@ -127,27 +128,28 @@ def test_coupled_with_extra_terms_zeroed_equals_paper(pv):
 
 def test_coupled_munk_moment_sign(pv):
     # Only the Coriolis terms: forward speed with sideslip to starboard turns the bow to port
-    # (Munk moment (m_v - m_u) u v, destabilising), and the yaw equation holds it exactly.
-    only_c = build_model("coupled", CoupledTerms(coriolis=True, current=False, fin_yaw_damping=False)).dynamics
+    # (Munk moment (m_v - m_u) u v, destabilising), and the yaw equation holds it exactly;
+    # the viscous reduction scales it by k_munk = 0.7.
     u, v = 0.2, 0.05
-    d = np.asarray(only_c([0, 0, 0, u, v, 0], [0, 0, 0], pv, C0)).ravel()
     m, i_z = 2.6, 0.0475
-    munk = -(0.885 - 0.065) * m * u * v / (i_z * (1 + 0.676))
-    assert d[5] == pytest.approx(munk, rel=1e-6) and d[5] < 0
+    n_rdot = 0.676 * m * (0.231 ** 2 + 0.077 * 0.125 / 4) / 5   # Lamb's k' times the spheroid's fluid inertia
+    munk = -(0.885 - 0.065) * m * u * v / (i_z + n_rdot)
+    for reduction, factor in ((False, 1.0), (True, 0.7)):
+        only_c = build_model("coupled", CoupledTerms(True, reduction, False, False, False)).dynamics
+        d = np.asarray(only_c([0, 0, 0, u, v, 0], [0, 0, 0], pv, C0)).ravel()
+        assert d[5] == pytest.approx(factor * munk, rel=2e-4) and d[5] < 0
 
 
-def test_coupled_current_carries_a_still_vessel(params):
+@pytest.mark.parametrize("fidelity", ["paper", "coupled"])
+def test_current_carries_a_still_vessel(params, fidelity):
     # Fin off: the vessel accelerates until it moves with the water (relative velocity -> 0).
     from kbctrl.simulate import Schedule, Simulator
-    sim = Simulator(params, fidelity="coupled", current=(0.05, -0.08))
+    sim = Simulator(params, fidelity=fidelity, current=(0.05, -0.08))
     res = sim.run(np.zeros(6), Schedule.constant((0.0, 0.0, 0.0)), 600.0)
     psi, u, v = res.states[-1, 2], res.states[-1, 3], res.states[-1, 4]
     north = u * math.cos(psi) - v * math.sin(psi)
     east = u * math.sin(psi) + v * math.cos(psi)
     assert north == pytest.approx(0.05, abs=2e-3) and east == pytest.approx(-0.08, abs=2e-3)
-    # The paper fidelity ignores the current.
-    still = Simulator(params, fidelity="paper", current=(0.05, -0.08)).run(np.zeros(6), Schedule.constant((0, 0, 0)), 5.0)
-    assert np.all(still.states == 0)
 
 
 def test_power_function_matches_table(params):
