@@ -20,6 +20,12 @@ theta_end_max: {value: 45.0, unit: deg, source: "paper Fig. 8: largest mean defl
 
 # Fluid, thrust and drag
 rho:       {value: 1000.0, unit: kg/m^3, source: "paper"}
+# c_t and c_d_surge may carry a measured table in place of the constant (the model then
+# interpolates it smoothly, PCHIP, held constant outside the points, and scales it by
+# the parameter over `value`, so a perturbed plant or a fit scales the whole table):
+#   c_t:       {value: 0.5, unit: "-", source: ..., table: {v_wave_per_l_fin: [0.25, 0.5, 1.0, 2.0], c_t: [0.45, 0.44, 0.42, 0.30]}}
+#   c_d_surge: {value: 0.86, unit: "-", source: ..., table: {re: [2.0e4, 1.0e5, 3.5e5], c_d: [0.8, 0.6, 0.5], nu_m2_s: 1.0e-6}}
+# (Re = |u| L_hull / nu; the paper's Fig. 3 and Fig. 4 give such data.)
 c_t:       {value: 0.5, unit: "-", source: "paper: simulations (measured 0.40-0.45 below V_wave = 1 L_fin/s)"}
 c_d_surge: {value: 0.86, unit: "-", source: "paper: simulations (measured 0.5-0.8 over Re 2e4-3.5e5)"}
 c_dc:      {value: 0.86, unit: "-", source: "paper: hull cross-flow, 'as a cylinder'"}
@@ -43,7 +49,7 @@ k_lift: {value: 1.0, unit: "-", source: "slender-body theory (Newman, Marine Hyd
 # configured wavelength (linear in f and in wavelength; 0 W at f = 0).
 power:
   unit: W
-  source: "robot's own analysis data (shared/DESIGN.md)"
+  source: "the robot's own analysis data (mean electrical power at each f and wavelength)"
   f_hz: [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
   wavelength_m: [0.15, 0.30]
   power_w:

@@ -42,6 +42,7 @@ physics.
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
 
 import casadi as ca
@@ -145,7 +146,9 @@ class Tables:
     def key(self) -> str:
         if self.c_t is None and self.c_d_surge is None:
             return ""
-        return "-t" + format(abs(hash((self.c_t, self.c_d_surge))) % 16 ** 8, "08x")
+        digest = hashlib.sha1(repr([(t.x, t.y, t.nominal, t.nu_m2_s) if t else None
+                                    for t in (self.c_t, self.c_d_surge)]).encode()).hexdigest()
+        return "-t" + digest[:8]
 
 
 def tables_of(params: VesselParams) -> Tables:

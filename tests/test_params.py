@@ -1,4 +1,4 @@
-"""The vessel config: every DESIGN.md parameter, and each class of mistake reported clearly."""
+"""The vessel config: every parameter of docs/model.md, and each class of mistake reported clearly."""
 import math
 
 import pytest
@@ -18,7 +18,7 @@ def test_defaults_match_design(params):
     assert math.degrees(params.theta_end_max_rad) == pytest.approx(45.0)
     assert params.ray_spacing_m == pytest.approx(0.020)
     assert params.h_ref_m == pytest.approx(params.h_fin_m / 2)
-    # I_z is the box estimate m (L^2 + W^2) / 12 of DESIGN.md.
+    # I_z is the box estimate m (L^2 + W^2) / 12 (docs/model.md).
     assert params.i_z_kg_m2 == pytest.approx(2.6 * (0.462 ** 2 + 0.077 ** 2) / 12, rel=2e-3)
 
 
@@ -26,7 +26,7 @@ def test_every_entry_states_unit_and_source():
     for key, entry in RAW.items():
         assert "unit" in entry and entry.get("source"), key
     estimates = {k for k, e in RAW.items() if "ESTIMATE" in str(e.get("source", ""))}
-    assert {"mass", "i_z", "a_surge", "a_sway", "a_yaw", "l_te"} <= estimates
+    assert {"mass", "i_z", "a_surge", "a_sway", "a_yaw", "l_te", "k_munk"} <= estimates
 
 
 def test_power_curve_at_configured_wavelength(params):
@@ -62,6 +62,13 @@ BAD = {
     "theta_end_max <= 0": (_edit("theta_end_max", "value", 0), ["'theta_end_max'", "(0, 90)"]),
     "wrong unit": (_edit("l_hull", "unit", "mm"), ["'l_hull'", "unit must be 'm'"]),
     "fractional rays": (_edit("n_rays", "value", 15.5), ["'n_rays'", "whole number"]),
+    "negative munk factor": (_edit("k_munk", "value", -0.1), ["'k_munk'", ">= 0"]),
+    "table on a constant-only key": (_edit("c_dc", "table", {"re": [1, 2], "c_d": [1, 1]}), ["'c_dc'", "unknown key 'table'"]),
+    "table unequal lengths": (_edit("c_d_surge", "table", {"re": [2e4, 1e5], "c_d": [0.8]}), ["'c_d_surge' table", "same length"]),
+    "table not increasing": (_edit("c_t", "table", {"v_wave_per_l_fin": [1.0, 0.5], "c_t": [0.4, 0.45]}),
+                             ["'c_t' table", "strictly increasing"]),
+    "table wrong column": (_edit("c_t", "table", {"re": [1.0, 2.0], "c_t": [0.4, 0.45]}), ["'c_t' table", "'v_wave_per_l_fin'"]),
+    "table non-positive value": (_edit("c_d_surge", "table", {"re": [2e4, 1e5], "c_d": [0.8, 0.0]}), ["c_d[1]", "positive"]),
 }
 
 
