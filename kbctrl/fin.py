@@ -1,7 +1,7 @@
 """Fin geometry: the trailing segment's angle, the actuator coupling and the ray positions.
 
 The trailing segment's mid-height line (h_ref above the fin's base) is displaced
-laterally by h_ref sin(theta_end,mean) at the tail, so (shared/DESIGN.md)
+laterally by h_ref sin(theta_end,mean) at the tail, so (docs/model.md)
 
     tan(alpha) = h_ref sin(theta_end,mean) / x_br,
 

@@ -1,6 +1,6 @@
 """The vessel's parameters: a frozen dataclass, loaded and checked once from YAML.
 
-``configs/knifebot.yaml`` holds every parameter of shared/DESIGN.md as
+``configs/knifebot.yaml`` holds every parameter of the model (docs/model.md) as
 ``key: {value, unit, source}``. :func:`load_params` checks each entry (known key,
 stated unit, finite number within its range) and the few relations between them,
 and returns :class:`VesselParams` with SI units in the field names. Inner code
@@ -89,7 +89,7 @@ class VesselParams:
 
     @property
     def coupling_limit_m(self) -> float:
-        """h_ref sin(theta_end,max): the bound on x_br |tan alpha| (DESIGN.md)."""
+        """h_ref sin(theta_end,max): the bound on x_br |tan alpha| (docs/model.md, The fin)."""
         return self.h_ref_m * math.sin(self.theta_end_max_rad)
 
     def power_curve(self) -> tuple[np.ndarray, np.ndarray]:

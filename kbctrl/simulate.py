@@ -113,7 +113,7 @@ class SimResult:
     tau: np.ndarray          # (N+1, 3): the fin's F_surge (N), F_sway (N), M_yaw (N m)
     f1_n: np.ndarray         # fore-segment thrust
     f2_n: np.ndarray         # trailing-segment thrust
-    power_w: np.ndarray      # electrical power from DESIGN.md's table
+    power_w: np.ndarray      # electrical power from the robot's measured table
     energy_j: np.ndarray     # cumulative electrical energy
     fidelity: str
     dt_s: float

@@ -7,7 +7,7 @@ how:
 * At ``alpha = 0`` the model is mirror-symmetric (alpha -> -alpha mirrors v and
   r), so the steady state has v = r = 0 and only the surge balance is solved.
   The full 3-D Newton would fail there: quadratic drag and the fin's sway force
-  have zero slope at v = r = 0 (shared/DESIGN.md), so its Jacobian is singular.
+  have zero slope at v = r = 0 (docs/model.md), so its Jacobian is singular.
 * For ``alpha != 0`` Newton needs a start near the answer. It gets one by
   letting the velocity dynamics run (pseudo-transient continuation: RK4 from
   rest for a few hundred seconds, which converges because the drag dissipates),

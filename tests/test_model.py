@@ -1,4 +1,4 @@
-"""The 3-DOF model against hand computation from DESIGN.md, closed forms, symmetries and limits."""
+"""The 3-DOF model against hand computation from docs/model.md, closed forms, symmetries and limits."""
 import math
 
 import numpy as np
@@ -16,7 +16,7 @@ def pv(params):
 
 
 def test_coefficients_by_hand(pv):
-    # DESIGN.md's formulas, evaluated by hand with the paper's numbers.
+    # The formulas of docs/model.md, evaluated by hand with the paper's numbers.
     k_hand = 0.5 * 0.5 * 1000 * (2 * 0.070 * 0.5)                     # 17.5 N s^2/m^3
     x_uu_hand = 0.5 * 1000 * 0.86 * (math.pi * 0.125 * 0.077 / 4)      # 3.2506 kg/m
     y_vv_hand = 0.5 * 1000 * 0.86 * 0.125 * 0.462 + 0.5 * 1000 * 1.0 * 0.070 * 0.300  # 35.3325 kg/m
