@@ -95,6 +95,16 @@ def test_unreadable_and_invalid_files(tmp_path):
     listing.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="mapping"):
         load_params(listing)
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("# nothing here\n")
+    with pytest.raises(ConfigError, match="empty"):
+        load_params(empty)
+    latin = tmp_path / "latin.yaml"
+    latin.write_bytes("l_hull: {value: 0.462, unit: m, source: 'Caf\u00e9'}\n".encode("latin-1"))
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        load_params(latin)
+    with pytest.raises(ConfigError, match="is a folder"):
+        load_params(tmp_path)
 
 
 def test_cross_field_check(tmp_path):
