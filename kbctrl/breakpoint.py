@@ -1,21 +1,34 @@
 """Where to divide the fin: the breaking point x_br that maximises yaw authority.
 
 For a last-ray mean deflection theta_end,mean the trailing segment's angle follows
-from DESIGN.md's geometry, tan(alpha) = h_ref sin(theta_end) / x_br, so one number,
-x_br in (0, L_fin], is the design choice. :func:`optimise_breakpoint` finds the
-best one for an objective:
+from the fin's geometry (docs/model.md), tan(alpha) = h_ref sin(theta_end) / x_br,
+so one number, x_br in (0, L_fin], is the design choice.
+:func:`optimise_breakpoint` finds the best one for an objective:
 
 ``"yaw-moment"``
-    The fin's yaw moment M_yaw (N m) at a given body velocity (u, v) and r = 0:
-    ``flow="hover"`` (u = v = 0, the paper's Fig. 6), ``flow="cruise"`` (u = the
-    steady straight-swimming surge speed at f) or ``flow=(u, v)`` in m/s.
-    Maximised is sign(f) M_yaw, the moment in the direction the wave turns the
-    vessel (a reversed wave, f < 0, mirrors the moment).
+    The fin thrust's yaw moment M_yaw (N m), the model's ``forces`` Function, at
+    a given body velocity (u, v) and r = 0: ``flow="hover"`` (u = v = 0, the
+    paper's Fig. 6), ``flow="cruise"`` (u = the steady straight-swimming surge
+    speed at f) or ``flow=(u, v)`` in m/s. Maximised is sign(f) M_yaw, the
+    moment in the direction the wave turns the vessel (a reversed wave, f < 0,
+    mirrors the moment). The coupled fidelity's hydrodynamic moments (Munk,
+    fin lift, cross-flow) do not depend on x_br and vanish at v = r = 0, so
+    they are not part of it and cannot move its optimum.
 ``"turn-radius"``
-    The steady turning radius sqrt(u^2 + v^2) / |r| (m), minimised, with (u, v, r)
-    the full steady balance ``velocity_residual(nu, a, p) = 0`` of the model.
+    The steady turning radius sqrt(u^2 + v^2) / r (m) of a starboard turn (r > 0),
+    minimised, with (u, v, r) the full steady balance ``velocity_residual(nu, a,
+    p) = 0`` of the model.
 ``"yaw-rate"``
     The steady yaw rate r (rad/s) of the same balance, maximised.
+
+Nothing here writes a force: every objective calls the model of the chosen
+fidelity and :class:`~kbctrl.model.CoupledTerms`, so the lever arm is the
+model's. In the paper fidelity the trailing segment's thrust acts at its
+middle, lever ``l_te - x_br / 2``, which vanishes at x_br = 2 l_te (= L_fin
+on the Knifebot); the coupled ``segment`` term puts it on the segment's own
+line through the break point, lever ``l_te - x_br``, which vanishes at x_br =
+l_te (half the fin) and reverses beyond, and so moves the static optimum to
+a shorter segment.
 
 How the optimum is made global (bracketing against a grid)
 -----------------------------------------------------------
@@ -30,6 +43,9 @@ How the optimum is made global (bracketing against a grid)
    bounded to the two grid cells around it and started from it. For the turning
    objectives the steady velocities (u, v, r) are decision variables too, tied
    to x_br by the three balance equations as equality constraints.
+   Where the model has more than one steady turn for an input (the coupled
+   fidelity with some terms off is bistable), the grid follows the turn the
+   vessel reaches from rest at the anchor: the turn towards the deflection.
 3. The answer is checked against the grid: it must be at least as good as the
    best grid point. The result is the global optimum unless another maximum,
    higher than the bracketed one, fits between two grid points (2.5 mm); the
@@ -251,18 +267,22 @@ def _continuation(params: VesselParams, fidelity: str, terms, n: int):
 def _steady_grid(params, x_grid, theta_end_rad, f_hz, fidelity, terms) -> np.ndarray:
     """Steady (u, v, r) at each x_br of the grid (shape (n, 3); NaN where none is found).
 
-    The vessel is settled from rest at an anchor point a quarter along the grid
-    (:func:`kbctrl.steady.steady_state`), then Newton continues from it towards
-    both ends, each point starting from its neighbour's solution, in one chained
-    call per direction. Where continuation loses the solution (a residual above
-    tolerance), that point is settled afresh and continuation resumes from it.
-    Not anchored at L_fin: there l_te - x_br / 2 = 0, so M_yaw = r = 0 and Newton's
-    Jacobian is singular (quadratic yaw damping has zero slope at r = 0).
+    The vessel is settled from rest (:func:`kbctrl.steady.steady_state`) at an
+    anchor point, the grid point of the largest hovering yaw moment of the
+    model, then Newton continues from it towards both ends, each point starting
+    from its neighbour's solution, in one chained call per direction. Where
+    continuation loses the solution (a residual above tolerance), that point is
+    settled afresh and continuation resumes from it. The anchor is where the fin
+    turns the vessel hardest, never where its lever vanishes (x_br = 2 l_te in
+    the paper fidelity, l_te with the coupled ``segment`` term): there M_yaw = 0,
+    a paper-fidelity turn has r = 0 and Newton's Jacobian is singular (quadratic
+    yaw damping has zero slope at r = 0).
     """
     p = param_vector(params)
     n = len(x_grid)
     nus = np.full((n, 3), np.nan)
-    anchor = n // 4
+    hover = np.sign(f_hz) * yaw_moment(params, x_grid, theta_end_rad, f_hz, 0.0, 0.0, fidelity, terms)
+    anchor = int(np.argmax(hover))
     up = list(range(anchor, n))
     down = list(range(anchor, -1, -1))
     for order in (up, down):

@@ -11,21 +11,21 @@ from kbctrl.breakpoint import (_yaw_moment_solver, cruise_speed, optimise_breakp
 from kbctrl.errors import UserError
 from kbctrl.fin import alpha_from_theta_end, ray_positions
 from kbctrl.geometry import fit_circle
-from kbctrl.model import build_model, param_vector
+from kbctrl.model import NO_TERMS, CoupledTerms, build_model, model_for, param_vector
 from kbctrl.simulate import Schedule, Simulator
 from kbctrl.steady import steady_state
 
 RAD = math.radians
 
 
-def model_yaw_moment(params, x_br, theta_deg, f, u=0.0, v=0.0):
+def model_yaw_moment(params, x_br, theta_deg, f, u=0.0, v=0.0, fidelity="paper", terms=None):
     """M_yaw straight from the model's forces Function (numeric alpha from kbctrl.fin), vectorised."""
     x_br = np.atleast_1d(np.asarray(x_br, dtype=float))
     n = x_br.size
     alpha = alpha_from_theta_end(RAD(theta_deg), x_br, params)
     s = np.tile(np.array([[0, 0, 0, u, v, 0.0]]).T, (1, n))
     a = np.vstack([np.full(n, f), x_br, alpha])
-    fn = build_model("paper").forces.map(n)
+    fn = model_for(params, fidelity, terms).forces.map(n)
     tau = fn(s, a, np.tile(param_vector(params).reshape(-1, 1), (1, n)), np.zeros((2, n)))[0]
     return np.asarray(tau)[2]
 
@@ -41,12 +41,52 @@ def test_static_optimum_in_the_papers_band_and_on_a_dense_grid(params, theta_deg
 
 
 def test_yaw_moment_against_hand_computation(params):
-    # DESIGN.md at hover: M_yaw = k x_br V^2 sin(alpha) (l_te - x_br/2), k = 0.5 C_t rho 2 H_fin sin(theta).
+    # docs/model.md at hover: M_yaw = k x_br V^2 sin(alpha) (l_te - x_br/2), k = 0.5 C_t rho 2 H_fin sin(theta).
     f, x_br, th = 2.0, 0.05, RAD(40)
     k = 0.5 * 0.5 * 1000 * 2 * 0.070 * math.sin(RAD(30))
     alpha = math.atan(0.035 * math.sin(th) / x_br)
     hand = k * x_br * (f * 0.15) ** 2 * math.sin(alpha) * (0.150 - x_br / 2)
     assert float(yaw_moment(params, x_br, th, f)) == pytest.approx(hand, rel=1e-12)
+
+
+COUPLED_CASES = [CoupledTerms(), CoupledTerms(segment=False), CoupledTerms(True, True, False, False, True)]
+
+
+@pytest.mark.parametrize("terms", COUPLED_CASES, ids=lambda t: "terms" + t.key)
+@pytest.mark.parametrize("theta_deg", [30, 40, 45])
+def test_coupled_static_optimum_on_a_dense_grid_of_the_models_moment(params, terms, theta_deg):
+    res = optimise_breakpoint(params, RAD(theta_deg), 2.0, fidelity="coupled", terms=terms)
+    x = np.linspace(1e-6, params.l_fin_m, 30001)
+    m = model_yaw_moment(params, x, theta_deg, 2.0, fidelity="coupled", terms=terms)
+    assert abs(res.xbr_frac - x[np.argmax(m)] / params.l_fin_m) < 1e-3
+    assert res.value >= m.max() - 1e-12
+    # The hover optimum of k x_br V^2 sin(alpha) lever, sin(alpha) = h / sqrt(x_br^2 + h^2), h = h_ref sin(theta_end),
+    # solves x^3 + 2 h^2 x = c l_te h^2: c = 2 for the paper's lever l_te - x_br / 2, c = 1 for the segment's own
+    # line through the break point, l_te - x_br.
+    h = params.h_ref_m * math.sin(RAD(theta_deg))
+    c = 1.0 if terms.segment else 2.0
+    roots = np.roots([1.0, 0.0, 2 * h ** 2, -c * params.l_te_m * h ** 2])
+    x_hand = float(roots[np.abs(roots.imag) < 1e-12].real.max())
+    assert res.x_br_m == pytest.approx(x_hand, abs=1e-7)
+
+
+def test_segment_term_moment_by_hand_and_its_zero_at_l_te(params):
+    # With `segment` the trailing segment's thrust acts along its own line through the break point:
+    # M = F2 sin(alpha) (l_te - x_br), F2 = k x_br V^2 at hover (the segment's inflow is the wave alone).
+    f, th = 2.0, RAD(40)
+    k = 0.5 * 0.5 * 1000 * 2 * 0.070 * math.sin(RAD(30))
+    seg = CoupledTerms(False, False, False, False, True)
+    for x_br in (0.05, 0.2):  # the second lies beyond l_te = 0.15 m: the moment reverses
+        alpha = math.atan(0.035 * math.sin(th) / x_br)
+        hand = k * x_br * (f * 0.15) ** 2 * math.sin(alpha) * (0.150 - x_br)
+        for terms in (seg, CoupledTerms()):
+            assert float(yaw_moment(params, x_br, th, f, fidelity="coupled", terms=terms)) == pytest.approx(
+                hand, rel=1e-12)
+        paper = k * x_br * (f * 0.15) ** 2 * math.sin(alpha) * (0.150 - x_br / 2)
+        assert float(yaw_moment(params, x_br, th, f, fidelity="coupled", terms=NO_TERMS)) == pytest.approx(
+            paper, rel=1e-12)
+    assert float(yaw_moment(params, 0.2, th, f, fidelity="coupled", terms=seg)) < 0
+    assert abs(float(yaw_moment(params, params.l_te_m, th, f, fidelity="coupled", terms=seg))) < 1e-15
 
 
 @pytest.mark.parametrize("u, v", [(0.0, 0.0), (0.12, 0.0), (0.15, -0.02)])
@@ -90,7 +130,7 @@ def test_static_optimum_grows_with_theta_end_and_cruise_lies_below(params):
 
 def test_cruise_speed_is_the_straight_swimming_balance(params):
     u = cruise_speed(params, 2.0)
-    # Straight swimming: thrust k L_fin (V - u)^2 equals drag X_uu u^2 (DESIGN.md), any x_br.
+    # Straight swimming: thrust k L_fin (V - u)^2 equals drag X_uu u^2 (docs/model.md), any x_br.
     k = 0.5 * 0.5 * 1000 * 2 * 0.070 * 0.5
     x_uu = 0.5 * 1000 * 0.86 * math.pi * 0.125 * 0.077 / 4
     assert k * 0.3 * (0.3 - u) ** 2 == pytest.approx(x_uu * u ** 2, rel=1e-9)
@@ -116,13 +156,15 @@ def test_best_ray_is_the_best_of_the_fifteen_rays(params):
     assert turn.best_ray_value == pytest.approx(min(radii), rel=1e-7)
 
 
+@pytest.mark.parametrize("fidelity, terms", [("paper", None), ("coupled", CoupledTerms()),
+                                             ("coupled", CoupledTerms(lift=False))])
 @pytest.mark.parametrize("objective", ["turn-radius", "yaw-rate"])
-def test_turning_optimum_against_the_steady_state_solver(params, objective):
-    res = optimise_breakpoint(params, RAD(40), 2.0, objective)
+def test_turning_optimum_against_the_steady_state_solver(params, objective, fidelity, terms):
+    res = optimise_breakpoint(params, RAD(40), 2.0, objective, fidelity=fidelity, terms=terms)
     th = RAD(40)
 
     def steady(x):
-        return steady_state(params, (2.0, x, float(alpha_from_theta_end(th, x, params))))
+        return steady_state(params, (2.0, x, float(alpha_from_theta_end(th, x, params))), fidelity, terms)
 
     st = steady(res.x_br_m)
     assert (st.u, st.v, st.r) == pytest.approx((res.u_m_s, res.v_m_s, res.r_rad_s), abs=1e-9)
@@ -147,9 +189,9 @@ def test_turning_radius_optimum_does_not_depend_on_f(params):
     assert a.x_br_m == pytest.approx(b.x_br_m, abs=1e-6) and a.value == pytest.approx(b.value, rel=1e-8)
 
 
-def simulated_radius(params, a, t_end=150.0):
+def simulated_radius(params, a, t_end=150.0, fidelity="paper", terms=None):
     """Radius of the simulated path over the last 60 s of a run from rest (straight for 10 s, then turning)."""
-    res = Simulator(params).run(np.zeros(6), Schedule((0.0, 10.0), ((a[0], a[1], 0.0), a)), t_end)
+    res = Simulator(params, fidelity, terms).run(np.zeros(6), Schedule((0.0, 10.0), ((a[0], a[1], 0.0), a)), t_end)
     tail = res.t_s > t_end - 60.0
     speed = np.hypot(res.states[tail, 3], res.states[tail, 4])
     return fit_circle(res.states[tail, 0], res.states[tail, 1])[2], speed / np.abs(res.states[tail, 5])
@@ -166,6 +208,18 @@ def test_turn_radius_optimum_turns_tighter_than_the_static_optimum_in_the_simula
     # The simulated turn has settled to the optimiser's steady turn.
     assert r_turn == pytest.approx(turn.value, rel=5e-3)
     assert np.ptp(ratio_turn) < 1e-3 * turn.value
+
+
+def test_coupled_turn_radius_optimum_is_the_turn_the_simulator_settles_to(params):
+    # The coupled vessel is unstable straight, but a full deflection's turn is stable: flown from rest, the
+    # optimiser's breaking point settles onto its steady turn, and it turns tighter than the static optimum.
+    th = RAD(40)
+    turn = optimise_breakpoint(params, th, 2.0, "turn-radius", fidelity="coupled")
+    static = optimise_breakpoint(params, th, 2.0, fidelity="coupled")
+    r_turn, ratio = simulated_radius(params, (2.0, turn.x_br_m, turn.alpha_rad), fidelity="coupled")
+    r_static, _ = simulated_radius(params, (2.0, static.x_br_m, static.alpha_rad), fidelity="coupled")
+    assert r_turn == pytest.approx(turn.value, rel=1e-6) and np.ptp(ratio) < 1e-6 * turn.value
+    assert r_static - r_turn > 0.005  # 0.880 m against 0.891 m: a small gain, but far beyond the fit's error
 
 
 def test_small_deflection_optimum_near_the_endpoint(params):
