@@ -30,6 +30,12 @@ below the static one. All forces scale with V_wave^2, so none of these optima
 depends on f (only the static moment's size does).
 
 Rays are marked throughout: the robot can only break at x_br = k L_fin / 15.
+
+The coupled fidelity (all terms; term by term in coupled_terms.py) is printed
+beside it at the end: its segment term puts the trailing segment's thrust on the
+segment's own line, lever l_te - x_br, which moves the static optimum down; and
+the vessel is directionally unstable at straight cruise, so its turns are set
+as much by that instability as by the fin.
 """
 import math
 
@@ -40,6 +46,7 @@ from kbctrl.breakpoint import cruise_speed, optimise_breakpoint
 from kbctrl.fin import alpha_from_theta_end, ray_positions
 from kbctrl.geometry import fit_circle
 from kbctrl.io import write_csv
+from kbctrl.linearize import linearize, trim_straight
 from kbctrl.params import load_params
 from kbctrl.plots import plt, save
 from kbctrl.simulate import Schedule, Simulator
@@ -201,12 +208,21 @@ print(f"  A pilot should break at ray {', '.join(map(str, turn_rays))} for the t
 print("  Simulated from rest at theta_end = 40 deg (circle fitted to the last 60 s of the path):")
 for name, (_, radius) in flown.items():
     print(f"    {name:27s} x_br = {100 * flights[name] / l_fin:5.2f} % L_fin: radius {radius:.3f} m")
+# The coupled fidelity, all terms on, for comparison.
 coupled = optimise_breakpoint(params, math.radians(40), F_HZ, "turn-radius", fidelity="coupled")
+coupled_static = {t: optimise_breakpoint(params, math.radians(t), F_HZ, fidelity="coupled") for t in SPEED_THETAS_DEG}
 coupled_ray1 = float(np.interp(rays[0], coupled.grid_x_br_m, coupled.grid_values))
-coupled_static = float(np.interp(statics[40.0].x_br_m, coupled.grid_x_br_m, coupled.grid_values))
-print(f"  Caveat: the coupled fidelity (Coriolis and Munk moment, fin yaw damping) turns far tighter and hardly "
-      f"cares where the fin breaks: at theta_end = 40 deg its optimum is x_br = {100 * coupled.xbr_frac:.1f} % L_fin "
-      f"(radius {coupled.value:.3f} m), against {coupled_ray1:.3f} m at ray 1 and {coupled_static:.3f} m at the static "
-      f"optimum. The turning answer above rests on the paper's decoupled equations.")
+coupled_at_paper_static = float(np.interp(statics[40.0].x_br_m, coupled.grid_x_br_m, coupled.grid_values))
+lin = linearize(params, trim_straight(params, F_HZ, rays[1], "coupled"), "coupled", damping="none")
+unstable = float(np.linalg.eigvals(lin.A[4:6, 4:6]).real.max())
+print("  Coupled fidelity (Coriolis with the Munk moment x k_munk, the fin's slender-body lift, strip cross-flow, the "
+      "segment's own line): the static optimum is "
+      + ", ".join(f"{100 * r.xbr_frac:.2f} %" for r in coupled_static.values())
+      + f" at theta_end = {', '.join(f'{t:g}' for t in SPEED_THETAS_DEG)} deg (the lever l_te - x_br falls faster "
+      f"than the paper's l_te - x_br / 2). At straight cruise the vessel is directionally unstable (sway-yaw pole "
+      f"{unstable:+.3f} 1/s at {F_HZ:g} Hz), so with the fin straight it does not hold a line. Its full-deflection "
+      f"turn hardly depends on x_br: at theta_end = 40 deg the tightest is at x_br = {100 * coupled.xbr_frac:.1f} % "
+      f"L_fin (radius {coupled.value:.3f} m), {coupled_ray1:.3f} m at ray 1 and {coupled_at_paper_static:.3f} m at "
+      f"the paper's static optimum; its best ray is ray {coupled.best_ray_index}.")
 print(f"wrote {out}/breaking_point.png and optimum_vs_theta_end.csv, optimum_vs_speed.csv, turn_radius_vs_xbr.csv, "
       f"simulated_turns_theta40.csv")

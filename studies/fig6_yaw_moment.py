@@ -1,7 +1,7 @@
 """Paper Fig. 6: the yaw moment M_yaw over the breaking point x_br / L_fin and theta_end,mean.
 
-The hovering case, u = v = 0 (the paper does not state its flow state; DESIGN.md
-reproduces Fig. 6 as hovering), at f = 2 Hz. At hover every force scales with
+The hovering case, u = v = 0 (the paper does not state its flow state; this
+study reproduces Fig. 6 as hovering), at f = 2 Hz. At hover every force scales with
 V_wave^2 = (f lambda)^2, so f only scales the colours: the shape of the map and
 the optimum ridge are the same at every f.
 

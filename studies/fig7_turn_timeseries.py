@@ -33,10 +33,15 @@ for k in (1, 2, 3):
     labels.append(f"x_br = {frac:.1f} % L_fin (alpha = {math.degrees(alpha):.1f} deg)")
     i_turn = int(round(T_TURN_S / sim.dt_s))
     ss = steady_state(params, (F_HZ, x_br, alpha))
+    # The transient: how long after the deflection r takes to reach 90 % of its steady value
+    # (the yaw added inertia a_yaw sets it; the steady values do not depend on it).
+    after = res.t_s >= T_TURN_S
+    t90 = float(res.t_s[after][np.argmax(res.states[after, 5] >= 0.9 * ss.r)] - T_TURN_S)
     print(f"x_br = {frac:4.1f} % L_fin: at the deflection F_sway = {res.tau[i_turn, 1]:+.4f} N, M_yaw = "
           f"{res.tau[i_turn, 2] * 1e3:.3f} mN m; at {T_END_S:g} s F_sway = {res.tau[-1, 1]:+.4f} N, M_yaw = "
           f"{res.tau[-1, 2] * 1e3:.3f} mN m; r = {math.degrees(res.states[-1, 5]):.2f} deg/s "
-          f"(steady {math.degrees(ss.r):.2f}), v = {res.states[-1, 4]:+.4f} m/s (steady {ss.v:+.4f})")
+          f"(steady {math.degrees(ss.r):.2f}), v = {res.states[-1, 4]:+.4f} m/s (steady {ss.v:+.4f}); r reaches 90 % "
+          f"of steady {t90:.2f} s after the deflection")
 path = plot_timeseries(results, labels, out / "fig7_turn_timeseries.png", mark_t_s=T_TURN_S,
                        title=f"Fig. 7: straight, then turn at {T_TURN_S:g} s (f = {F_HZ:g} Hz, "
                              f"theta_end = {THETA_END_DEG:g} deg)")
