@@ -325,14 +325,14 @@ for name, style in (("paper", "k-"), ("+ coriolis + munk_reduction", "C3--"), ("
     ok = np.isfinite(g.grid_values)
     ax.semilogy(100 * g.grid_x_br_m[ok] / l_fin, g.grid_values[ok], style, label=name)
 ax.set_xlim(0, 45)
-ax.set_ylim(0.25, 10)
-ticks = [0.3, 0.5, 1, 2, 3, 5, 10]
+ax.set_ylim(0.25, 30)
+ticks = [0.3, 0.5, 1, 2, 3, 5, 10, 20]
 ax.set_yticks(ticks, [f"{t:g}" for t in ticks])
 ax.minorticks_off()
 ax.set_xlabel("breaking point x_br / L_fin [%]")
 ax.set_ylabel("steady turning radius [m] (log)")
 ax.set_title(f"B. Steady starboard turn at theta_end = 40 deg, f = {F_HZ:g} Hz")
-ax.legend(fontsize=8)
+ax.legend(fontsize=8, loc="upper left", ncol=2)
 
 ax = axes[1, 0]
 sch_turn = Schedule((0.0, 10.0), ((F_HZ, params.ray_spacing_m, 0.0), (F_HZ, params.ray_spacing_m, alpha_of(1, 40))))
