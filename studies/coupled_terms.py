@@ -396,8 +396,8 @@ print(f"  Anatomy at {F_HZ:g} Hz: the lateral Jacobian of 'coupled, all' is the 
       f"{lift[1, 0]:+.3f}: both turn the bow away from the flow (the lift acts at the fin's leading edge, "
       f"{params.l_fin_m - params.l_te_m:.2f} m ahead of the centre of gravity). Sway from yaw dv'/dr = {avr:+.3f} "
       f"m/s = centripetal {munk[0, 1]:+.3f} + lift {lift[0, 1]:+.3f}: a turn drives the vessel outward, which "
-      f"sets up the drift the moments feed on. Damping dv'/dv = {avv:+.3f} (Coriolis {munk[0, 0]:+.3f}, lift "
-      f"{lift[0, 0]:+.3f}) and dr'/dr = {arr:+.3f} 1/s (Coriolis {munk[1, 1]:+.3f}, lift {lift[1, 1]:+.3f}). "
+      f"sets up the drift the moments feed on. Damping dv'/dv = {avv:+.3f} (Coriolis {num(munk[0, 0])}, lift "
+      f"{lift[0, 0]:+.3f}) and dr'/dr = {arr:+.3f} 1/s (Coriolis {num(munk[1, 1])}, lift {lift[1, 1]:+.3f}). "
       f"det = {avv * arr:+.4f} - ({avr * arv:+.4f}) = {avv * arr - avr * arv:+.4f} 1/s^2 < 0: a saddle, pole "
       f"{allr[f'poles_{F_HZ:g}hz'].real.max():+.3f} 1/s. With the lift alone dv'/dr = {lift[0, 1]:+.3f} has the "
       f"other sign and det = {lift[0, 0] * lift[1, 1] - lift[0, 1] * lift[1, 0]:+.4f} > 0: stable.")
