@@ -219,7 +219,7 @@ def test_fin_straight_nudge_settles_into_a_spiral_either_way(params):
     (_, _, _, u, v, r), (_, _, _, um, vm, rm) = ends
     assert r > 0.1 and (um, vm, rm) == pytest.approx((u, -v, -r), rel=1e-6)
     radius = math.hypot(u, v) / r
-    assert 0.8 < radius < 1.3          # about 2.2 hull lengths (the old coupled model: 0.31 m)
+    assert radius == pytest.approx(1.117, abs=0.01)   # 2.4 hull lengths (the old coupled model: 0.31 m)
 
 
 def test_opposite_deflection_pulls_the_vessel_out_of_a_spiral(params):
