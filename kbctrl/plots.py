@@ -59,7 +59,8 @@ def plot_paths(results: Sequence[SimResult], labels: Sequence[str], path: str | 
     fig, ax = plt.subplots(figsize=(7, 6.5))
     for res, label in zip(results, labels):
         ax.plot(res.states[:, 1], res.states[:, 0], label=label)
-    ax.plot([0], [0], "ko", ms=4, label="start")
+    starts = np.unique(np.array([res.states[0, :2] for res in results]), axis=0)
+    ax.plot(starts[:, 1], starts[:, 0], "ko", ms=4, label="start")
     ax.set_xlabel("east y [m]")
     ax.set_ylabel("north x [m]")
     ax.set_aspect("equal", adjustable="datalim")
