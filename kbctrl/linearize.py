@@ -5,22 +5,27 @@ frequency ``f0`` with the trailing segment of length ``x_br0 > 0`` at
 ``alpha = 0`` (v = r = 0, found by :func:`kbctrl.steady.steady_state`), or,
 as an option, a steady turn at ``alpha0 != 0`` (there only the velocities
 (u, v, r) are steady; the heading grows at r0). :func:`linearize` takes the
-exact Jacobians of ``model.dynamics`` with CasADi's algorithmic
-differentiation (no finite differences),
+exact Jacobians of ``model.dynamics`` of either fidelity with CasADi's
+algorithmic differentiation (no finite differences),
 
     A = d s_dot / d s,   B = d s_dot / d a   at (s0, a0),   C = I, D = 0,
 
-and returns them as ``control.StateSpace`` with the state, input and output
-names of shared/DESIGN.md, continuous or sampled (zero-order hold).
+and returns them as ``control.StateSpace`` with the model's state, input and
+output names (kbctrl.model), continuous or sampled (zero-order hold).
 
-The missing damping (shared/DESIGN.md): quadratic drag ``Y_vv |v| v`` and
-``N_rr |r| r`` has zero slope at v = r = 0, and so does the fin's sway force at
-alpha = 0, so at a straight trim A has no sway or yaw damping: heading is a
-double integrator driven by alpha (and alpha has no authority if x_br0 = 0,
-which is why x_br0 > 0 is required). A design model needs a stated answer to
-"how damped is yaw?". :func:`equivalent_damping` gives it as the
-describing-function gain of the model's own sway and yaw accelerations for a
-sinusoid of a stated amplitude:
+Every rate of the linearisation scales with the wave speed: all forces are
+quadratic in velocity and u0 is proportional to f0, so A(f0) = (f0 / f1) A(f1)
+up to the kinematic rows and the loops at f0 are the loops at f1 in a time
+scaled by f1 / f0 (kbctrl.pid uses this to schedule its crossovers).
+
+The paper fidelity's missing damping (docs/model.md): quadratic drag
+``Y_vv |v| v`` and ``N_rr |r| r`` has zero slope at v = r = 0, and so does the
+fin's sway force at alpha = 0, so at a straight trim A has no sway or yaw
+damping: heading is a double integrator driven by alpha (and alpha has no
+authority if x_br0 = 0, which is why x_br0 > 0 is required). A design model
+needs a stated answer to "how damped is yaw?". :func:`equivalent_damping`
+gives it as the describing-function gain of the model's own sway and yaw
+accelerations for a sinusoid of a stated amplitude:
 
     N(A) = 1 / (pi A) * integral_0^{2 pi} g(A sin th) sin th d th,
 
@@ -36,9 +41,22 @@ turn at full deflection (alpha_max at x_br0, same f0), so that it scales with
 the turn rates the vessel can reach across the envelope: ``v_amp = frac |v_turn|``,
 ``r_amp = frac |r_turn|``. ``method="none"`` uses the exact Jacobian alone.
 
+The coupled fidelity is different: its A has linear sway and yaw damping of
+its own (the fin's slender-body lift, linear in u) and, at straight cruise,
+an unstable sway-yaw pole (the reduced Munk moment and the lift at the fin's
+leading edge). What the describing function adds there is only the strip
+cross-flow drag's (the one term with zero slope at v = r = 0; the added
+damping is always the describing function minus the exact slope), and it
+would move the unstable pole towards the origin: at 2 Hz from +0.263 to
++0.185 1/s. Near straight swimming, where the controller must hold the
+instability, the cross-flow does nothing, so a design on that model would be
+designed for a plant more stable than the one it meets. The shipped configs
+therefore design the coupled fidelity on the exact Jacobian (``method:
+none``), and every output says which damping was used.
+
 The exact A and B stay as they are; the design model is
 ``A_design = A + diag(0, 0, 0, 0, -d_v, -d_r)`` with the added damping
-``d_v, d_r`` (1/s) of :class:`EquivalentDamping`, and every output says which.
+``d_v, d_r`` (1/s) of :class:`EquivalentDamping`.
 """
 from __future__ import annotations
 
@@ -66,7 +84,7 @@ I_F, I_XBR, I_ALPHA = 0, 1, 2          # indices in a = (f, x_br, alpha)
 
 @dataclass(frozen=True)
 class Trim:
-    """An operating point: state s0 (6,) and input a0 (3,) in DESIGN.md's order."""
+    """An operating point: state s0 (6,) and input a0 (3,) in the model's order (kbctrl.model)."""
 
     s: np.ndarray
     a: np.ndarray
@@ -169,6 +187,7 @@ class EquivalentDamping:
     yaw_n_m_s: float
     full_turn: dict = field(default_factory=dict)
     """The steady turn at alpha_max(x_br0) that sets the amplitudes: u, v, r and alpha."""
+    fidelity: str = "paper"
 
     @property
     def matrix(self) -> np.ndarray:
@@ -183,8 +202,21 @@ class EquivalentDamping:
                 "v_amp_m_s": self.v_amp_m_s, "r_amp_rad_s": self.r_amp_rad_s,
                 "sway_1_s": self.sway_1_s, "yaw_1_s": self.yaw_1_s,
                 "sway_n_s_m": self.sway_n_s_m, "yaw_n_m_s": self.yaw_n_m_s,
-                "full_turn": self.full_turn,
+                "full_turn": self.full_turn, "fidelity": self.fidelity, "note": self.note,
                 "design_model": "A_design = A + diag(0, 0, 0, 0, -sway_1_s, -yaw_1_s); A and B are exact"}
+
+    @property
+    def note(self) -> str:
+        """One sentence on what the design model's damping is, for this fidelity."""
+        if self.method == "none" and self.fidelity == "coupled":
+            return ("exact Jacobian: the fin's slender-body lift gives linear sway and yaw damping and the "
+                    "sway-yaw mode is unstable; the cross-flow drag's describing function is not added, "
+                    "since it would hide part of the instability the controller must hold near straight swimming")
+        if self.method == "none":
+            return "exact Jacobian: no damping added (the paper fidelity's sway and yaw are then undamped)"
+        what = "quadratic drag" if self.fidelity == "paper" else "strip cross-flow drag (the lift is in A already)"
+        return (f"describing function of the {what} at {self.amplitude_frac:g} x the steady turn at full "
+                "deflection, added to the exact A for design")
 
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(24)
@@ -231,7 +263,7 @@ def equivalent_damping(params: VesselParams, trim: Trim, A: np.ndarray, method: 
     m_v = params.m_kg * (1 + params.a_sway)
     i_r = params.i_z_kg_m2 * (1 + params.a_yaw)
     if method == "none":
-        return EquivalentDamping(method, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, {})
+        return EquivalentDamping(method, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, {}, fidelity)
     if not 0 < amplitude_frac <= 1:
         raise UserError(f"the damping amplitude fraction must lie in (0, 1], got {amplitude_frac:g}")
     a_full = float(alpha_max(trim.x_br0_m, params))
@@ -242,7 +274,7 @@ def equivalent_damping(params: VesselParams, trim: Trim, A: np.ndarray, method: 
     d_v = float(A[I_V, I_V]) - describing_function(model, params, trim, I_V, v_amp)
     d_r = float(A[I_R, I_R]) - describing_function(model, params, trim, I_R, r_amp)
     return EquivalentDamping(method, amplitude_frac, v_amp, r_amp, d_v, d_r, d_v * m_v, d_r * i_r,
-                             {"u": turn.u, "v": turn.v, "r": turn.r, "alpha": a_full})
+                             {"u": turn.u, "v": turn.v, "r": turn.r, "alpha": a_full}, fidelity)
 
 
 @dataclass(frozen=True)
@@ -259,6 +291,12 @@ class Linearization:
     def A_design(self) -> np.ndarray:
         """A plus the equivalent damping: the model the controllers are designed on."""
         return self.A + self.damping.matrix
+
+    @property
+    def open_loop_poles(self) -> np.ndarray:
+        """Eigenvalues of the exact A (1/s), sorted by real part: the vessel's own modes at the trim."""
+        eig = np.linalg.eigvals(self.A)
+        return eig[np.lexsort((eig.imag, eig.real))]
 
     def ss(self, design: bool = True) -> control.StateSpace:
         """Continuous-time StateSpace (design model by default; ``design=False``: the exact A)."""
@@ -281,7 +319,7 @@ def linearize(params: VesselParams, trim: Trim, fidelity: str = "paper", terms: 
     Returns
     -------
     Linearization
-        ``A`` (6, 6) and ``B`` (6, 3) in DESIGN.md's order s = (x, y, psi, u, v, r),
+        ``A`` (6, 6) and ``B`` (6, 3) in the model's order s = (x, y, psi, u, v, r),
         a = (f, x_br, alpha); ``damping`` as :func:`equivalent_damping`.
     """
     model = model_for(params, fidelity, terms)

@@ -6,8 +6,8 @@ psi with the trailing-segment angle alpha, around a straight trim
 
     f_min <= f <= f_max,     |alpha| <= alpha_max(x_br0) = atan(h_ref sin(theta_end,max) / x_br0),
 
-the second being shared/DESIGN.md's coupling x_br |tan alpha| <= h_ref
-sin(theta_end,max) at the held x_br0. There are no rate limits: the model has
+the second being the fin's coupling x_br |tan alpha| <= h_ref
+sin(theta_end,max) (docs/model.md, kbctrl.fin) at the held x_br0. There are no rate limits: the model has
 no actuator dynamics (the fin's rays re-shape the wave within a wave period,
 0.3 to 2 s, while the heading loop's time scales are tens of seconds).
 
@@ -83,9 +83,10 @@ def step_signal(before: float, after: float, t_step_s: float) -> Callable[[float
     return lambda t: after if t >= t_step_s - 1e-9 else before
 
 
-def plant(lin: Linearization) -> control.StateSpace:
-    """The design model cut to states (psi, u, v, r) and inputs (f, alpha); outputs are the states."""
-    A = lin.A_design[np.ix_(_S_IDX, _S_IDX)]
+def plant(lin: Linearization, design: bool = True) -> control.StateSpace:
+    """The design model (``design=False``: the exact Jacobian) cut to states (psi, u, v, r) and inputs
+    (f, alpha); outputs are the states."""
+    A = (lin.A_design if design else lin.A)[np.ix_(_S_IDX, _S_IDX)]
     B = lin.B[np.ix_(_S_IDX, _A_IDX)]
     return control.ss(A, B, np.eye(len(_S_IDX)), np.zeros((len(_S_IDX), 2)), states=list(PLANT_STATES),
                       inputs=list(PLANT_INPUTS), outputs=list(PLANT_STATES), name="plant")
@@ -119,7 +120,29 @@ def closed_loop(plant_ss: control.StateSpace, law: LinearLaw) -> control.StateSp
                    np.hstack([law.Dy @ Cp, law.Cc])])
     D = np.vstack([np.zeros((Cp.shape[0], 2)), law.Dr])
     return control.ss(A, B, C, D, inputs=list(REFERENCES), outputs=list(PLANT_STATES) + list(PLANT_INPUTS),
-                      states=list(PLANT_STATES) + list(law.states), name="closed_loop")
+                      states=list(plant_ss.state_labels) + list(law.states), name="closed_loop")
+
+
+def feedback_poles(plant_ss: control.StateSpace, law: LinearLaw) -> np.ndarray:
+    """Eigenvalues (1/s) of the closed loop of the states the loops act on.
+
+    As :func:`closed_loop`, but sway is left out where it feeds back on nothing
+    (neither on psi, u, r nor through the law): the paper fidelity at a straight
+    trim, where the sway pole is the plant's own (-d_v of the design model, 0 on
+    the exact Jacobian) and no controller can move it. Elsewhere (the coupled
+    fidelity) every pole of :func:`closed_loop` is returned.
+    """
+    iv = PLANT_STATES.index("v")
+    others = [i for i in range(len(PLANT_STATES)) if i != iv]
+    A = np.asarray(plant_ss.A)
+    isolated = (np.all(A[others, iv] == 0) and np.all(np.asarray(law.Dy)[:, iv] == 0)
+                and np.all(np.asarray(law.By)[:, iv] == 0))
+    if not isolated:
+        return np.linalg.eigvals(closed_loop(plant_ss, law).A)
+    reduced = control.ss(A[np.ix_(others, others)], np.asarray(plant_ss.B)[others],
+                         np.asarray(plant_ss.C)[:, others], np.asarray(plant_ss.D),
+                         states=[PLANT_STATES[i] for i in others])
+    return np.linalg.eigvals(closed_loop(reduced, law).A)
 
 
 def loop_at_input(plant_ss: control.StateSpace, law: LinearLaw, channel: str) -> control.StateSpace:
