@@ -16,8 +16,8 @@ f_min_hz: 0.25
 # Equivalent linear sway/yaw damping of the design model (kbctrl.linearize):
 # the describing function of the quadratic drag for a sinusoid whose amplitude is
 # amplitude_frac x the steady turn at full deflection (same f0 and x_br0). Half the
-# full-deflection turn rate is the peak yaw rate of the design manoeuvre, a 30 deg
-# heading change, on the nonlinear vessel at 2 Hz (0.54 of it with this LQR, 0.43
+# full-deflection turn rate is about the peak yaw rate of the design manoeuvre, a 30 deg
+# heading change, on the nonlinear vessel at 2 Hz (1.15 of it with this LQR, 1.01
 # with the PID of configs/pid.yaml); smaller steps turn slower and see less damping.
 damping:
   method: describing_function
@@ -38,3 +38,16 @@ weights:
 # Trim frequencies of the gain schedule (Hz): the cruise envelope 0.5 to 3 Hz,
 # denser at the low end where the yaw authority (~ f^2) changes fastest in relative terms.
 schedule_f0_hz: [0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0]
+
+# What differs on the coupled fidelity (python -m kbctrl.analysis --fidelity coupled);
+# everything else above applies to both.
+coupled:
+  # The exact Jacobian, no equivalent damping. The coupled A has linear sway and yaw
+  # damping of its own (the fin's slender-body lift) and an unstable sway-yaw pole at
+  # straight cruise (+0.263 1/s at 2 Hz). The describing function would add only the
+  # cross-flow drag's damping (0.06 and 0.10 1/s at 2 Hz), which vanishes near straight
+  # swimming, and would move that pole to +0.185 1/s: the design would then assume a
+  # plant more stable than the one the controller must hold straight. Sway v is a
+  # design state here (Q: v above).
+  damping:
+    method: none

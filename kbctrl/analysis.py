@@ -1,6 +1,11 @@
 """Closed-loop analyses of the LQR and PID designs, and the ``python -m kbctrl.analysis`` CLI.
 
-For either controller at a straight trim (f0, x_br0):
+For either controller at a straight trim (f0, x_br0), on either fidelity (the
+trim, the linearisation, the design and the nonlinear steps all on the one
+chosen):
+
+* the open-loop poles, the eigenvalues of the exact A at the trim (the coupled
+  fidelity's straight cruise has an unstable sway-yaw pole);
 
 * the loop transfer function broken at each actuator (``heading``: at alpha,
   ``surge``: at f; the other loop closed), its sensitivity S = 1 / (1 + L) and
@@ -18,12 +23,15 @@ For either controller at a straight trim (f0, x_br0):
   ``control.step_info``) and the same steps on the nonlinear vessel through
   :class:`kbctrl.simulate.Simulator` (a 30 deg heading change and a 0.05 m/s
   surge change by default), from the trim, references stepped at t = 0;
-* for LQR, margins over the gain-scheduled designs of the cruise envelope; for
-  PID, the margins of the gains tuned at f0 when the vessel swims at other f0
-  (PID is not scheduled).
+* margins over the cruise envelope: at each f0 of the config's schedule the
+  design retuned there (LQR and PID alike), and under ``held`` the design of
+  the trim f0 held at the other f0 (what an unscheduled controller would meet).
 
-The JSON keys (``trim``, ``A``, ``B``, ``damping``, ``loops``, ``step``,
-``closed_loop_poles`` and the keys inside them) are a public interface.
+The JSON keys (``fidelity``, ``trim``, ``A``, ``B``, ``damping``, ``loops``,
+``step``, ``open_loop_poles``, ``closed_loop_poles`` and the keys inside them)
+are a public interface. Poles are [re, im] pairs in 1/s; ``closed_loop_poles``
+are the design model's, ``closed_loop_poles_exact`` those on the exact Jacobian
+(without the paper fidelity's sway pole, which no controller moves: 0 there).
 """
 from __future__ import annotations
 
@@ -39,10 +47,11 @@ import numpy as np
 
 from .errors import ArgumentParser, UserError, run_cli
 from .io import write_json
-from .linearize import Linearization, check_operating_point, linearize, trim_straight
+from .linearize import Linearization, check_operating_point
+from .model import FIDELITIES
 from .params import DEFAULT_CONFIG, VesselParams, load_params
-from .servo import (PLANT_INPUTS, PLANT_STATES, InputLimits, LinearLaw, closed_loop, loop_at_input, plant,
-                    step_signal)
+from .servo import (PLANT_INPUTS, PLANT_STATES, InputLimits, LinearLaw, closed_loop, feedback_poles, loop_at_input,
+                    plant, step_signal)
 from .simulate import SimResult, Simulator
 from . import lqr as lqr_mod
 from . import pid as pid_mod
@@ -125,10 +134,15 @@ class Setup:
     design: dict = field(default_factory=dict)
     """What was designed: LQR K, Q, R and states, or the PID gains and spec."""
 
+    @property
+    def fidelity(self) -> str:
+        return self.lin.fidelity
+
 
 def setup_lqr(params: VesselParams, cfg: "lqr_mod.LQRConfig", f0_hz: float, x_br0_m: float,
-              scheduled: bool = False, fidelity: str = "paper") -> Setup:
-    """The LQR at (f0, x_br0); with ``scheduled`` the Simulator controller uses the whole gain schedule."""
+              scheduled: bool = False, fidelity: str | None = None) -> Setup:
+    """The LQR at (f0, x_br0) on the config's fidelity; with ``scheduled`` the Simulator controller
+    uses the whole gain schedule."""
     d = lqr_mod.design_at(params, cfg, f0_hz, x_br0_m, fidelity)
     designs = lqr_mod.schedule_lqr(params, cfg, x_br0_m, fidelity=fidelity) if scheduled else [d]
     limits = InputLimits.at(params, x_br0_m, cfg.f_min_hz)
@@ -144,20 +158,25 @@ def setup_lqr(params: VesselParams, cfg: "lqr_mod.LQRConfig", f0_hz: float, x_br
 
 
 def setup_pid(params: VesselParams, cfg: "pid_mod.PIDConfig", f0_hz: float, x_br0_m: float,
-              fidelity: str = "paper") -> Setup:
-    """The PI/PID pair at (f0, x_br0), tuned to the config's spec (or the config's fixed gains)."""
-    lin = linearize(params, trim_straight(params, f0_hz, x_br0_m, fidelity), fidelity,
-                    damping=cfg.damping, amplitude_frac=cfg.amplitude_frac)
-    gains = cfg.gains if cfg.gains is not None else pid_mod.tune(lin, cfg)
+              fidelity: str | None = None, scheduled: bool = False) -> Setup:
+    """The PI/PID pair at (f0, x_br0) on the config's fidelity, tuned to the config's spec (or the config's
+    fixed gains); with ``scheduled`` the Simulator controller retunes over the schedule and interpolates."""
+    d = pid_mod.design_pid_at(params, cfg, f0_hz, x_br0_m, fidelity)
+    schedule = pid_mod.schedule_pid(params, cfg, x_br0_m, fidelity=fidelity) if scheduled else ()
+    gains = d.gains
     limits = InputLimits.at(params, x_br0_m, cfg.f_min_hz)
 
     def make(u_ref, psi_ref, anti_windup=True):
-        return pid_mod.PIDController(gains, f0_hz, limits, u_ref, psi_ref, cfg.dt_s, anti_windup)
+        return pid_mod.PIDController(gains, f0_hz, limits, u_ref, psi_ref, cfg.dt_s, anti_windup, schedule)
 
+    surge, heading = cfg.specs_at(f0_hz)
     design = {"gains": gains.as_dict(), "tuned": cfg.gains is None,
-              "spec": {"surge": vars(cfg.surge), "heading": vars(cfg.heading),
-                       "ti_over_td": cfg.ti_over_td, "derivative_n": cfg.derivative_n}}
-    return Setup("pid", lin, gains.law(), limits, cfg.dt_s, make, design)
+              "spec": {"surge": vars(cfg.surge), "heading": vars(cfg.heading), "spec_f0_hz": cfg.spec_f0_hz,
+                       "at_f0": {"surge": vars(surge), "heading": vars(heading)},
+                       "ti_over_td": cfg.ti_over_td, "derivative": cfg.derivative, "derivative_n": cfg.derivative_n},
+              "scheduled": scheduled, "schedule_f0_hz": [x.f0_hz for x in schedule] or [d.f0_hz],
+              "feedforward_hz_per_m_s": d.ff_hz_per_m_s if scheduled else 0.0}
+    return Setup("pid", d.lin, d.law(scheduled), limits, cfg.dt_s, make, design)
 
 
 @dataclass
@@ -235,8 +254,12 @@ def _at_limit(u: np.ndarray, limits: InputLimits, col: int) -> np.ndarray:
 
 
 def step_run(params: VesselParams, setup: Setup, name: str, amplitude: float, t_end_s: float,
-             anti_windup: bool = True, fidelity: str = "paper") -> StepAnalysis:
-    """The step ``name`` ("heading" or "surge") of size ``amplitude`` from the trim, linear and nonlinear."""
+             anti_windup: bool = True, fidelity: str | None = None) -> StepAnalysis:
+    """The step ``name`` ("heading" or "surge") of size ``amplitude`` from the trim, linear and nonlinear.
+
+    The nonlinear vessel is the setup's fidelity (``fidelity`` may name it, and must then agree).
+    """
+    fidelity = _same_fidelity(setup, fidelity)
     trim = setup.lin.trim
     u0, psi0 = trim.u0_m_s, float(trim.s[2])
     if name == "heading":
@@ -263,30 +286,45 @@ def step_run(params: VesselParams, setup: Setup, name: str, amplitude: float, t_
                         step_metrics(t, y_nl, amplitude), setup.limits)
 
 
+def _same_fidelity(setup: Setup, fidelity: str | None) -> str:
+    if fidelity is not None and fidelity != setup.fidelity:
+        raise ValueError(f"the {setup.kind} setup was designed on the {setup.fidelity} fidelity, not {fidelity}")
+    return setup.fidelity
+
+
 def step_sweep(params: VesselParams, setup: Setup, name: str, amplitudes, t_end_s: float,
-               anti_windup: bool = True, fidelity: str = "paper") -> list[StepAnalysis]:
+               anti_windup: bool = True, fidelity: str | None = None) -> list[StepAnalysis]:
     """:func:`step_run` for each step size in ``amplitudes`` (rad or m/s)."""
     return [step_run(params, setup, name, float(a), t_end_s, anti_windup, fidelity) for a in amplitudes]
 
 
 def envelope_margins(params: VesselParams, kind: str, cfg, x_br0_m: float, f0_hz: float,
-                     fidelity: str = "paper") -> list[dict]:
-    """Margins and the slowest closed-loop pole over the cruise envelope.
+                     fidelity: str | None = None) -> list[dict]:
+    """Margins and the slowest closed-loop pole over the cruise envelope (the config's schedule_f0_hz).
 
-    LQR: the scheduled designs of cfg.schedule_f0_hz, each at its own trim.
-    PID: the gains tuned at f0 (or the file's gains) on the plant linearised at each f0 of
-    :data:`ENVELOPE_F0_HZ`.
+    Each row is the design retuned at its own f0 (LQR: the gain schedule; PID: retuned to the
+    spec at that f0, or the file's fixed gains, which cannot be retuned), and under ``held`` the
+    design of ``f0_hz`` on the plant of that row's f0: the unscheduled controller.
     """
-    rows = []
+    lqr_mod.resolve_fidelity(cfg, fidelity)  # the config must be for the fidelity asked for
     if kind == "lqr":
-        for d in lqr_mod.schedule_lqr(params, cfg, x_br0_m, fidelity=fidelity):
-            rows.append(_envelope_row(d.lin, d.law(), cfg.dt_s))
+        designs = lqr_mod.schedule_lqr(params, cfg, x_br0_m)
+        base = lqr_mod.design_at(params, cfg, f0_hz, x_br0_m).law()
+        laws = [d.law() for d in designs]
     else:
-        base = setup_pid(params, cfg, f0_hz, x_br0_m, fidelity)
-        for f in ENVELOPE_F0_HZ:
-            lin = linearize(params, trim_straight(params, f, x_br0_m, fidelity), fidelity,
-                            damping=cfg.damping, amplitude_frac=cfg.amplitude_frac)
-            rows.append(_envelope_row(lin, base.law, cfg.dt_s))
+        base = pid_mod.design_pid_at(params, cfg, f0_hz, x_br0_m).law()
+        if cfg.gains is None:
+            designs = pid_mod.schedule_pid(params, cfg, x_br0_m)
+        else:
+            designs = [pid_mod.design_pid_at(params, cfg, f, x_br0_m) for f in cfg.schedule_f0_hz]
+        laws = [d.law(scheduled=cfg.gains is None) for d in designs]
+    rows = []
+    for d, law in zip(designs, laws):
+        row = _envelope_row(d.lin, law, cfg.dt_s)
+        row["retuned"] = kind == "lqr" or cfg.gains is None
+        held = _envelope_row(d.lin, base, cfg.dt_s)
+        row["held"] = {k: held[k] for k in ("heading", "surge", "max_real_pole", "max_real_pole_exact")}
+        rows.append(row)
     return rows
 
 
@@ -298,12 +336,19 @@ def _envelope_row(lin: Linearization, law: LinearLaw, dt_s: float) -> dict:
         row[name] = {k: m[k] for k in ("gm_db", "pm_deg", "wc_rad_s")}
     eig = closed_loop_poles(lin, law)
     row["max_real_pole"] = float(np.max(eig.real))
+    row["max_real_pole_exact"] = float(np.max(closed_loop_poles_exact(lin, law).real))
     return row
 
 
 def closed_loop_poles(lin: Linearization, law: LinearLaw) -> np.ndarray:
     """Eigenvalues (1/s) of the linear closed loop: plant states (psi, u, v, r) and the controller's."""
     return np.linalg.eigvals(closed_loop(plant(lin), law).A)
+
+
+def closed_loop_poles_exact(lin: Linearization, law: LinearLaw) -> np.ndarray:
+    """The same loop closed on the exact Jacobian (no added damping), without an isolated sway pole
+    (kbctrl.servo.feedback_poles): what the controller meets near the trim."""
+    return feedback_poles(plant(lin, design=False), law)
 
 
 @dataclass
@@ -320,10 +365,13 @@ class Analysis:
     def to_dict(self) -> dict:
         lin = self.setup.lin
         poles = sorted(self.poles, key=lambda z: (z.real, z.imag))
+        exact = sorted(closed_loop_poles_exact(lin, self.setup.law), key=lambda z: (z.real, z.imag))
         return {
             **self.meta,
+            "fidelity": lin.fidelity,
             "controller": self.setup.kind,
             "trim": lin.trim.as_dict(),
+            "open_loop_poles": [[float(z.real), float(z.imag)] for z in lin.open_loop_poles],
             "A": lin.A,
             "B": lin.B,
             "A_design": lin.A_design,
@@ -336,14 +384,17 @@ class Analysis:
             "loops": {name: loop.margins for name, loop in self.loops.items()},
             "step": {name: st.as_dict() for name, st in self.steps.items()},
             "closed_loop_poles": [[float(z.real), float(z.imag)] for z in poles],
+            "closed_loop_poles_exact": [[float(z.real), float(z.imag)] for z in exact],
             "envelope": self.envelope,
         }
 
 
 def analyse(params: VesselParams, setup: Setup, heading_step_rad: float = math.radians(30.0),
             surge_step_m_s: float = 0.05, t_heading_s: float = 100.0, t_surge_s: float = 30.0,
-            anti_windup: bool = True, envelope_cfg=None, fidelity: str = "paper") -> Analysis:
-    """Loops, margins, linear and nonlinear steps, poles (and the envelope table if ``envelope_cfg``)."""
+            anti_windup: bool = True, envelope_cfg=None, fidelity: str | None = None) -> Analysis:
+    """Loops, margins, linear and nonlinear steps, poles (and the envelope table if ``envelope_cfg``),
+    all on the setup's fidelity."""
+    fidelity = _same_fidelity(setup, fidelity)
     loops = analyse_loops(setup)
     steps = {"heading": step_run(params, setup, "heading", heading_step_rad, t_heading_s, anti_windup, fidelity),
              "surge": step_run(params, setup, "surge", surge_step_m_s, t_surge_s, anti_windup, fidelity)}
@@ -360,6 +411,8 @@ def analyse(params: VesselParams, setup: Setup, heading_step_rad: float = math.r
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = ArgumentParser(prog="python -m kbctrl.analysis", description=__doc__.splitlines()[0])
     ap.add_argument("--controller", required=True, help="lqr or pid")
+    ap.add_argument("--fidelity", choices=FIDELITIES, default="paper",
+                    help="model fidelity of the trim, the design and the nonlinear steps; default paper")
     ap.add_argument("--f", type=float, default=DEFAULT_F0_HZ, help="trim wave frequency f0 in Hz; default 2")
     ap.add_argument("--xbr-frac", type=float, default=DEFAULT_XBR_FRAC,
                     help="trim breaking point x_br0 as a fraction of L_fin; default 0.133")
@@ -369,7 +422,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--surge-step", type=float, default=0.05, help="surge-speed step in m/s; default 0.05")
     ap.add_argument("--t-heading", type=float, help="heading-step run length in s; default 100 x max(1, 2 Hz / f0)")
     ap.add_argument("--t-surge", type=float, help="surge-step run length in s; default 30 x max(1, 2 Hz / f0)")
-    ap.add_argument("--scheduled", action="store_true", help="LQR: run the steps with the whole gain schedule")
+    ap.add_argument("--scheduled", action="store_true",
+                    help="run the steps with the whole gain schedule (LQR and PID)")
     ap.add_argument("--no-anti-windup", action="store_true", help="switch the integrators' anti-windup off")
     ap.add_argument("--json", type=Path, help="write the analysis JSON here")
     ap.add_argument("--plot", type=Path, metavar="DIR", help="write bode.png, steps.png and envelope.png into DIR")
@@ -397,31 +451,35 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError("--surge-step must be non-zero")
     if args.write_gains is not None and args.controller != "pid":
         raise UserError("--write-gains applies to --controller pid only")
-    if args.scheduled and args.controller != "lqr":
-        raise UserError("--scheduled applies to --controller lqr only")
     params = load_params(args.vessel)
     x_br0 = args.xbr_frac * params.l_fin_m
     check_operating_point(params, args.f, x_br0)
     if args.controller == "lqr":
         cfg_path = args.config or lqr_mod.DEFAULT_LQR_CONFIG
-        cfg = lqr_mod.load_lqr_config(cfg_path)
+        cfg = lqr_mod.load_lqr_config(cfg_path, args.fidelity)
         setup = setup_lqr(params, cfg, args.f, x_br0, scheduled=args.scheduled)
     else:
         cfg_path = args.config or pid_mod.DEFAULT_PID_CONFIG
-        cfg = pid_mod.load_pid_config(cfg_path)
-        setup = setup_pid(params, cfg, args.f, x_br0)
+        cfg = pid_mod.load_pid_config(cfg_path, args.fidelity)
+        tuned_on = (cfg.tuned_at or {}).get("fidelity", args.fidelity)
+        if tuned_on != args.fidelity:
+            raise UserError(f"{cfg_path}: its gains were tuned on the {tuned_on} fidelity, not {args.fidelity}: "
+                            f"use --fidelity {tuned_on} or retune")
+        if args.scheduled and cfg.gains is not None:
+            raise UserError(f"--scheduled: {cfg_path} holds fixed gains, which cannot be retuned over the schedule")
+        setup = setup_pid(params, cfg, args.f, x_br0, scheduled=args.scheduled)
     trim_u = setup.lin.trim.u0_m_s
     if trim_u + args.surge_step <= 0:
         raise UserError(f"--surge-step {args.surge_step:g} m/s would ask for u <= 0 from u0 = {trim_u:.3f} m/s")
     result = analyse(params, setup, math.radians(args.heading_step), args.surge_step, t_heading, t_surge,
                      anti_windup=not args.no_anti_windup, envelope_cfg=cfg)
-    result.meta = {"config": str(cfg_path), "vessel": str(args.vessel), "fidelity": "paper", "f0_hz": args.f,
+    result.meta = {"config": str(cfg_path), "vessel": str(args.vessel), "fidelity": args.fidelity, "f0_hz": args.f,
                    "x_br0_m": x_br0, "xbr_frac": args.xbr_frac, "anti_windup": not args.no_anti_windup}
     _print_summary(result, params)
     if args.json:
         write_json(args.json, result.to_dict())
     if args.write_gains:
-        tuned = {"f0_hz": args.f, "x_br0_m": x_br0}
+        tuned = {"f0_hz": args.f, "x_br0_m": x_br0, "fidelity": args.fidelity}
         pid_mod.write_gains_yaml(args.write_gains, cfg, pid_mod.PIDGains(**_flat_gains(setup.design["gains"])), tuned)
     if args.plot:
         from .analysis_plots import plot_analysis
@@ -440,13 +498,21 @@ def fmt(x, spec=".2f", unit="") -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:{spec}}{unit}"
 
 
+def _poles_text(poles) -> str:
+    def part(x):
+        return "0" if abs(x) < 5e-5 else f"{x:+.4f}"
+    return ", ".join(part(z.real) + (f"{z.imag:+.4f}j" if abs(z.imag) >= 5e-5 else "") for z in poles)
+
+
 def _print_summary(res: Analysis, params: VesselParams) -> None:
     lin, s = res.setup.lin, res.setup
     d = lin.damping
-    print(f"kbctrl.analysis ({s.kind}): trim f0 = {lin.trim.f0_hz:g} Hz, x_br0 = {lin.trim.x_br0_m * 1000:.1f} mm "
-          f"({100 * lin.trim.x_br0_m / params.l_fin_m:.1f} % L_fin), u0 = {lin.trim.u0_m_s:.4f} m/s")
+    print(f"kbctrl.analysis ({s.kind}, {lin.fidelity} fidelity): trim f0 = {lin.trim.f0_hz:g} Hz, "
+          f"x_br0 = {lin.trim.x_br0_m * 1000:.1f} mm ({100 * lin.trim.x_br0_m / params.l_fin_m:.1f} % L_fin), "
+          f"u0 = {lin.trim.u0_m_s:.4f} m/s")
+    print(f"  open-loop poles (exact A): {_poles_text(lin.open_loop_poles)} 1/s")
     if d.method == "none":
-        print("  damping: none (exact Jacobian: sway and yaw undamped)")
+        print(f"  damping: none ({d.note})")
     else:
         print(f"  damping: describing function at {d.amplitude_frac:g} x full turn (v_amp {d.v_amp_m_s:.4f} m/s, "
               f"r_amp {math.degrees(d.r_amp_rad_s):.2f} deg/s): d_v = {d.sway_1_s:.4f} 1/s, d_r = {d.yaw_1_s:.4f} 1/s")
@@ -461,11 +527,20 @@ def _print_summary(res: Analysis, params: VesselParams) -> None:
               f"overshoot {fmt(nl['overshoot_pct'], '.1f', ' %')}, settling {fmt(nl['settling_s'], '.1f', ' s')}"
               f" | linear {fmt(li['rise_s'], '.1f', ' s')}, {fmt(li['overshoot_pct'], '.1f', ' %')}, "
               f"{fmt(li['settling_s'], '.1f', ' s')}")
-    print(f"  slowest closed-loop pole: {max(res.poles.real):.4f} 1/s")
+    exact = closed_loop_poles_exact(lin, s.law)
+    print(f"  slowest closed-loop pole: {max(res.poles.real):.4f} 1/s (design model), "
+          f"{max(exact.real):.4f} 1/s (exact A)")
     if res.envelope:
-        worst = min(res.envelope, key=lambda r: r["heading"]["pm_deg"])
-        print(f"  envelope ({len(res.envelope)} trims): smallest heading PM {worst['heading']['pm_deg']:.1f} deg "
-              f"at f0 = {worst['f0_hz']:g} Hz; largest real pole {max(r['max_real_pole'] for r in res.envelope):.4f} 1/s")
+        env = res.envelope
+        worst = min(env, key=lambda r: r["heading"]["pm_deg"])
+        what = "retuned at each f0" if env[0]["retuned"] else "fixed gains"
+        print(f"  envelope ({len(env)} trims, {what}): smallest heading PM {worst['heading']['pm_deg']:.1f} deg "
+              f"at f0 = {worst['f0_hz']:g} Hz; largest real pole "
+              f"{max(max(r['max_real_pole'], r['max_real_pole_exact']) for r in env):.4f} 1/s")
+        held = min(env, key=lambda r: r["held"]["heading"]["pm_deg"])
+        print(f"  held at f0 = {lin.trim.f0_hz:g} Hz over the envelope: smallest heading PM "
+              f"{held['held']['heading']['pm_deg']:.1f} deg at f0 = {held['f0_hz']:g} Hz; largest real pole "
+              f"{max(max(r['held']['max_real_pole'], r['held']['max_real_pole_exact']) for r in env):.4f} 1/s")
 
 
 if __name__ == "__main__":

@@ -103,23 +103,34 @@ def plot_steps(steps: Sequence[dict[str, StepAnalysis]], labels: Sequence[str], 
     return save(fig, path)
 
 
-def plot_envelope(rows: Sequence[dict], path: str | Path, title: str = "") -> Path:
-    """Phase margins, crossover frequencies and the slowest closed-loop pole over f0."""
+def plot_envelope(rows: Sequence[dict], path: str | Path, title: str = "", held_label: str | None = None) -> Path:
+    """Phase margins, crossover frequencies and the slowest closed-loop pole over f0.
+
+    Solid: the design at each f0 (retuned there); dashed, with ``held_label``: the rows' ``held`` entries,
+    one design held over the envelope.
+    """
     f0 = np.array([r["f0_hz"] for r in rows])
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
-    for name, marker in (("heading", "o"), ("surge", "s")):
-        axes[0].plot(f0, [r[name]["pm_deg"] for r in rows], marker + "-", label=f"{name} loop")
-        axes[1].semilogy(f0, [r[name]["wc_rad_s"] if r[name]["wc_rad_s"] is not None else np.nan for r in rows],
-                         marker + "-", label=f"{name} loop")
+    variants = [("", lambda r: r, "-")]
+    if held_label is not None and all("held" in r for r in rows):
+        variants.append((f", {held_label}", lambda r: r["held"], "--"))
+    for suffix, pick, ls in variants:
+        for k, (name, marker) in enumerate((("heading", "o"), ("surge", "s"))):
+            color = f"C{k}"
+            axes[0].plot(f0, [pick(r)[name]["pm_deg"] for r in rows], marker + ls, color=color,
+                         label=f"{name} loop{suffix}")
+            axes[1].semilogy(f0, [pick(r)[name]["wc_rad_s"] if pick(r)[name]["wc_rad_s"] is not None else np.nan
+                                  for r in rows], marker + ls, color=color, label=f"{name} loop{suffix}")
+        axes[2].plot(f0, [max(pick(r)["max_real_pole"], pick(r).get("max_real_pole_exact", -np.inf)) for r in rows],
+                     "o" + ls, color="C3", label=f"slowest pole{suffix}")
     axes[0].axhline(0, color="r", lw=0.8, ls=":", label="unstable below")
     axes[0].set_ylabel("phase margin [deg]")
     axes[1].set_ylabel("gain crossover [rad/s]")
-    axes[2].plot(f0, [r["max_real_pole"] for r in rows], "o-", color="C3", label="slowest pole")
     axes[2].axhline(0, color="r", lw=0.8, ls=":", label="stability boundary")
     axes[2].set_ylabel("largest real part of closed-loop poles [1/s]")
     for ax in axes:
         ax.set_xlabel("trim wave frequency f0 [Hz]")
-        ax.legend(loc="best")
+        ax.legend(loc="best", fontsize=8)
     if title:
         fig.suptitle(title)
     return save(fig, path)
@@ -133,12 +144,14 @@ def plot_analysis(res: Analysis, out_dir: str | Path) -> list[Path]:
     d = res.setup.lin.damping
     damping = "no added damping" if d.method == "none" else \
         f"design damping: describing function at {d.amplitude_frac:g} x full turn"
-    tag = f"{kind} at f0 = {trim.f0_hz:g} Hz, x_br0 = {trim.x_br0_m * 1000:.1f} mm ({damping})"
+    tag = (f"{kind} at f0 = {trim.f0_hz:g} Hz, x_br0 = {trim.x_br0_m * 1000:.1f} mm, {res.setup.fidelity} fidelity "
+           f"({damping})")
     paths = [plot_bode([res.loops], [kind], out_dir / "bode.png", title=f"Loops of the {tag}"),
              plot_steps([res.steps], [kind], out_dir / "steps.png", title=f"Steps of the {tag}")]
     if res.envelope:
-        what = "scheduled designs" if res.setup.kind == "lqr" else "gains tuned at f0, held"
-        paths.append(plot_envelope(res.envelope, out_dir / "envelope.png", title=f"{kind} over the envelope ({what})"))
+        what = "retuned at each f0" if res.envelope[0].get("retuned", True) else "fixed gains"
+        paths.append(plot_envelope(res.envelope, out_dir / "envelope.png", held_label=f"held at {trim.f0_hz:g} Hz",
+                                   title=f"{kind} over the envelope, {res.setup.fidelity} fidelity ({what})"))
     return paths
 
 

@@ -23,6 +23,14 @@ so u indexes the envelope.
 Anti-windup (switchable): clamping. An integrator does not integrate while
 the input it drives most (z_u -> f, z_psi -> alpha, by the size of K) is
 saturated and its error would push that input further into saturation.
+
+Fidelity: a config holds the settings of the paper fidelity at its top level
+and, in an optional ``coupled:`` block, the entries that differ on the coupled
+fidelity (merged over the top level; :func:`fidelity_view`). The coupled
+fidelity's straight trim is unstable (a sway-yaw pole at +0.131 1/s per Hz of
+f0), so there v is a design state and the shipped config designs on the exact
+Jacobian. A design held at one f0 is unstable at others (at 0.5 Hz when
+designed at 2 Hz, both fidelities): the schedule is needed.
 """
 from __future__ import annotations
 
@@ -38,6 +46,7 @@ from .errors import ConfigError, UserError
 from .geometry import ssa
 from .linearize import (CRUISE_F_HZ, DAMPING_METHODS, I_F, I_U, Linearization, linearize,
                         trim_straight)
+from .model import FIDELITIES
 from .params import REPO_ROOT, VesselParams
 from .servo import PLANT_STATES, InputLimits, LinearLaw, Signal, plant, signal
 
@@ -58,13 +67,60 @@ class LQRConfig:
     r: dict
     schedule_f0_hz: tuple[float, ...]
     source: str = "<defaults>"
+    fidelity: str = "paper"
+    """The model fidelity these settings are for (the ``coupled:`` block merged in for "coupled")."""
 
 
-def load_lqr_config(path: str | Path = DEFAULT_LQR_CONFIG) -> LQRConfig:
-    """Read and check configs/lqr.yaml; raises ConfigError (a UserError) for any bad entry."""
+def fidelity_view(data: dict, where: str, fidelity: str, allowed: tuple[str, ...]) -> dict:
+    """The settings of a controller config for ``fidelity``: the top level, with its ``coupled:`` block
+    merged over it for the coupled fidelity (mappings merged key by key, anything else replaced).
+
+    ``allowed`` are the top-level keys the block may override; it is checked whatever the fidelity.
+    """
+    if fidelity not in FIDELITIES:
+        raise UserError(f"unknown fidelity {fidelity!r}: expected one of {', '.join(FIDELITIES)}")
+    block = data.get("coupled", {})
+    if not isinstance(block, dict):
+        raise ConfigError(f"{where}: coupled: expected a mapping of the entries that differ on the coupled "
+                          f"fidelity, got {block!r}")
+    check_keys(block, f"{where}: coupled", required=(), optional=allowed)
+    base = {k: v for k, v in data.items() if k != "coupled"}
+    if fidelity == "paper":
+        return base
+    return _merge(base, block)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+_LQR_KEYS = ("dt_s", "f_min_hz", "damping", "weights", "schedule_f0_hz")
+
+
+def load_lqr_config(path: str | Path = DEFAULT_LQR_CONFIG, fidelity: str = "paper") -> LQRConfig:
+    """Read and check configs/lqr.yaml for ``fidelity``; raises ConfigError (a UserError) for any bad entry.
+
+    Both fidelities' settings are checked, whichever is asked for.
+    """
     where = str(path)
-    data = read_yaml(path)
-    check_keys(data, where, required=("dt_s", "f_min_hz", "damping", "weights", "schedule_f0_hz"))
+    raw = read_yaml(path)
+    check_keys(raw, where, required=_LQR_KEYS, optional=("coupled",))
+    views = {fid: fidelity_view(raw, where, fid, _LQR_KEYS) for fid in FIDELITIES}
+    configs = {fid: _lqr_config(views[fid], where if fid == "paper" else f"{where} (coupled)", fid, str(path))
+               for fid in FIDELITIES}
+    if fidelity not in configs:
+        raise UserError(f"unknown fidelity {fidelity!r}: expected one of {', '.join(FIDELITIES)}")
+    return configs[fidelity]
+
+
+def _lqr_config(data: dict, where: str, fidelity: str, source: str) -> LQRConfig:
+    check_keys(data, where, required=_LQR_KEYS)
     dt = number(data["dt_s"], f"{where}: dt_s", positive=True)
     if abs(round(dt / 0.01) * 0.01 - dt) > 1e-9:
         raise ConfigError(f"{where}: dt_s: expected a multiple of the simulator's 0.01 s, got {dt!r}")
@@ -79,7 +135,7 @@ def load_lqr_config(path: str | Path = DEFAULT_LQR_CONFIG) -> LQRConfig:
     grid = number_list(data["schedule_f0_hz"], f"{where}: schedule_f0_hz", lo=CRUISE_F_HZ[0], hi=CRUISE_F_HZ[1])
     if any(b <= a for a, b in zip(grid, grid[1:])):
         raise ConfigError(f"{where}: schedule_f0_hz: expected strictly increasing frequencies, got {grid}")
-    return LQRConfig(dt, f_min, method, frac, q, r, tuple(grid), where)
+    return LQRConfig(dt, f_min, method, frac, q, r, tuple(grid), source, fidelity)
 
 
 def _damping(entry, where: str) -> tuple[str, float]:
@@ -187,9 +243,20 @@ def design_lqr(lin: Linearization, q: dict, r: dict) -> LQRDesign:
     return LQRDesign(lin, states, np.asarray(K), Q, R, np.asarray(E), float(ff))
 
 
+def resolve_fidelity(cfg, fidelity: str | None) -> str:
+    """The fidelity to design on: the config's own unless one is named (then it must be the config's)."""
+    if fidelity is None:
+        return cfg.fidelity
+    if fidelity != cfg.fidelity:
+        raise ValueError(f"the config {cfg.source} was loaded for the {cfg.fidelity} fidelity, not {fidelity}: "
+                         "load it with that fidelity")
+    return fidelity
+
+
 def schedule_lqr(params: VesselParams, cfg: LQRConfig, x_br0_m: float, f0_grid_hz: Sequence[float] | None = None,
-                 fidelity: str = "paper") -> list[LQRDesign]:
-    """Designs at each f0 of the schedule (configs/lqr.yaml) at x_br0, ordered by trim speed."""
+                 fidelity: str | None = None) -> list[LQRDesign]:
+    """Designs at each f0 of the schedule (configs/lqr.yaml) at x_br0 on the config's fidelity, by trim speed."""
+    fidelity = resolve_fidelity(cfg, fidelity)
     grid = cfg.schedule_f0_hz if f0_grid_hz is None else tuple(f0_grid_hz)
     designs = []
     for f0 in grid:
@@ -200,7 +267,7 @@ def schedule_lqr(params: VesselParams, cfg: LQRConfig, x_br0_m: float, f0_grid_h
 
 
 def design_at(params: VesselParams, cfg: LQRConfig, f0_hz: float, x_br0_m: float,
-              fidelity: str = "paper") -> LQRDesign:
+              fidelity: str | None = None) -> LQRDesign:
     """The single design at (f0, x_br0)."""
     return schedule_lqr(params, cfg, x_br0_m, (f0_hz,), fidelity)[0]
 
@@ -286,8 +353,9 @@ class LQRController:
 
 def controller_from_config(params: VesselParams, cfg: LQRConfig, f0_hz: float, x_br0_m: float,
                            u_ref: Signal | None = None, psi_ref: Signal = 0.0, scheduled: bool = False,
-                           anti_windup: bool = True, fidelity: str = "paper") -> LQRController:
-    """An LQR controller at (f0, x_br0) (or scheduled over the configured grid)."""
+                           anti_windup: bool = True, fidelity: str | None = None) -> LQRController:
+    """An LQR controller at (f0, x_br0) (or scheduled over the configured grid), on the config's fidelity."""
+    fidelity = resolve_fidelity(cfg, fidelity)
     designs = schedule_lqr(params, cfg, x_br0_m, fidelity=fidelity) if scheduled else \
         [design_at(params, cfg, f0_hz, x_br0_m, fidelity)]
     if u_ref is None:

@@ -12,7 +12,8 @@ from kbctrl.errors import run_cli
 from kbctrl.fin import coupling_excess
 from kbctrl.linearize import linearize, trim_straight
 from kbctrl.params import load_params
-from kbctrl.servo import closed_loop, plant
+from kbctrl.servo import closed_loop, feedback_poles, plant
+from kbctrl.simulate import Schedule, Simulator
 
 P = load_params()
 X_BR0 = 0.133 * P.l_fin_m
@@ -215,6 +216,8 @@ def _write(tmp_path, name, text):
     (["--controller", "lqr", "--f", "0.2"], "cruise envelope"),
     (["--controller", "mpc"], "unknown controller"),
     (["--controller", "lqr", "--f", "abc"], "invalid float"),
+    (["--controller", "lqr", "--fidelity", "exact"], "invalid choice"),
+    (["--controller", "pid", "--fidelity", "exact"], "invalid choice"),
 ])
 def test_cli_bad_input_is_one_line_and_exit_2(args, message, tmp_path, capsys):
     out = tmp_path / "never.json"
@@ -248,3 +251,197 @@ def test_scheduled_lqr_tracks_a_speed_change_across_the_table():
     assert res.inputs[-1, 0] == pytest.approx(1.9, abs=0.02)  # the trim frequency of the new speed
     assert np.max(np.abs(res.states[:, 2])) < 1e-9  # heading untouched by a speed change
     _check_log(res, ctrl.limits)
+
+
+# --- Both fidelities, gain schedules ------------------------------------------------------------
+
+
+CFG = {fid: {"lqr": lqr.load_lqr_config(fidelity=fid), "pid": pid.load_pid_config(fidelity=fid)}
+       for fid in ("paper", "coupled")}
+
+
+@pytest.fixture(scope="module")
+def schedules():
+    return {(fid, kind): (lqr.schedule_lqr(P, cfgs["lqr"], X_BR0) if kind == "lqr" else
+                          pid.schedule_pid(P, cfgs["pid"], X_BR0))
+            for fid, cfgs in CFG.items() for kind in ("lqr", "pid")}
+
+
+@pytest.fixture(scope="module")
+def coupled_setups():
+    return {"lqr": analysis.setup_lqr(P, CFG["coupled"]["lqr"], 2.0, X_BR0),
+            "pid": analysis.setup_pid(P, CFG["coupled"]["pid"], 2.0, X_BR0)}
+
+
+def test_the_coupled_block_changes_only_what_it_names():
+    for kind in ("lqr", "pid"):
+        paper, coupled = CFG["paper"][kind], CFG["coupled"][kind]
+        assert paper.damping == "describing_function" and coupled.damping == "none"
+        assert paper.fidelity == "paper" and coupled.fidelity == "coupled"
+        assert paper.dt_s == coupled.dt_s and paper.schedule_f0_hz == coupled.schedule_f0_hz
+    assert CFG["paper"]["lqr"].q == CFG["coupled"]["lqr"].q
+    assert CFG["paper"]["pid"].surge == CFG["coupled"]["pid"].surge
+    assert CFG["paper"]["pid"].derivative == "filtered" and CFG["coupled"]["pid"].derivative == "yaw_rate"
+    with pytest.raises(ValueError, match="loaded for the paper fidelity"):
+        lqr.schedule_lqr(P, CFG["paper"]["lqr"], X_BR0, fidelity="coupled")
+
+
+@pytest.mark.parametrize("fidelity", ["paper", "coupled"])
+@pytest.mark.parametrize("kind", ["lqr", "pid"])
+def test_closed_loops_are_stable_at_every_scheduled_f0(kind, fidelity, schedules):
+    designs = schedules[(fidelity, kind)]
+    cfg = CFG[fidelity][kind]
+    assert sorted(d.f0_hz for d in designs) == list(cfg.schedule_f0_hz)
+    for d in designs:
+        law = d.law()
+        # The design model and the exact Jacobian (paper: without its sway pole, 0 there, which no controller
+        # moves), continuous and sampled at dt_s.
+        cl = closed_loop(plant(d.lin), law)
+        assert np.all(np.linalg.eigvals(cl.A).real < 0), d.f0_hz
+        assert np.all(np.abs(np.linalg.eigvals(control.sample_system(cl, cfg.dt_s).A)) < 1), d.f0_hz
+        assert np.all(feedback_poles(plant(d.lin, design=False), law).real < 0), d.f0_hz
+        if fidelity == "coupled":
+            assert np.max(d.lin.open_loop_poles.real) > 0.1 * d.f0_hz  # the plant held is unstable
+            assert d.lin.damping.method == "none"
+            np.testing.assert_array_equal(d.lin.A_design, d.lin.A)
+            if kind == "lqr":
+                # v is a design state: the closed loop on the plant is control.lqr's own, eigenvalue for eigenvalue.
+                assert "v" in d.states
+                got = np.linalg.eigvals(cl.A)
+                for z in d.eig:
+                    assert np.min(np.abs(got - z)) < 1e-8 * max(1.0, abs(z)), (d.f0_hz, z)
+
+
+@pytest.mark.parametrize("fidelity", ["paper", "coupled"])
+def test_scheduled_pid_is_one_loop_in_the_vessels_own_time(fidelity, schedules):
+    """Retuned to crossover x f0 / 2 Hz: Kp the same at every f0, Ti and Td scale with 1 / f0, spec met."""
+    designs = schedules[(fidelity, "pid")]
+    cfg = CFG[fidelity]["pid"]
+    ref = next(d for d in designs if d.f0_hz == cfg.spec_f0_hz).gains
+    for d in designs:
+        g, k = d.gains, d.f0_hz / cfg.spec_f0_hz
+        assert g.heading_kp == pytest.approx(ref.heading_kp, rel=1e-6)
+        assert g.surge_kp == pytest.approx(ref.surge_kp, rel=1e-6)
+        assert g.heading_ti_s * k == pytest.approx(ref.heading_ti_s, rel=1e-6)
+        assert g.heading_td_s * k == pytest.approx(ref.heading_td_s, rel=1e-6)
+        assert g.surge_ti_s * k == pytest.approx(ref.surge_ti_s, rel=1e-6)
+        su = analysis.Setup("pid", d.lin, d.law(), analysis.InputLimits.at(P, X_BR0, cfg.f_min_hz), cfg.dt_s,
+                            lambda *a, **kw: None)
+        m = analysis.analyse_loops(su)["heading"].margins
+        assert m["wc_rad_s"] == pytest.approx(cfg.heading.crossover_rad_s * k, rel=1e-3)
+        assert m["pm_deg"] == pytest.approx(cfg.heading.phase_margin_deg, abs=0.1)
+
+
+@pytest.mark.parametrize("fidelity", ["paper", "coupled"])
+def test_pid_held_from_cruise_is_unstable_at_half_a_hertz_and_the_schedule_is_not(fidelity):
+    rows = analysis.envelope_margins(P, "pid", CFG[fidelity]["pid"], X_BR0, 2.0)
+    low = next(r for r in rows if r["f0_hz"] == 0.5)
+    assert low["held"]["max_real_pole"] > 0 and low["held"]["heading"]["pm_deg"] < 0
+    assert all(max(r["max_real_pole"], r["max_real_pole_exact"]) < 0 for r in rows)
+    cruise = next(r for r in rows if r["f0_hz"] == 2.0)
+    assert cruise["held"] == {k: cruise[k] for k in cruise["held"]}  # at its own trim the held design is the one
+
+
+def test_coupled_vessel_with_the_fin_straight_spirals():
+    """What the controllers hold: with alpha = 0 a small yaw nudge grows into a steady turn."""
+    trim = trim_straight(P, 2.0, X_BR0, "coupled")
+    s0 = trim.s.copy()
+    s0[5] = 0.01
+    res = Simulator(P, fidelity="coupled").run(s0, Schedule.constant(trim.a), 60.0)
+    assert abs(res.states[-1, 5]) > 10 * 0.01
+    paper = Simulator(P).run(s0, Schedule.constant(trim.a), 60.0)
+    assert abs(paper.states[-1, 5]) < 0.01  # the paper fidelity's yaw decays
+
+
+@pytest.mark.parametrize("kind", ["lqr", "pid"])
+def test_nonlinear_30_deg_heading_step_settles_on_the_coupled_vessel(kind, coupled_setups):
+    su = coupled_setups[kind]
+    assert su.fidelity == "coupled"
+    st = analysis.step_run(P, su, "heading", math.radians(30), 100.0)
+    assert st.sim.fidelity == "coupled"
+    assert abs(st.y_nonlinear[-1] - st.amplitude) <= analysis.SETTLING_BAND * st.amplitude
+    assert st.nonlinear["settling_s"] is not None and st.nonlinear["settling_s"] < 80.0
+    assert np.max(np.abs(st.sim.states[:, 4])) < 0.05 and abs(st.sim.states[-1, 5]) < 1e-3  # no spiral left
+    _check_log(st.sim, su.limits)
+
+
+def test_scheduled_pid_interpolates_and_tracks_a_speed_change(schedules):
+    designs = schedules[("paper", "pid")]
+    lo, hi = designs[2], designs[3]  # 1.0 and 1.5 Hz
+    ctrl = pid.PIDController(designs[0].gains, 1.0, analysis.InputLimits.at(P, X_BR0, 0.25), 0.1, 0.0,
+                             schedule=designs)
+    c_lo, c_mid = ctrl.coefficients(lo.u0_m_s), ctrl.coefficients(0.5 * (lo.u0_m_s + hi.u0_m_s))
+    assert c_lo["kp"] == pytest.approx(lo.gains.heading_kp) and c_lo["ki"] == pytest.approx(
+        lo.gains.heading_kp / lo.gains.heading_ti_s)
+    assert c_mid["ki"] == pytest.approx(0.5 * (c_lo["ki"] + ctrl.coefficients(hi.u0_m_s)["ki"]))
+    assert ctrl.feedforward_hz(hi.u0_m_s) == pytest.approx(1.5)
+    trim = trim_straight(P, 1.0, X_BR0)
+    u_target = trim_straight(P, 1.9, X_BR0).u0_m_s
+    cfg = CFG["paper"]["pid"]
+    lin = linearize(P, trim, damping=cfg.damping, amplitude_frac=cfg.amplitude_frac)
+    ctrl, _ = pid.controller_from_config(lin, cfg, P, u_ref=u_target, scheduled=True)
+    res = Simulator(P).run(trim.s, ctrl, 40.0)
+    assert abs(res.states[-1, 3] - u_target) < 0.02 * (u_target - trim.u0_m_s)
+    assert res.inputs[-1, 0] == pytest.approx(1.9, abs=0.02)
+    _check_log(res, ctrl.limits)
+
+
+def test_yaw_rate_pid_law_and_controller_agree(coupled_setups):
+    """The coupled PID's derivative is the measured yaw rate: K(s) on psi plus s times K(s) on r is the PID."""
+    su = coupled_setups["pid"]
+    g = pid.PIDGains(**analysis._flat_gains(su.design["gains"]))
+    assert math.isinf(g.heading_n) and g.derivative == "yaw_rate"
+    K = su.law.feedback()
+    for w in (0.01, 0.75, 3.0):
+        s = 1j * w
+        Kw = np.asarray(K(s))
+        c_psi = g.heading_kp * (1 + 1 / (g.heading_ti_s * s) + g.heading_td_s * s)
+        assert Kw[1, 0] + s * Kw[1, 3] == pytest.approx(c_psi, rel=1e-10)
+    trim = su.lin.trim
+    ctrl = su.make(trim.u0_m_s, math.radians(5))
+    x = trim.s.copy()
+    x[2], x[5] = math.radians(1), 0.004
+    _, _, alpha = ctrl(0.0, x)
+    da = su.law.Dy @ np.array([x[2], 0.0, 0.0, x[5]]) + su.law.Dr @ np.array([0.0, math.radians(5)])
+    assert alpha == pytest.approx(float(da[1]), rel=1e-9)
+
+
+def test_cli_coupled_json_open_loop_poles_are_the_eigenvalues_of_A(tmp_path, capsys):
+    out = tmp_path / "c.json"
+    code, cap = _cli(["--controller", "pid", "--fidelity", "coupled", "--scheduled", "--t-heading", "30",
+                      "--t-surge", "5", "--json", str(out)], capsys)
+    assert code == 0 and "coupled fidelity" in cap.out
+    data = json.loads(out.read_text())
+    assert data["fidelity"] == "coupled" and data["damping"]["method"] == "none"
+    assert data["damping"]["fidelity"] == "coupled"
+    eig = np.linalg.eigvals(np.array(data["A"]))
+    got = np.array([complex(re, im) for re, im in data["open_loop_poles"]])
+    np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(eig), atol=1e-10)
+    assert max(p[0] for p in data["open_loop_poles"]) > 0.2  # the unstable sway-yaw pole at 2 Hz
+    assert all(p[0] < 0 for p in data["closed_loop_poles"]) and all(p[0] < 0 for p in data["closed_loop_poles_exact"])
+    assert data["design"]["scheduled"] and data["design"]["schedule_f0_hz"] == list(PID_CFG.schedule_f0_hz)
+    assert [r["f0_hz"] for r in data["envelope"]] == list(PID_CFG.schedule_f0_hz)
+    lin = linearize(P, trim_straight(P, 2.0, X_BR0, "coupled"), "coupled", damping="none")
+    np.testing.assert_allclose(data["A"], lin.A)
+
+
+def test_cli_gains_tuned_on_one_fidelity_are_refused_on_the_other(tmp_path, capsys):
+    gains = tmp_path / "g.yaml"
+    args = ["--controller", "pid", "--t-heading", "5", "--t-surge", "5"]
+    assert _cli(args + ["--fidelity", "coupled", "--write-gains", str(gains)], capsys)[0] == 0
+    out = tmp_path / "never.json"
+    code, cap = _cli(args + ["--config", str(gains), "--json", str(out)], capsys)
+    assert code == 2 and "tuned on the coupled fidelity" in cap.err and len(cap.err.strip().splitlines()) == 1
+    assert not out.exists()
+    code, cap = _cli(args + ["--fidelity", "coupled", "--config", str(gains), "--scheduled"], capsys)
+    assert code == 2 and "fixed gains" in cap.err
+
+
+def test_cli_bad_coupled_block_is_one_line(tmp_path, capsys):
+    text = lqr.DEFAULT_LQR_CONFIG.read_text().replace("  damping:\n    method: none", "  damping:\n    method: exact")
+    cfg = _write(tmp_path, "lqr.yaml", text)
+    code, cap = _cli(["--controller", "lqr", "--config", cfg], capsys)  # checked even for the paper fidelity
+    assert code == 2 and "(coupled): damping: method" in cap.err and len(cap.err.strip().splitlines()) == 1
+    cfg = _write(tmp_path, "lqr2.yaml", lqr.DEFAULT_LQR_CONFIG.read_text() + "  horizon: 3\n")
+    code, cap = _cli(["--controller", "lqr", "--config", cfg], capsys)
+    assert code == 2 and "coupled: unknown key 'horizon'" in cap.err
