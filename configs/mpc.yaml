@@ -19,7 +19,8 @@ rate_alpha_deg_s: 60.0  # trailing-segment slew: the ray motors move the mean an
 
 # Guidance (line of sight on the active segment, see kbctrl/guidance.py)
 u_ref_m_s: 0.14     # cruise surge speed: steady at f = 1.7 Hz, leaving the wave up to 3 Hz as margin to steer and recover
-lookahead_m: 2.5    # LOS lookahead: about twice the minimum turning radius (1.3 m), so the heading loop converges without overshoot
+lookahead_m: 2.5    # LOS lookahead: about twice the minimum turning radius (1.32 m paper, 0.87 m coupled fidelity), so the
+                    # heading loop converges without overshoot
 turn_margin: 1.15   # a waypoint inside 1.15 x the minimum turning circle is treated as unreachable by turning
 
 # Cost weights (each on a squared residual; scales: 1 m cross-track ~ 0.14 m/s speed error ~ 1 rad heading)
@@ -37,6 +38,14 @@ w_rate_alpha: 1.0
 w_slack: 100.0      # L1 penalty on the softened coupling (dimensionless, per unit of C): exact, zero when feasible
 
 # Solver options
+rti_step_damping: 0.1  # Levenberg-Marquardt term on the RTI's step in the inputs (a step of one sample's rate limit in one
+                    # input costs 0.05): the full-step SQP has no line search, and on the coupled fidelity (directionally
+                    # unstable) its undamped steps chattered x_br along the coupling and let turns run on. 5 courses x 16
+                    # start poses (heading uniform over the circle, position +-0.5 m), coupled plant and MPC: finished
+                    # 55/80 undamped, 80/80 at 0.1 with no solver failure; 0.03 and 0.05 finish all but fail 50 and 12
+                    # QPs, 0.2 misses the close course's first waypoint 6 times in 16. The paper-model MPC on the coupled
+                    # plant (4 starts per course): 8/20 undamped, 20/20 at 0.1. Paper fidelity: 80/80 either way, 4 %
+                    # longer in all. It damps the step only: a converged SQP solves the same NLP (tested)
 osqp_eps: 1.0e-3    # OSQP absolute and relative tolerance: one real-time iteration is itself approximate, 1e-3 is ample
 osqp_max_iter: 400
 ipopt_tol: 1.0e-8

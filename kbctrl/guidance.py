@@ -14,11 +14,17 @@ horizon this module sets the stage's parameters from the previous plan:
   an overshoot still ends in the acceptance circle);
 * turn round: when the reference points more than TURN_ROUND_DEG away from the
   heading, the vessel points away from its path. The chordal heading cost then
-  has little gradient telling which way to turn (none dead astern), and over a
-  6 s horizon the cross-track cost prefers not to move at all, since every
-  metre swum first takes it further off. The reference is then set 90 deg off
-  the present heading, on the side of the waypoint (starboard when it is dead
-  astern), without cross-track cost, until the error is smaller;
+  has little gradient telling which way to turn (none dead astern), and over the
+  horizon the cross-track cost prefers not to move at all, since every metre
+  swum first takes it further off. The turn's side is then fixed (the side of
+  the waypoint, starboard when it is dead astern) and the cross-track cost is
+  off; each stage whose predicted heading (from the previous plan) is still
+  more than 90 deg from its LOS reference gets a reference 90 deg off its
+  predicted heading on that side, and the stages predicted to have come round
+  follow the LOS reference itself. The plan therefore sees where the turn ends
+  and counter-steers in time: a vessel that is slow to stop a turn (the
+  coupled fidelity, directionally unstable) would otherwise build up its full
+  turn rate and overshoot the path by tens of degrees (measured);
 * escape: a waypoint inside the minimum turning circle on either side cannot
   be reached by turning towards it (the vessel would orbit it). The reference
   then holds the present heading until the waypoint is outside both circles,
@@ -28,11 +34,13 @@ horizon this module sets the stage's parameters from the previous plan:
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .course import Course
+from .geometry import ssa
 
 # Layout of one stage's parameter vector.
 P0X, P0Y, TX, TY, WX, WY, M_LOS, M_PUR, M_FIX, HX, HY, W_CTE, U_SCALE = range(13)
@@ -70,10 +78,16 @@ class Guidance:
         return any(np.hypot(*(target - (xy + side * self.r_turn_m * starboard))) < self.r_turn_m
                    for side in (1.0, -1.0))
 
-    def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float) -> np.ndarray:
-        """Parameters of each stage (len(xy_pred), 13) from the predicted positions of the previous plan."""
+    def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float,
+                     psi_pred: np.ndarray | None = None) -> np.ndarray:
+        """Parameters of each stage (len(xy_pred), 13) from the predicted positions of the previous plan.
+
+        ``psi_pred`` are the previous plan's predicted headings (default: the
+        present heading at every stage); a turn round uses them to end the turn.
+        """
         c = self._segments()
         n = len(xy_pred)
+        psi_pred = np.full(n, psi0) if psi_pred is None else np.asarray(psi_pred, dtype=float)
         out = np.zeros((n, N_STAGE_PARAMS))
         out[:, U_SCALE] = 1.0
         last = self.course.n - 1
@@ -82,14 +96,21 @@ class Guidance:
         turn_round = None if escape else self._turn_round(xy0, psi0, i, c)
         seg = np.empty(n, dtype=int)
         mode = np.empty(n, dtype=int)  # 0 LOS, 1 pursuit, 2 fixed heading
+        psi_fix = np.full(n, psi0)
+        cte = np.ones(n, dtype=bool)
         for k in range(n):
             px, py = xy_pred[k]
             seg[k] = i
-            if (escape or turn_round is not None) and i == self.active:
+            along = (px - c["p0"][i, 0]) * c["t"][i, 0] + (py - c["p0"][i, 1]) * c["t"][i, 1]
+            mode[k] = 0 if along <= c["length"][i] - self.lookahead_m else 1
+            if i == self.active and escape:
                 mode[k] = 2
-            else:
-                along = (px - c["p0"][i, 0]) * c["t"][i, 0] + (py - c["p0"][i, 1]) * c["t"][i, 1]
-                mode[k] = 0 if along <= c["length"][i] - self.lookahead_m else 1
+            elif i == self.active and turn_round is not None:
+                cte[k] = False
+                ref = self._reference(i, mode[k], np.array([px, py]), c)
+                if abs(ssa(math.atan2(ref[1], ref[0]) - psi_pred[k])) > math.pi / 2:
+                    mode[k] = 2
+                    psi_fix[k] = psi_pred[k] + turn_round * math.pi / 2
             # Later stages follow the next segment once the plan enters this waypoint's circle.
             wx, wy = self.course.waypoints_m[i]
             if i < last and (px - wx) ** 2 + (py - wy) ** 2 <= self.course.radii_m[i] ** 2:
@@ -98,13 +119,20 @@ class Guidance:
         out[:, [TX, TY]] = c["t"][seg]
         out[:, [WX, WY]] = self.course.waypoints_m[seg]
         out[:, M_LOS] = mode == 0
-        out[:, W_CTE] = mode == 0
+        out[:, W_CTE] = (mode == 0) & cte
         out[:, M_PUR] = mode == 1
         out[:, M_FIX] = mode == 2
-        psi_fix = psi0 if turn_round is None else psi0 + turn_round * np.pi / 2
-        out[mode == 2, HX] = np.cos(psi_fix)
-        out[mode == 2, HY] = np.sin(psi_fix)
+        out[mode == 2, HX] = np.cos(psi_fix[mode == 2])
+        out[mode == 2, HY] = np.sin(psi_fix[mode == 2])
         return out
+
+    def _reference(self, i: int, mode: int, xy: np.ndarray, c: dict) -> np.ndarray:
+        """The LOS (mode 0) or pursuit (mode 1) direction at ``xy`` on segment i, as the MPC's cost has it."""
+        if mode == 1:
+            return self.course.waypoints_m[i] - xy
+        p0, t = c["p0"][i], c["t"][i]
+        e = -(xy[0] - p0[0]) * t[1] + (xy[1] - p0[1]) * t[0]
+        return self.lookahead_m * t - e * np.array([-t[1], t[0]])
 
     def _turn_round(self, xy0: np.ndarray, psi0: float, i: int, c: dict) -> float | None:
         """+1 (starboard) or -1 (port) if the LOS reference lies more than TURN_ROUND_DEG off the heading."""

@@ -27,7 +27,9 @@ Two solvers share the problem:
 * ``rti`` (default): one SQP real-time iteration per sample. The QP's matrices
   come from one compiled CasADi Function whose outputs are the nonzeros in
   OSQP's CSC order, so OSQP is set up once and its matrices are updated in
-  place, warm-started from the previous solution.
+  place, warm-started from the previous solution. A Levenberg-Marquardt term
+  on the inputs' step (``rti_step_damping``) stands in for the line search a
+  full-step SQP lacks: it leaves the converged solution as it is.
 * ``ipopt``: the full NLP solved to convergence (exact Hessian), warm-started
   from the shifted plan: the reference for quality and the benchmark.
 
@@ -94,6 +96,7 @@ class MPCSettings:
     w_rate_x_br: float = 50.0
     w_rate_alpha: float = 1.0
     w_slack: float = 100.0
+    rti_step_damping: float = 0.1
     osqp_eps: float = 1e-3
     osqp_max_iter: int = 400
     sqp_iterations: int = 1
@@ -113,7 +116,7 @@ class MPCSettings:
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations"}
 _SIGNED_FIELDS = {"f_min_hz"}
-_NONNEG_FIELDS = {f.name for f in fields(MPCSettings) if f.name.startswith("w_")} | {"x_br_nominal_m"}
+_NONNEG_FIELDS = {f.name for f in fields(MPCSettings) if f.name.startswith("w_")} | {"x_br_nominal_m", "rti_step_damping"}
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None) -> MPCSettings:
@@ -243,8 +246,17 @@ class OCP:
         self.params = params
 
     def _regularisation(self) -> np.ndarray:
-        # A tiny diagonal keeps the QP strictly convex in the slacks and free states.
-        return np.full(self.nw, 1e-8)
+        """The diagonal added to the QP's Gauss-Newton Hessian, on the step from the linearisation point.
+
+        A tiny diagonal keeps the QP strictly convex in the slacks and free states.
+        On the inputs, ``rti_step_damping / rate^2`` (Levenberg-Marquardt): a step of
+        one sample's rate limit in one input of one stage costs ``rti_step_damping / 2``.
+        It damps the step only, so a converged SQP (step 0) solves the same NLP.
+        """
+        reg = np.full(self.nw, 1e-8)
+        for ia in self.ia:
+            reg[ia] += self.settings.rti_step_damping / self.settings.rates ** 2
+        return reg
 
     @staticmethod
     def _stage_residual_function(s: MPCSettings, f_cruise: float) -> ca.Function:
@@ -426,6 +438,7 @@ class PathMPC:
         check_against_vessel(settings, params)
         self.params = params
         self.settings = settings
+        self.fidelity, self.terms = fidelity, terms
         self.dt_s = settings.dt_s
         self.ocp = build_ocp(settings, params, fidelity, terms)
         self.current = np.zeros(NC)
@@ -444,6 +457,7 @@ class PathMPC:
         self._fail_steps: set[int] = set()
         o = self.ocp
         self._xy_idx = np.array([iz[:2] for iz in o.iz])
+        self._psi_idx = np.array([iz[2] for iz in o.iz])
         dst = [o.iz[k] for k in range(o.N)] + [o.ia[k] for k in range(o.N - 1)] + [o.isl[k] for k in range(o.N - 1)]
         src = [o.iz[k + 1] for k in range(o.N)] + [o.ia[k + 1] for k in range(o.N - 1)] + \
             [o.isl[k + 1] for k in range(o.N - 1)]
@@ -479,7 +493,9 @@ class PathMPC:
             self.w = self._initial_plan(s)
         w_bar = self.w
         xy_pred = w_bar[self._xy_idx]
-        self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2])
+        psi_pred = w_bar[self._psi_idx]
+        psi_pred[0] = s[2]
+        self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred)
         P = o.parameters(z_init, self.stage, current=self.current)
         if len(self.logs) in self._fail_steps:
             w_new, info = w_bar, SolveInfo(False, "forced failure (test)", 0)

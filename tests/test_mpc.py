@@ -104,7 +104,9 @@ def test_time_limit_ends_an_unfinished_run(params, settings):
 
 def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
     # Two methods on the same NLP: repeated Gauss-Newton SQP steps (the RTI's QP, iterated)
-    # reach the KKT point IPOPT finds, from the same state and warm start.
+    # reach the KKT point IPOPT finds, from the same state and warm start. The step damping
+    # (rti_step_damping) slows the iterations down but leaves their fixed point where it is.
+    assert settings.rti_step_damping > 0
     course = load_course(PATHS / "square.yaml")
     mpc = PathMPC(params, settings.replace(osqp_eps=1e-6, osqp_max_iter=50000), course)
     s = np.array([5.0, 0.4, math.radians(-10), 0.14, 0.0, 0.0])
@@ -117,7 +119,7 @@ def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
     assert info.ok
     rti = RTISolver(o)
     costs = []
-    for _ in range(15):
+    for _ in range(40):
         w, step = rti._iterate(w, P)
         assert step.ok, step.status
         costs.append(float(o.cost(w, P)))
