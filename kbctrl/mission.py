@@ -7,6 +7,7 @@ last waypoint or at the time limit (then it is reported as not finished).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +52,11 @@ class MissionResult:
     t_max_s: float
     violations: dict = field(default_factory=dict)
     observer: object | None = None
+    fidelity: str = "paper"
+    """The MPC's model."""
+    plant_fidelity: str = "paper"
+    plant_terms: dict | None = None
+    """The coupled plant's CoupledTerms (None for the paper fidelity)."""
 
     def estimator_report(self) -> dict:
         return {"kind": "truth"} if self.observer is None else self.observer.report()
@@ -64,6 +70,9 @@ class MissionResult:
         return {
             "course": self.course.name,
             "solver": self.solver,
+            "fidelity": self.fidelity,
+            "plant_fidelity": self.plant_fidelity,
+            "plant_terms": self.plant_terms,
             "finished": self.finished,
             "waypoints_reached": len(self.reached_at_s),
             "waypoints_total": self.course.n,
@@ -126,25 +135,29 @@ def constraint_violations(inputs: np.ndarray, a0: np.ndarray, settings: MPCSetti
 def run_mission(params: VesselParams, course: Course, settings: MPCSettings, solver: str | None = None,
                 t_max_s: float | None = None, rays: bool = False, plant: Simulator | None = None,
                 mpc: PathMPC | None = None, sensor=None,
-                on_step: Callable[[float, "PathMPC"], None] | None = None) -> MissionResult:
+                on_step: Callable[[float, "PathMPC"], None] | None = None,
+                fidelity: str = "paper") -> MissionResult:
     """Steer the simulated vessel through ``course`` with the MPC.
 
     Parameters
     ----------
     params : VesselParams
         The controller's model and, unless ``plant`` is given, the plant.
+    fidelity : {"paper", "coupled"}
+        The model fidelity of the MPC and, unless ``plant`` is given, of the plant
+        (coupled: all of :class:`kbctrl.model.CoupledTerms` on).
     plant : Simulator, optional
         A plant that differs from the model (parameters, fidelity, current).
     mpc : PathMPC, optional
-        A prepared controller (e.g. with a forced failure for testing).
+        A prepared controller (e.g. with a forced failure for testing); its own fidelity counts.
     sensor : observer, optional
         What the MPC sees (kbctrl.estimator.EKFObserver): without one it reads the true state.
         With an observer that estimates the current, the MPC predicts with its estimate.
     on_step : callable, optional
         Called after every MPC step with (t, mpc), e.g. for a progress bar.
     """
-    mpc = mpc or PathMPC(params, settings, course, solver=solver, rays=rays)
-    plant = plant or Simulator(params)
+    mpc = mpc or PathMPC(params, settings, course, solver=solver, rays=rays, fidelity=fidelity)
+    plant = plant or Simulator(params, fidelity)
     t_max_s = default_t_max_s(course, settings) if t_max_s is None else t_max_s
     n_sub = int(round(settings.dt_s / plant.dt_s))
     n_max = int(math.ceil(t_max_s / settings.dt_s))
@@ -189,4 +202,6 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
         log_inputs=log_inputs, log_cte_m=np.array(log["cte"]), log_active=np.array(log["active"], dtype=float),
         log_solve_s=np.array([lg.solve_s for lg in mpc.logs]), log_status=[lg.status for lg in mpc.logs],
         log_ok=np.array([lg.ok for lg in mpc.logs]), log_stage_cost=np.array(log["cost"]), trajectory=trajectory,
-        t_max_s=t_max_s, violations=constraint_violations(log_inputs, a0, settings, mpc.params), observer=sensor)
+        t_max_s=t_max_s, violations=constraint_violations(log_inputs, a0, settings, mpc.params), observer=sensor,
+        fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,
+        plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms))

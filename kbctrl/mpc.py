@@ -1,7 +1,8 @@
 """``python -m kbctrl.mpc --waypoints path.yaml``: steer the Knifebot through a course with the NMPC.
 
 The MPC chooses f, x_br and alpha at every sample (configs/mpc.yaml); the plant
-is integrated at 0.01 s with the input held in between. Writes log.csv,
+is integrated at 0.01 s with the input held in between. ``--fidelity`` picks the
+model of both, the plant and the MPC's prediction (paper or coupled). Writes log.csv,
 trajectory.csv and summary.json into --out (default a new folder under runs/),
 and with --plot the figures. Every input file is checked before anything runs.
 """
@@ -15,6 +16,7 @@ from .course import load_course
 from .errors import ArgumentParser, UserError, run_cli
 from .io import write_json
 from .mission import default_t_max_s, run_mission
+from .model import FIDELITIES
 from .nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
 from .params import DEFAULT_CONFIG, REPO_ROOT, load_params
 from .progress import ProgressBar
@@ -26,6 +28,8 @@ def parse_args(argv):
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
     ap.add_argument("--mpc", type=Path, default=DEFAULT_MPC_CONFIG, help="MPC settings (YAML)")
     ap.add_argument("--solver", help=f"one of {', '.join(SOLVERS)} (default: the MPC config's, rti)")
+    ap.add_argument("--fidelity", choices=FIDELITIES, default="paper",
+                    help="model fidelity of the plant and of the MPC's prediction (default: paper)")
     ap.add_argument("--t-max", type=float, help="time limit in s (default: from the course's length)")
     ap.add_argument("--rays", action="store_true", help="keep x_br on the robot's ray positions k L_fin / 15")
     ap.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
@@ -77,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--out {out}: exists and is not a folder")
 
     progress = Progress(t_max, not args.quiet)
-    res = run_mission(params, course, settings, solver=solver, t_max_s=t_max, rays=args.rays, on_step=progress)
+    res = run_mission(params, course, settings, solver=solver, t_max_s=t_max, rays=args.rays, on_step=progress,
+                      fidelity=args.fidelity)
     progress.close()
     summary = res.summary()
     summary.update({"waypoints_file": str(args.waypoints), "rays": args.rays})
@@ -90,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         plot_mission(res, out)
     s = summary
     state = "finished" if s["finished"] else f"NOT finished within {t_max:.0f} s"
-    print(f"kbctrl.mpc [{solver}{', rays' if args.rays else ''}] {course.name}: {state}: "
+    print(f"kbctrl.mpc [{solver}{', rays' if args.rays else ''}, {args.fidelity} fidelity] {course.name}: {state}: "
           f"{s['waypoints_reached']}/{s['waypoints_total']} waypoints in {s['time_s']:.1f} s")
     print(f"  cross-track RMS {s['cte_rms_m']:.3f} m, max {s['cte_max_m']:.3f} m; energy {s['energy_j']:.1f} J")
     print(f"  MPC step: median {s['solve_ms']['median']:.2f} ms, p95 {s['solve_ms']['p95']:.2f} ms, "

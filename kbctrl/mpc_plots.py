@@ -27,7 +27,7 @@ def plot_path(res, path: str | Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 7))
     plot_course(ax, res.course)
     tr = res.trajectory.states
-    ax.plot(tr[:, 1], tr[:, 0], color="tab:blue", lw=1.5, label=f"vessel ({res.solver})")
+    ax.plot(tr[:, 1], tr[:, 0], color="tab:blue", lw=1.5, label=f"vessel ({res.solver}, {_models(res)})")
     ax.set_xlabel("east y [m]")
     ax.set_ylabel("north x [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -36,6 +36,13 @@ def plot_path(res, path: str | Path) -> Path:
                  f"{s['time_s']:.1f} s, cross-track RMS {s['cte_rms_m']:.2f} m")
     ax.legend(loc="best")
     return save(fig, path)
+
+
+def _models(res) -> str:
+    """The fidelities in a label: 'coupled', or 'paper MPC, coupled plant' when they differ."""
+    if res.fidelity == res.plant_fidelity:
+        return f"{res.fidelity} fidelity"
+    return f"{res.fidelity} MPC, {res.plant_fidelity} plant"
 
 
 def plot_states(res, path: str | Path) -> Path:
@@ -92,7 +99,7 @@ def plot_solve_times(res, path: str | Path) -> Path:
     axes[1].set_ylabel("steps [-]")
     for ax in axes:
         ax.legend(loc="best")
-    fig.suptitle(f"MPC step times ({res.solver})")
+    fig.suptitle(f"MPC step times ({res.solver}, {_models(res)})")
     return save(fig, path)
 
 
