@@ -9,11 +9,13 @@ any engine in any order:
 ``kind: scenarios`` (the default)
     ``runs`` closed-loop MPC runs of a course (:func:`kbctrl.scenario.run_scenario`).
     Every key of :class:`kbctrl.scenario.Scenario` may be given (course, current,
-    noise, plant_scale, input_lag_s, estimator, solver, t_max_s, ...), and any value
-    in them, at any depth, may be a distribution instead of a constant::
+    noise, plant_scale, input_lag_s, estimator, solver, t_max_s, fidelity,
+    plant_fidelity, plant_terms, start_offset, ...), and any value in them, at any
+    depth, may be a distribution instead of a constant::
 
         current: {kind: uniform, north: 0.0, east: {dist: uniform, low: 0.04, high: 0.06}}
         plant_scale: {c_t: {dist: normal, mean: 1.0, std: 0.1, low: 0.7, high: 1.3}}
+        start_offset: {psi_deg: {dist: uniform, low: -45, high: 45}}
 
     Distributions (:data:`DISTRIBUTIONS`): ``uniform`` (low, high), ``normal``
     (mean, std, optional low/high: clipped), ``loguniform`` (low, high > 0) and
@@ -516,6 +518,9 @@ def summarise(spec: CampaignSpec, records: list[dict]) -> dict:
     good = [r for r in recs if is_success(r, spec.success)]
     out.update({
         "seed": spec.seed, "course": spec.course, "success_criteria": {"finished": True, **spec.success},
+        "fidelity": _one_or_all(t.payload.get("fidelity", "paper") for t in spec.tasks),
+        "plant_fidelity": _one_or_all(t.payload.get("plant_fidelity") or t.payload.get("fidelity", "paper")
+                                      for t in spec.tasks),
         "successes": len(good),
         "success_rate": len(good) / len(recs) if recs else None,
         "finished": sum(1 for r in ok if r.get("finished")),
@@ -531,6 +536,12 @@ def summarise(spec: CampaignSpec, records: list[dict]) -> dict:
         "failed_runs": [r["run_id"] for r in recs if not is_success(r, spec.success)],
     })
     return out
+
+
+def _one_or_all(values: Iterable[str]) -> str | list[str]:
+    """The one value all runs share, or the sorted list of those drawn."""
+    distinct = sorted(set(values))
+    return distinct[0] if len(distinct) == 1 else distinct
 
 
 # --------------------------------------------------------------------------- the campaign
@@ -702,6 +713,10 @@ def describe(summary: dict) -> str:
     rate = "n/a" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f} %"
     crit = ", ".join(f"{k} <= {v:g}" for k, v in s["success_criteria"].items() if k != "finished")
     sm = s["solve_ms"]
+    if s["fidelity"] == s["plant_fidelity"]:
+        head += f"; {s['fidelity']} fidelity"
+    else:
+        head += f"; MPC model {s['fidelity']}, plant {s['plant_fidelity']}"
     return "\n".join([
         head,
         f"  success {s['successes']}/{s['runs_recorded']} ({rate}; finished{', ' + crit if crit else ''}); "

@@ -127,7 +127,7 @@ def setup_run(sc, params, settings, course) -> RunSetup:
 
     current = CurrentField.from_dict(sc.current) if sc.current is not None else None
     plant_params = params.replace(**{k: getattr(params, k) * v for k, v in sc.plant_scale.items()})
-    plant_fidelity = sc.plant_fidelity or sc.fidelity
+    plant_fidelity = sc.plant_fidelity_name
     plant_terms = None
     if plant_fidelity == "coupled":
         plant_terms = CoupledTerms(**sc.plant_terms) if sc.plant_terms is not None else CoupledTerms()

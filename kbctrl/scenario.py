@@ -17,7 +17,10 @@ What a scenario can switch on (all off by default):
 * ``noise``: measurement noise on position, heading and yaw rate. The MPC then
   reads an extended Kalman filter's estimate instead of the true state.
 * ``plant_scale``: the plant's parameters differ from the controller's model by
-  these factors (e.g. ``{"c_t": 0.8, "c_d_surge": 1.2}``).
+  these factors (e.g. ``{"c_t": 0.8, "c_d_surge": 1.2}``); ``k_munk`` and
+  ``k_lift`` act on a coupled plant only.
+* ``start_offset``: the run starts this far from the course's start pose
+  (``{x_m, y_m, psi_deg}``, each optional), e.g. drawn initial conditions.
 * ``input_lag_s``: a first-order lag on each fin input (f, x_br, alpha).
 * ``estimator``: ``"truth"`` (the true state, no filter), ``"ekf"`` (the
   vessel's six states) or ``"ekf-current"`` (offset-free: the filter also
@@ -37,7 +40,10 @@ from .errors import ConfigError
 from .params import REPO_ROOT
 
 ESTIMATORS = ("truth", "ekf", "ekf-current")
-SCALABLE = ("c_t", "c_d_surge", "c_dc", "c_d_fin", "m_kg", "i_z_kg_m2", "a_surge", "a_sway", "a_yaw")
+SCALABLE = ("c_t", "c_d_surge", "c_dc", "c_d_fin", "m_kg", "i_z_kg_m2", "a_surge", "a_sway", "a_yaw",
+            "k_munk", "k_lift")
+COUPLED_ONLY = ("k_munk", "k_lift")
+START_OFFSET_KEYS = ("x_m", "y_m", "psi_deg")
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,8 @@ class Scenario:
     """The plant's model; default: the MPC's."""
     plant_terms: dict | None = None
     """The coupled plant's CoupledTerms as a mapping (e.g. {"lift": false}); default: all on."""
+    start_offset: dict | None = None
+    """Added to the course's start pose: {x_m, y_m, psi_deg}, each optional."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -87,6 +95,20 @@ class Scenario:
         return p if p.is_absolute() else REPO_ROOT / p
 
     @property
+    def plant_fidelity_name(self) -> str:
+        """The plant's fidelity: plant_fidelity, or the MPC's when it is not given."""
+        return self.plant_fidelity or self.fidelity
+
+    def start(self, course):
+        """The course with its start pose moved by ``start_offset``."""
+        if not self.start_offset:
+            return course
+        o = self.start_offset
+        return dataclasses.replace(course, start_xy_m=(course.start_xy_m[0] + float(o.get("x_m", 0.0)),
+                                                       course.start_xy_m[1] + float(o.get("y_m", 0.0))),
+                                   start_psi_rad=course.start_psi_rad + math.radians(float(o.get("psi_deg", 0.0))))
+
+    @property
     def estimator_name(self) -> str:
         if self.estimator is not None:
             return self.estimator
@@ -104,9 +126,9 @@ class Scenario:
                 raise ConfigError(f"{where}: '{key}' must be a whole number >= 0, got {v!r}")
         if not isinstance(self.rays, bool):
             raise ConfigError(f"{where}: 'rays' must be true or false, got {self.rays!r}")
-        for key in ("plant_scale", "noise", "current"):
+        for key in ("plant_scale", "noise", "current", "start_offset"):
             v = getattr(self, key)
-            if v is not None and not isinstance(v, dict):
+            if (v is not None or key == "plant_scale") and not isinstance(v, dict):
                 raise ConfigError(f"{where}: '{key}' must be a mapping, got {v!r}")
         from .model import FIDELITIES, TERM_NAMES
         for key in ("fidelity", "plant_fidelity"):
@@ -117,7 +139,7 @@ class Scenario:
             if not isinstance(self.plant_terms, dict):
                 raise ConfigError(f"{where}: 'plant_terms' must be a mapping of {', '.join(TERM_NAMES)} "
                                   f"to true/false, got {self.plant_terms!r}")
-            if (self.plant_fidelity or self.fidelity) != "coupled":
+            if self.plant_fidelity_name != "coupled":
                 raise ConfigError(f"{where}: 'plant_terms' needs plant_fidelity: coupled")
             check_keys(self.plant_terms, f"{where}: plant_terms", required=(), optional=TERM_NAMES)
             for key, b in self.plant_terms.items():
@@ -130,6 +152,13 @@ class Scenario:
                 raise ConfigError(f"{where}: plant_scale '{key}' is not a scalable parameter "
                                   f"(expected one of {', '.join(SCALABLE)})")
             number(value, f"{where}: plant_scale.{key}", positive=True)
+            if key in COUPLED_ONLY and self.plant_fidelity_name != "coupled":
+                raise ConfigError(f"{where}: plant_scale '{key}' acts on the coupled fidelity only; "
+                                  f"set plant_fidelity: coupled")
+        if self.start_offset is not None:
+            check_keys(self.start_offset, f"{where}: start_offset", required=(), optional=START_OFFSET_KEYS)
+            for key, value in self.start_offset.items():
+                number(value, f"{where}: start_offset.{key}")
         if self.input_lag_s is not None:
             if len(self.input_lag_s) != 3:
                 raise ConfigError(f"{where}: 'input_lag_s' needs three time constants (f, x_br, alpha)")
@@ -157,7 +186,7 @@ def run_scenario(scenario: Scenario | dict[str, Any]) -> dict:
     sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
     params = load_params(sc.resolved(sc.vessel_config))
     settings = load_mpc_settings(sc.resolved(sc.mpc_config), params)
-    course = load_course(sc.resolved(sc.course))
+    course = sc.start(load_course(sc.resolved(sc.course)))
     run = setup_run(sc, params, settings, course)
     res = run_mission(params, course, settings, solver=sc.solver, t_max_s=sc.t_max_s, rays=sc.rays,
                       plant=run.plant, mpc=run.mpc, sensor=run.sensor)
