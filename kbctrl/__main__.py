@@ -1,0 +1,4 @@
+"""``python -m kbctrl`` is the ``kbctrl`` command."""
+from .cli import main
+
+main()
