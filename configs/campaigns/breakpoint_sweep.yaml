@@ -1,8 +1,8 @@
 # Breaking-point sweep: the x_br that maximises the fin's yaw moment over a grid of the
 # last ray's mean deflection, the wave frequency and the surge speed (the flow the fin
 # turns in: hovering, 0.1 m/s, and the steady straight-swimming speed at each f).
-# 5 x 3 x 3 = 45 optimisations of a few milliseconds each: 2.4 s in all, most of it
-# starting the workers. Run: python -m kbctrl.campaign --spec configs/campaigns/breakpoint_sweep.yaml
+# 5 x 3 x 3 = 45 optimisations of a few milliseconds each: 1.5 s in all on 2 workers, most
+# of it starting the workers. Run: python -m kbctrl.campaign --spec configs/campaigns/breakpoint_sweep.yaml
 kind: breakpoint
 name: breakpoint_sweep
 objective: yaw-moment            # or turn-radius / yaw-rate (then no speed_m_s: the steady turn sets it)

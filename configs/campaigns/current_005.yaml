@@ -5,7 +5,9 @@
 # noise.yaml and steers with the offset-free MPC: the EKF also estimates the current and the
 # MPC predicts with the estimate. Each run draws its own noise and direction (the same
 # seed as the other current spec: run i sees the same noise and direction in both).
-# 20 runs: 47 s with --workers 2 on the 2-core (shared) development machine, ~1.5x that on 1.
+# 20 runs: 11 s with --workers 2 on the 2-core development machine.
+# The plant is the paper fidelity (the spec's default); the current enters it, as every fidelity,
+# through the velocity relative to the water.
 name: current_005
 course: configs/paths/square.yaml
 runs: 20

@@ -2,8 +2,10 @@
 # steered WITHOUT the current estimate: the EKF estimates the six vessel states only and the
 # MPC predicts in still water. Compare its results.jsonl with current_010's run by run to see
 # what the offset-free estimate buys.
-# 20 runs: 106 s with --workers 2 on the 2-core (shared) development machine (the runs that
-# do not finish go on to the time limit).
+# 20 runs: 27 s with --workers 2 on the 2-core development machine (the runs that do not
+# finish go on to the time limit).
+# The plant is the paper fidelity (the spec's default); the current enters it, as every fidelity,
+# through the velocity relative to the water.
 name: current_010_ekf
 course: configs/paths/square.yaml
 runs: 20

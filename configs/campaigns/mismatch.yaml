@@ -4,7 +4,7 @@
 # way round). Still water, the true state measured: only the mismatch differs between runs.
 # Set estimator: ekf-current to see how much the offset-free MPC's disturbance estimate
 # absorbs of it (the same seed draws the same plants).
-# 30 runs: 40 s with --workers 2 on the 2-core (shared) development machine, ~1.5x that on 1.
+# 30 runs: 10 s with --workers 2 on the 2-core development machine.
 name: mismatch
 course: configs/paths/square.yaml
 runs: 30

@@ -6,7 +6,7 @@
 #   yaw rate 0.2 deg/s: a MEMS gyro's white noise over a 4 Hz sample (~0.05 deg/s) plus its bias
 #     instability and drift over a run (0.1-0.3 deg/s), lumped into one white term.
 # Still water, no mismatch: only the noise differs between runs.
-# 20 runs: 39 s with --workers 2 on the 2-core (shared) development machine, ~1.5x that on 1.
+# 20 runs: 9.5 s with --workers 2 on the 2-core development machine.
 name: noise
 course: configs/paths/square.yaml
 runs: 20
