@@ -1,15 +1,17 @@
 """Benchmark: the real-time MPC (SQP-RTI with OSQP) against the IPOPT reference on the shipped courses.
 
-For each course and solver: the MPC step time (setting the parameters, solving,
-reading the result) as median, p95, p99 and max over all steps after the first
-(warm-up), solver failures, and the closed-loop quality: cross-track RMS, time
-to finish and the closed-loop cost (the sum of the MPC's stage costs along the
-run). The last column compares the real-time cost with the reference's.
-Also prints the one-off code-generation and compile time of the MPC's QP
-function (measured in a fresh cache folder).
+``python benchmarks/bench_mpc.py [--fidelity paper|coupled|both] [COURSE ...]``
+
+For each fidelity (the plant's and the MPC's model alike), course and solver: the MPC
+step time (setting the parameters, solving, reading the result) as median, p95, p99 and
+max over all steps after the first (warm-up), solver failures, and the closed-loop
+quality: cross-track RMS, time to finish and the closed-loop cost (the sum of the MPC's
+stage costs along the run). The line under each course compares the real-time cost with
+the reference's. Also prints the one-off code-generation and compile time of the MPC's
+QP function for each fidelity (measured in a fresh cache folder).
 """
+import argparse
 import os
-import sys
 import tempfile
 import time
 
@@ -23,31 +25,39 @@ from kbctrl.mission import run_mission  # noqa: E402
 from kbctrl.nmpc import build_ocp, load_mpc_settings  # noqa: E402
 from kbctrl.params import REPO_ROOT, load_params  # noqa: E402
 
-COURSES = sys.argv[1:] or ["square", "zigzag", "uturn", "behind", "close"]
+ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+ap.add_argument("--fidelity", choices=("paper", "coupled", "both"), default="both")
+ap.add_argument("courses", nargs="*", default=["square", "zigzag", "uturn", "behind", "close"])
+args = ap.parse_args()
+FIDELITIES = ("paper", "coupled") if args.fidelity == "both" else (args.fidelity,)
 params = load_params()
 settings = load_mpc_settings(params=params)
 
-t0 = time.perf_counter()
-build_ocp(settings, params)
-print(f"OCP build with C code generation and gcc (empty cache): {time.perf_counter() - t0:.1f} s "
-      f"(gcc: {sum(codegen.compile_seconds.values()):.1f} s); horizon {settings.horizon} x {settings.dt_s} s = "
-      f"{settings.horizon * settings.dt_s:g} s")
+for fid in FIDELITIES:
+    gcc0 = sum(codegen.compile_seconds.values())
+    t0 = time.perf_counter()
+    build_ocp(settings, params, fid)
+    print(f"{fid} OCP build with C code generation and gcc (empty cache): {time.perf_counter() - t0:.1f} s "
+          f"(gcc: {sum(codegen.compile_seconds.values()) - gcc0:.1f} s)")
+print(f"horizon {settings.horizon} x {settings.dt_s} s = {settings.horizon * settings.dt_s:g} s")
 print()
-head = (f"{'course':8s} {'solver':6s} {'median':>7s} {'p95':>7s} {'p99':>7s} {'max':>7s} {'fail':>5s} "
+head = (f"{'fidelity':8s} {'course':8s} {'solver':6s} {'median':>7s} {'p95':>7s} {'p99':>7s} {'max':>7s} {'fail':>5s} "
         f"{'steps':>6s} {'done':>5s} {'time s':>7s} {'cte rms':>8s} {'cost':>8s}")
 print(head)
 print("-" * len(head))
-for name in COURSES:
-    course = load_course(REPO_ROOT / "configs" / "paths" / f"{name}.yaml")
-    rows = {}
-    for solver in ("rti", "ipopt"):
-        res = run_mission(params, course, settings, solver=solver)
-        ms = 1e3 * res.log_solve_s[1:]
-        s = res.summary()
-        rows[solver] = s
-        print(f"{name:8s} {solver:6s} {np.median(ms):7.2f} {np.percentile(ms, 95):7.2f} {np.percentile(ms, 99):7.2f} "
-              f"{ms.max():7.2f} {s['solver_failures']:5d} {s['n_steps']:6d} {str(s['finished']):>5s} "
-              f"{s['time_s']:7.1f} {s['cte_rms_m']:8.3f} {s['closed_loop_cost']:8.2f}", flush=True)
-    gap = 100 * (rows["rti"]["closed_loop_cost"] / rows["ipopt"]["closed_loop_cost"] - 1)
-    print(f"{'':8s} rti closed-loop cost {gap:+.1f} % against the IPOPT reference")
+for fid in FIDELITIES:
+    for name in args.courses:
+        course = load_course(REPO_ROOT / "configs" / "paths" / f"{name}.yaml")
+        rows = {}
+        for solver in ("rti", "ipopt"):
+            res = run_mission(params, course, settings, solver=solver, fidelity=fid)
+            ms = 1e3 * res.log_solve_s[1:]
+            s = res.summary()
+            rows[solver] = s
+            print(f"{fid:8s} {name:8s} {solver:6s} {np.median(ms):7.2f} {np.percentile(ms, 95):7.2f} "
+                  f"{np.percentile(ms, 99):7.2f} {ms.max():7.2f} {s['solver_failures']:5d} {s['n_steps']:6d} "
+                  f"{str(s['finished']):>5s} {s['time_s']:7.1f} {s['cte_rms_m']:8.3f} {s['closed_loop_cost']:8.2f}",
+                  flush=True)
+        gap = 100 * (rows["rti"]["closed_loop_cost"] / rows["ipopt"]["closed_loop_cost"] - 1)
+        print(f"{'':17s} rti closed-loop cost {gap:+.1f} % against the IPOPT reference")
 print("\nstep times in ms; cost = sum of stage costs x dt along the closed loop")

@@ -41,11 +41,14 @@ w_slack: 100.0      # L1 penalty on the softened coupling (dimensionless, per un
 rti_step_damping: 0.1  # Levenberg-Marquardt term on the RTI's step in the inputs (a step of one sample's rate limit in one
                     # input costs 0.05): the full-step SQP has no line search, and on the coupled fidelity (directionally
                     # unstable) its undamped steps chattered x_br along the coupling and let turns run on. 5 courses x 16
-                    # start poses (heading uniform over the circle, position +-0.5 m), coupled plant and MPC: finished
+                    # start poses (the course's own and 15 drawn: heading uniform over the circle, position +-0.5 m),
+                    # coupled plant and MPC: finished
                     # 55/80 undamped, 80/80 at 0.1 with no solver failure; 0.03 and 0.05 finish all but fail 50 and 12
                     # QPs, 0.2 misses the close course's first waypoint 6 times in 16. The paper-model MPC on the coupled
-                    # plant (4 starts per course): 8/20 undamped, 20/20 at 0.1. Paper fidelity: 80/80 either way, 4 %
-                    # longer in all. It damps the step only: a converged SQP solves the same NLP (tested)
+                    # plant (4 starts per course): 8/20 undamped, 20/20 at 0.1. Paper fidelity: 80/80 either way, the
+                    # runs 4 % longer in all; on the shipped courses the closed-loop cost is 3-8 % higher on square,
+                    # uturn, zigzag and 2-3 % lower on behind, close. It damps the step only: a converged SQP solves
+                    # the same NLP (tested)
 osqp_eps: 1.0e-3    # OSQP absolute and relative tolerance: one real-time iteration is itself approximate, 1e-3 is ample
 osqp_max_iter: 400
 ipopt_tol: 1.0e-8

@@ -149,6 +149,7 @@ def test_summary_numbers_agree_with_the_jsonl(engines, tmp_path):
     limit = 0.05  # a tight extra criterion, so that success and finishing differ
     spec_tight = spec_from_dict({**SMALL, "t_max_s": 12.0, "success": {"cte_rms_m": limit}}, "small")
     assert summary["runs_recorded"] == len(recs) == 4
+    assert summary["fidelity"] == summary["plant_fidelity"] == "paper"
     good = [r for r in recs if r["finished"]]
     assert summary["successes"] == len(good)
     assert summary["success_rate"] == pytest.approx(len(good) / 4)
@@ -244,6 +245,11 @@ BAD_SPECS = [
     ({"estimator": "kalman"}, "estimator"),
     ({"current": {"kind": "uniform", "north": 0.0}}, "east"),
     ({"kind": "montecarlo"}, "kind 'montecarlo'"),
+    ({"plant_fidelity": "exact"}, "plant_fidelity"),
+    ({"fidelity": {"dist": "choice", "values": ["paper", "exact"]}, "runs": 8}, "'fidelity'"),
+    ({"plant_terms": {"lift": False}}, "plant_fidelity: coupled"),
+    ({"plant_fidelity": "coupled", "plant_terms": {"rudder": True}}, "unknown key 'rudder'"),
+    ({"start_offset": {"psi": 10}}, "unknown key 'psi'"),
 ]
 
 
@@ -298,8 +304,26 @@ def test_breakpoint_sweep_records_the_optimiser_at_each_grid_point(tmp_path, par
     assert (tmp_path / "bp" / "breakpoint_sweep.png").stat().st_size > 0
 
 
+def test_spec_takes_the_models_and_draws_them():
+    spec = spec_from_dict({**SMALL, "runs": 12, "fidelity": {"dist": "choice", "values": ["paper", "coupled"]},
+                           "plant_fidelity": "coupled",
+                           "plant_terms": {"lift": {"dist": "choice", "values": [True, False]}, "segment": False}},
+                          "models")
+    models = [t.payload["fidelity"] for t in spec.tasks]
+    assert set(models) == {"paper", "coupled"} and {t.payload["plant_fidelity"] for t in spec.tasks} == {"coupled"}
+    lifts = [t.payload["plant_terms"]["lift"] for t in spec.tasks]
+    assert set(lifts) == {True, False} and all(t.payload["plant_terms"]["segment"] is False for t in spec.tasks)
+    assert [t.drawn["fidelity"] for t in spec.tasks] == models
+    assert [t.drawn["plant_terms.lift"] for t in spec.tasks] == lifts
+    # plant_terms on a run whose plant is drawn paper is refused, naming the run.
+    with pytest.raises(UserError, match=r"run \d+: 'plant_terms' needs plant_fidelity: coupled"):
+        spec_from_dict({**SMALL, "runs": 12, "plant_fidelity": {"dist": "choice", "values": ["paper", "coupled"]},
+                        "plant_terms": {"lift": False}}, "models")
+
+
 def test_shipped_specs_are_valid():
-    for name in ("current_005", "current_010", "current_010_ekf", "mismatch", "noise", "breakpoint_sweep"):
+    for name in ("current_005", "current_010", "current_010_ekf", "mismatch", "noise", "breakpoint_sweep",
+                 "plant_coupled", "coupled_mpc"):
         spec = load_spec(REPO / "configs" / "campaigns" / f"{name}.yaml")
         assert spec.name == name and 1 <= spec.runs <= 50
     c10 = load_spec(REPO / "configs" / "campaigns" / "current_010.yaml")
@@ -314,3 +338,12 @@ def test_shipped_specs_are_valid():
     for key in ("c_t", "c_d_surge"):
         x = np.array([t.payload["plant_scale"][key] for t in mm.tasks])
         assert np.all((0.8 <= x) & (x <= 1.2)) and x.min() < 0.9 and x.max() > 1.1
+
+    # The paper-model MPC on the coupled plant, and its counterpart with the coupled model: the same draws.
+    pc = load_spec(REPO / "configs" / "campaigns" / "plant_coupled.yaml")
+    cm = load_spec(REPO / "configs" / "campaigns" / "coupled_mpc.yaml")
+    assert {(t.payload["fidelity"], t.payload["plant_fidelity"]) for t in pc.tasks} == {("paper", "coupled")}
+    assert {(t.payload["fidelity"], t.payload["plant_fidelity"]) for t in cm.tasks} == {("coupled", "coupled")}
+    assert [t.drawn for t in pc.tasks] == [t.drawn for t in cm.tasks]
+    psi = np.array([t.payload["start_offset"]["psi_deg"] for t in pc.tasks])
+    assert np.all(np.abs(psi) <= 45.0) and np.ptp(psi) > 45.0

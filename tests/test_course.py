@@ -86,3 +86,27 @@ def test_cli_refuses_missing_file_and_bad_options(tmp_path):
     assert_user_error(run_module("kbctrl.mpc", "--waypoints", square, "--solver", "magic"), "--solver")
     assert_user_error(run_module("kbctrl.mpc", "--waypoints", square, "--t-max", "-5"), "--t-max")
     assert_user_error(run_module("kbctrl.mpc"), "--waypoints")
+
+
+def test_turn_round_ends_where_the_predicted_heading_comes_round():
+    # First waypoint dead astern: a turn round (to starboard, the default side). Stages whose
+    # predicted heading is still more than 90 deg from the LOS reference (south, 180 deg) are
+    # told to turn on, 90 deg beyond their own predicted heading; the stages predicted to have
+    # come round follow LOS, without cross-track cost while the turn round lasts.
+    from kbctrl import guidance as G
+    course = load_course(REPO / "configs" / "paths" / "behind.yaml")
+    g = G.Guidance(course, lookahead_m=2.5, r_turn_m=1.0)
+    psi_pred = np.radians([0.0, 30.0, 60.0, 85.0, 95.0, 120.0, 180.0, 200.0])
+    xy_pred = np.zeros((len(psi_pred), 2))
+    st = g.stage_params(xy_pred, np.zeros(2), 0.0, psi_pred)
+    turning = np.degrees(psi_pred) < 90.0
+    assert np.all(st[turning, G.M_FIX] == 1) and np.all(st[~turning, G.M_LOS] == 1)
+    ref = np.degrees(np.arctan2(st[turning, G.HY], st[turning, G.HX]))
+    np.testing.assert_allclose(ref, np.degrees(psi_pred[turning]) + 90.0, atol=1e-9)
+    assert np.all(st[:, G.W_CTE] == 0)
+    # Without predicted headings every stage turns on from the present heading (the first plan).
+    first = g.stage_params(xy_pred, np.zeros(2), 0.0)
+    assert np.all(first[:, G.M_FIX] == 1) and np.allclose(first[:, [G.HX, G.HY]], [0.0, 1.0])
+    # Pointing along the path there is no turn round: LOS with cross-track cost at every stage.
+    along = g.stage_params(xy_pred, np.zeros(2), np.pi, np.full(len(psi_pred), np.pi))
+    assert np.all(along[:, G.M_LOS] == 1) and np.all(along[:, G.W_CTE] == 1)

@@ -139,7 +139,58 @@ def test_plant_mismatch_slows_the_plant(params):
     ({"plant_fidelity": "coupled", "plant_terms": {"rudder": True}}, "unknown key 'rudder'"),
     ({"plant_terms": {"lift": False}}, "plant_fidelity: coupled"),
     ({"plant_fidelity": "exact"}, "plant_fidelity"),
+    ({"fidelity": "exact"}, "'fidelity'"),
+    ({"fidelity": "paper", "plant_fidelity": "paper", "plant_terms": {"lift": False}}, "plant_fidelity: coupled"),
+    ({"plant_fidelity": "coupled", "plant_terms": ["lift"]}, "mapping"),
+    ({"plant_scale": {"k_munk": 1.1}}, "coupled fidelity only"),
+    ({"plant_scale": None}, "mapping"),
+    ({"start_offset": {"heading": 10}}, "unknown key 'heading'"),
+    ({"start_offset": {"psi_deg": "north"}}, "start_offset.psi_deg"),
+    ({"start_offset": 10}, "mapping"),
 ])
 def test_bad_scenario(bad, fragment):
     with pytest.raises(ConfigError, match=fragment):
         Scenario.from_dict({"course": "configs/paths/uturn.yaml", **bad})
+
+
+def test_paper_model_mpc_steers_the_coupled_plant():
+    # Scenario plant_fidelity: the MPC predicts with the paper model while the plant is coupled,
+    # with a drawn Munk factor. The plant is checked by replaying the run's inputs.
+    from kbctrl.course import load_course
+    from kbctrl.disturbance import setup_run
+    from kbctrl.mission import run_mission
+    from kbctrl.nmpc import load_mpc_settings
+    from kbctrl.params import load_params
+    from kbctrl.simulate import Schedule
+
+    base = {"course": "configs/paths/square.yaml", "t_max_s": 40.0, "start_offset": {"psi_deg": 30.0}}
+    params = load_params()
+    settings = load_mpc_settings(params=params)
+
+    def run(**kw):
+        sc = Scenario.from_dict({**base, **kw})
+        course = sc.start(load_course(sc.resolved(sc.course)))
+        setup = setup_run(sc, params, settings, course)
+        return setup, run_mission(params, course, settings, t_max_s=sc.t_max_s, plant=setup.plant, mpc=setup.mpc)
+
+    setup, res = run(plant_fidelity="coupled", plant_scale={"k_munk": 1.1})
+    assert res.fidelity == "paper" and res.plant_fidelity == "coupled"
+    assert setup.plant.params.k_munk == pytest.approx(1.1 * params.k_munk) and setup.mpc.params == params
+    assert res.trajectory.states[0, 2] == pytest.approx(math.radians(30.0))
+    tr = res.trajectory
+    sched = Schedule(tuple(res.log_t_s), tuple(map(tuple, res.log_inputs)))
+    n = len(res.log_t_s) * int(round(settings.dt_s / tr.dt_s))
+    t_end = n * tr.dt_s
+    replay = Simulator(params.replace(k_munk=1.1 * params.k_munk), "coupled").run(tr.states[0], sched, t_end)
+    np.testing.assert_allclose(replay.states, tr.states[:n + 1], atol=1e-9)
+    _, paper = run()
+    assert paper.plant_fidelity == "paper"
+    assert np.max(np.abs(paper.trajectory.states[:, :2] - tr.states[:, :2])) > 0.2
+    # The same through run_scenario: the record names both models and its path is the coupled one.
+    rec = run_scenario({**base, "plant_fidelity": "coupled", "plant_scale": {"k_munk": 1.1}})
+    assert (rec["fidelity"], rec["plant_fidelity"]) == ("paper", "coupled") and rec["plant_terms"]["lift"] is True
+    np.testing.assert_allclose(rec["path"]["x_m"], tr.states[::100, 0].round(4), atol=1e-9)
+    off = run_scenario({**base, "plant_fidelity": "coupled", "plant_terms": {"lift": False, "crossflow": False}})
+    assert off["plant_terms"] == {"coriolis": True, "munk_reduction": True, "lift": False, "crossflow": False,
+                                  "segment": True}
+    assert off["path"] != rec["path"]

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import REPO, run_module
+from conftest import REPO, assert_user_error, run_module
 from kbctrl.course import load_course
 from kbctrl.fin import ray_positions
 from kbctrl.mission import run_mission
@@ -139,6 +139,7 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
                 "solver_failures", "n_steps", "horizon", "dt_s", "max_constraint_violation"):
         assert isinstance(data[key], (int, float)) and math.isfinite(data[key]), key
     assert data["finished"] is True and data["waypoints_reached"] == data["waypoints_total"] == 3
+    assert data["fidelity"] == data["plant_fidelity"] == "paper" and data["plant_terms"] is None
     assert set(data["solve_ms"]) == {"median", "p95", "p99", "max"}
     assert all(isinstance(v, float) and v > 0 for v in data["solve_ms"].values())
     assert data["horizon"] * data["dt_s"] >= 5.0
@@ -150,3 +151,48 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
         assert col in log.dtype.names
     for png in ("path.png", "states.png", "inputs.png", "solve_times.png"):
         assert (out / png).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("name", ["behind", "close"])
+def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, name):
+    # The coupled plant is directionally unstable at cruise (with the fin straight it spirals);
+    # the coupled-model MPC must turn round (behind) or open the distance (close) and still finish.
+    from kbctrl.simulate import Simulator
+    course = load_course(PATHS / f"{name}.yaml")
+    res = run_mission(params, course, settings, fidelity="coupled")
+    s = res.summary()
+    assert s["fidelity"] == s["plant_fidelity"] == "coupled" and all(s["plant_terms"].values())
+    assert s["finished"] and s["time_s"] < 0.5 * res.t_max_s and s["solver_failures"] == 0
+    check_logged_inputs(res, settings, params)
+    # The plant really was the coupled model: its inputs replayed in a coupled simulator give its
+    # trajectory again, and in the paper model a different one.
+    from kbctrl.simulate import Schedule
+    tr = res.trajectory
+    sched = Schedule(tuple(res.log_t_s), tuple(map(tuple, res.log_inputs)))
+    t_end = res.log_t_s[-1] + settings.dt_s
+    n = int(round(t_end / tr.dt_s))
+    again = Simulator(params, "coupled").run(tr.states[0], sched, t_end)
+    np.testing.assert_allclose(again.states[:n + 1], tr.states[:n + 1], atol=1e-9)
+    paper = Simulator(params, "paper").run(tr.states[0], sched, t_end)
+    assert np.max(np.hypot(*(paper.states[:n + 1, :2] - tr.states[:n + 1, :2]).T)) > 1.0
+    # The guidance used the coupled model's turning circle, not the paper's.
+    from kbctrl.steady import min_turn_radius
+    mpc = PathMPC(params, settings, course, fidelity="coupled")
+    assert mpc.guidance.r_turn_m == pytest.approx(min_turn_radius(params, settings.alpha_max_deg, "coupled")
+                                                  * settings.turn_margin)
+    assert mpc.guidance.r_turn_m < 0.75 * PathMPC(params, settings, course).guidance.r_turn_m
+
+
+def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
+    out = tmp_path / "run"
+    proc = run_module("kbctrl.mpc", "--waypoints", str(PATHS / "close.yaml"), "--fidelity", "coupled",
+                      "--out", str(out), "--quiet", "--json", str(tmp_path / "summary.json"))
+    assert proc.returncode == 0, proc.stderr
+    assert "coupled fidelity" in proc.stdout
+    data = json.loads((tmp_path / "summary.json").read_text())
+    assert data["fidelity"] == data["plant_fidelity"] == "coupled" and data["finished"] is True
+    bad = tmp_path / "bad"
+    proc = run_module("kbctrl.mpc", "--waypoints", str(PATHS / "close.yaml"), "--fidelity", "exact",
+                      "--out", str(bad), "--json", str(tmp_path / "bad.json"))
+    assert_user_error(proc, "--fidelity", "exact")
+    assert not bad.exists() and not (tmp_path / "bad.json").exists()
