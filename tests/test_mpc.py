@@ -196,3 +196,18 @@ def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
                       "--out", str(bad), "--json", str(tmp_path / "bad.json"))
     assert_user_error(proc, "--fidelity", "exact")
     assert not bad.exists() and not (tmp_path / "bad.json").exists()
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("rti_step_damping: -0.1\n", "'rti_step_damping'"),
+    ("rti_step_damping: fast\n", "'rti_step_damping'"),
+    ("horizon_s: 10\n", "unknown key 'horizon_s'"),
+    ("solver: magic\n", "'solver'"),
+])
+def test_bad_mpc_settings_are_refused(tmp_path, text, fragment):
+    from kbctrl.errors import ConfigError
+    path = tmp_path / "mpc.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=fragment) as err:
+        load_mpc_settings(path)
+    assert str(path) in str(err.value)
