@@ -1,7 +1,8 @@
 # Nonlinear MPC defaults (kbctrl.nmpc). Units in the keys; the reason for each value beside it.
 
 # Sampling and horizon
-dt_s: 0.4           # MPC sample time: the yaw dynamics' time constants are 3-10 s, so 2.5 Hz resolves them
+dt_s: 0.4           # MPC sample time: the yaw dynamics' time constants are 3-10 s, so 2.5 Hz resolves them; so are
+                    # the coupled fidelity's sway-yaw poles at 3 Hz, -1.44 and +0.39 1/s (0.7 s, and 2.5 s to grow e-fold)
 horizon: 25         # stages: 25 x 0.4 s = 10 s of prediction. A 90 deg turn takes ~13 s at full authority; with
                     # a 6 s horizon the MPC turned myopic (it slowed down in a turn downstream of a current, where
                     # every metre swum first takes it further off), with 10 s it completes its turns (measured)
