@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from kbctrl.breakpoint import optimise_breakpoint, yaw_moment_map
-from kbctrl.params import load_params
+from kbctrl.breakpoint.optimise import optimise_breakpoint, yaw_moment_map
+from kbctrl.model.params import load_params
 
 params = load_params()
 x_br = np.linspace(0.0, params.l_fin_m, 200)

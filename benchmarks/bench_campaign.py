@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from kbctrl.campaign import load_spec, run_campaign, spec_from_dict
+from kbctrl.campaign.runner import load_spec, run_campaign, spec_from_dict
 
 RUNS = 6
 REPEATS = 3
@@ -36,7 +36,7 @@ def median_s(spec, kw, repeats=REPEATS):
     for _ in range(repeats):
         out = Path(tempfile.mkdtemp(prefix="kbctrl-bench-campaign-")) / "out"
         t0 = time.perf_counter()
-        summary = run_campaign(spec, out, plots=False, **kw)
+        summary = run_campaign(spec, out, **kw)
         times.append(time.perf_counter() - t0)
         assert summary["runs_recorded"] == spec.runs and summary["runs_error"] == 0, summary["errors"]
     return statistics.median(times)
@@ -45,7 +45,7 @@ def median_s(spec, kw, repeats=REPEATS):
 def main():
     # Warm the code-generation cache (~/.cache/kbctrl) so no engine pays for gcc.
     run_campaign(spec_from_dict({"course": "configs/paths/uturn.yaml", "runs": 1, "t_max_s": 2.0}, "warm"),
-                 Path(tempfile.mkdtemp()) / "out", plots=False)
+                 Path(tempfile.mkdtemp()) / "out")
 
     print(f"cores: {os.cpu_count()}; medians of {REPEATS} campaigns each")
     print(f"{'engine':32s} {'square x ' + str(RUNS) + ' [s]':>16s} {'runs/s':>8s} {'sweep x ' + str(sweep.runs) + ' [s]':>16s} "

@@ -7,9 +7,11 @@ at 0.05 s (2,000 controller calls, 10,000 RK4 steps).
 """
 import math
 
-from kbctrl import analysis, lqr, pid
-from kbctrl.linearize import linearize, trim_straight
-from kbctrl.params import load_params
+from kbctrl.analysis import loops as analysis
+from kbctrl.design import lqr, pid
+from kbctrl.design.linearize import linearize, trim_straight
+from kbctrl.model.params import load_params
+
 from _timing import median_ms as _median_ms  # noqa: E402
 
 REPEATS = 7

@@ -20,10 +20,10 @@ os.environ.setdefault("KBCTRL_CACHE", tempfile.mkdtemp(prefix="kbctrl-bench-"))
 import numpy as np  # noqa: E402
 
 from kbctrl import codegen  # noqa: E402
-from kbctrl.course import load_course  # noqa: E402
-from kbctrl.mission import run_mission  # noqa: E402
-from kbctrl.nmpc import build_ocp, load_mpc_settings  # noqa: E402
-from kbctrl.params import REPO_ROOT, load_params  # noqa: E402
+from kbctrl.model.params import REPO_ROOT, load_params  # noqa: E402
+from kbctrl.mpc.course import load_course  # noqa: E402
+from kbctrl.mpc.mission import run_mission  # noqa: E402
+from kbctrl.mpc.nmpc import build_ocp, load_mpc_settings  # noqa: E402
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--fidelity", choices=("paper", "coupled", "both"), default="both")

@@ -15,10 +15,11 @@ os.environ["KBCTRL_CACHE"] = tempfile.mkdtemp(prefix="kbctrl-bench-")
 
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from _timing import median_ms  # noqa: E402
 from kbctrl import codegen  # noqa: E402
-from kbctrl.params import load_params  # noqa: E402
-from kbctrl.simulate import Schedule, Simulator  # noqa: E402
+from kbctrl.model.params import load_params  # noqa: E402
+from kbctrl.sim.simulator import Schedule, Simulator  # noqa: E402
+
+from _timing import median_ms  # noqa: E402
 
 params = load_params()
 schedule = Schedule((0.0, 10.0), ((2.0, 0.04, 0.0), (2.0, 0.04, 0.5134)))
@@ -38,8 +39,8 @@ print(f"RK4 6000 steps (Simulator.advance, compiled chunks):  median {median_ms(
 print(f"full run incl. fin forces, power, energy (Simulator.run): median {median_ms(lambda: sim.run(np.zeros(6), schedule, 60.0)):7.2f} ms")
 
 os.environ["KBCTRL_NO_COMPILE"] = "1"
-from kbctrl.model import build_model, param_vector  # noqa: E402
-from kbctrl.simulate import rk4_step  # noqa: E402
+from kbctrl.model.dynamics import build_model, param_vector  # noqa: E402
+from kbctrl.model.integrators import rk4_step  # noqa: E402
 
 vm = rk4_step(build_model(), 0.01).mapaccum(6000)
 p = param_vector(params)

@@ -1,4 +1,4 @@
 """``python -m kbctrl`` is the ``kbctrl`` command."""
-from .cli import main
+from kbctrl.cli import main
 
 main()

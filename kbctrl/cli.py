@@ -8,7 +8,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from .errors import run_cli
+from kbctrl.errors import run_cli
 
 COMMANDS: dict[str, str] = {
     "mpc": "the NMPC on a waypoint course (the main job)",
@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: kbctrl: unknown command '{name}' (expected one of: {', '.join(COMMANDS)})",
               file=sys.stderr)
         sys.exit(2)
-    module = importlib.import_module(f"kbctrl.{name}")
+    module = importlib.import_module(f"kbctrl.{name}.cli")
     sys.argv[0] = f"kbctrl {name}"
     run_cli(module.main, rest)
 

@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from kbctrl import analysis, lqr, pid
-from kbctrl.analysis_plots import plot_bode, plot_envelope, plot_steps, plot_sweep
-from kbctrl.params import load_params
+from kbctrl.analysis import loops as analysis
+from kbctrl.design import lqr, pid
+from kbctrl.model.params import load_params
+from kbctrl.plots.analysis import plot_bode, plot_envelope, plot_steps, plot_sweep
 
 OUT = Path(__file__).resolve().parent / "out" / "bode_step"
 F0_HZ = 2.0

@@ -41,15 +41,16 @@ import math
 
 import numpy as np
 
-from _common import out_dir
-from kbctrl.breakpoint import cruise_speed, optimise_breakpoint
-from kbctrl.fin import alpha_from_theta_end, ray_positions
-from kbctrl.geometry import fit_circle
+from kbctrl.breakpoint.optimise import cruise_speed, optimise_breakpoint
+from kbctrl.design.linearize import linearize, trim_straight
 from kbctrl.io import write_csv
-from kbctrl.linearize import linearize, trim_straight
-from kbctrl.params import load_params
-from kbctrl.plots import plt, save
-from kbctrl.simulate import Schedule, Simulator
+from kbctrl.model.fin import alpha_from_theta_end, ray_positions
+from kbctrl.model.geometry import fit_circle
+from kbctrl.model.params import load_params
+from kbctrl.plots.common import save, subplots
+from kbctrl.sim.simulator import Schedule, Simulator
+
+from _common import out_dir
 
 F_HZ = 2.0
 THETAS_DEG = np.arange(5.0, 60.1, 2.5)
@@ -122,7 +123,7 @@ write_csv(out / "simulated_turns_theta40.csv", {"x_br_frac": np.array(list(fligh
                                                 "radius_fit_m": np.array([r for _, r in flown.values()])})
 
 # Figures.
-fig, axes = plt.subplots(2, 2, figsize=(13, 10))
+fig, axes = subplots(2, 2, figsize=(13, 10))
 ax = axes[0, 0]
 styles = {"yaw moment, hover": "-", "yaw moment, cruise": "--", "smallest turning radius": "-",
           "largest yaw rate": ":"}

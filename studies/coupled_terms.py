@@ -46,17 +46,18 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 
-from _common import out_dir
-from kbctrl.breakpoint import optimise_breakpoint
-from kbctrl.fin import alpha_from_theta_end
-from kbctrl.geometry import fit_circle
+from kbctrl.breakpoint.optimise import optimise_breakpoint
+from kbctrl.design.linearize import linearize, trim_straight
 from kbctrl.io import atomic_write_text
-from kbctrl.linearize import linearize, trim_straight
-from kbctrl.model import NO_TERMS, TERM_NAMES, CoupledTerms, model_for, param_vector
-from kbctrl.params import load_params
-from kbctrl.plots import plt, save
-from kbctrl.simulate import Schedule, Simulator
-from kbctrl.steady import SteadyStateError, steady_state, velocity_residual
+from kbctrl.model.dynamics import NO_TERMS, TERM_NAMES, CoupledTerms, model_for, param_vector
+from kbctrl.model.fin import alpha_from_theta_end
+from kbctrl.model.geometry import fit_circle
+from kbctrl.model.params import load_params
+from kbctrl.plots.common import save, subplots
+from kbctrl.sim.simulator import Schedule, Simulator
+from kbctrl.sim.steady import SteadyStateError, steady_state, velocity_residual
+
+from _common import out_dir
 
 POLE_F_HZ = (1.0, 2.0, 3.0)
 F_HZ = 2.0                      # (b)-(d)
@@ -303,7 +304,7 @@ for r in results:
 atomic_write_text(out / "coupled_terms.csv", buf.getvalue())
 
 # --------------------------------------------------------------------------- figure
-fig, axes = plt.subplots(2, 2, figsize=(15, 12))
+fig, axes = subplots(2, 2, figsize=(15, 12))
 ypos = np.arange(len(results))[::-1]
 ax = axes[0, 0]
 for y, r in zip(ypos, results):

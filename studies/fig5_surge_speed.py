@@ -11,18 +11,19 @@ coefficient drops.
 """
 import numpy as np
 
-from _common import out_dir
 from kbctrl.io import write_csv
-from kbctrl.params import load_params
-from kbctrl.plots import plt, save
-from kbctrl.simulate import Schedule, Simulator
-from kbctrl.steady import steady_state
+from kbctrl.model.params import load_params
+from kbctrl.plots.common import save, subplots
+from kbctrl.sim.simulator import Schedule, Simulator
+from kbctrl.sim.steady import steady_state
+
+from _common import out_dir
 
 out = out_dir("fig5")
 base = load_params()
 f_hz = np.arange(0.5, 3.01, 0.25)
 rows = {"wavelength_m": [], "f_hz": [], "v_wave_lfin_s": [], "u_steady_lfin_s": [], "u_sim60_lfin_s": []}
-fig, ax = plt.subplots(figsize=(6.5, 5))
+fig, ax = subplots(figsize=(6.5, 5))
 for lam, marker in [(0.15, "o"), (0.30, "s")]:
     params = base.replace(wavelength_m=lam)
     sim = Simulator(params)

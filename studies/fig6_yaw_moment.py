@@ -14,12 +14,13 @@ import math
 
 import numpy as np
 
-from _common import out_dir
-from kbctrl.breakpoint import optimise_breakpoint, yaw_moment_map
-from kbctrl.fin import ray_positions
+from kbctrl.breakpoint.optimise import optimise_breakpoint, yaw_moment_map
 from kbctrl.io import write_csv
-from kbctrl.params import load_params
-from kbctrl.plots import plt, save
+from kbctrl.model.fin import ray_positions
+from kbctrl.model.params import load_params
+from kbctrl.plots.common import save, subplots
+
+from _common import out_dir
 
 F_HZ = 2.0
 N_X, N_THETA = 200, 100
@@ -38,7 +39,7 @@ ridge_frac = np.array([r.xbr_frac for r in ridge])
 ridge_value = np.array([r.value for r in ridge])
 ridge_ray = np.array([r.best_ray_frac for r in ridge])
 
-fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 5.5), gridspec_kw={"width_ratios": [1.25, 1]})
+fig, (ax, ax2) = subplots(1, 2, figsize=(13, 5.5), gridspec_kw={"width_ratios": [1.25, 1]})
 pc = ax.pcolormesh(100 * ymap.x_br_frac, np.degrees(ymap.theta_end_rad), ymap.m_yaw_nm, shading="auto",
                    cmap="viridis")
 ax.contour(100 * ymap.x_br_frac, np.degrees(ymap.theta_end_rad), ymap.m_yaw_nm, levels=10, colors="w",

@@ -11,12 +11,13 @@ import math
 
 import numpy as np
 
+from kbctrl.model.fin import alpha_from_theta_end
+from kbctrl.model.params import load_params
+from kbctrl.plots.common import plot_timeseries
+from kbctrl.sim.simulator import Schedule, Simulator
+from kbctrl.sim.steady import steady_state
+
 from _common import out_dir
-from kbctrl.fin import alpha_from_theta_end
-from kbctrl.params import load_params
-from kbctrl.plots import plot_timeseries
-from kbctrl.simulate import Schedule, Simulator
-from kbctrl.steady import steady_state
 
 F_HZ, T_TURN_S, T_END_S, THETA_END_DEG = 2.0, 10.0, 60.0, 40.0
 out = out_dir("fig7")

@@ -10,21 +10,22 @@ import math
 
 import numpy as np
 
-from _common import out_dir
-from kbctrl.fin import alpha_from_theta_end
-from kbctrl.geometry import fit_circle
 from kbctrl.io import write_csv
-from kbctrl.params import load_params
-from kbctrl.plots import plt, save
-from kbctrl.simulate import Schedule, Simulator
-from kbctrl.steady import steady_state
+from kbctrl.model.fin import alpha_from_theta_end
+from kbctrl.model.geometry import fit_circle
+from kbctrl.model.params import load_params
+from kbctrl.plots.common import save, subplots
+from kbctrl.sim.simulator import Schedule, Simulator
+from kbctrl.sim.steady import steady_state
+
+from _common import out_dir
 
 F_HZ, T_TURN_S, T_END_S = 2.0, 10.0, 120.0
 out = out_dir("fig8")
 params = load_params()
 sim = Simulator(params)
 panels = {"A": [(1, 40.0), (2, 40.0), (3, 40.0)], "B": [(1, 40.0), (1, 45.0)]}
-fig, axes = plt.subplots(1, 2, figsize=(12, 6))
+fig, axes = subplots(1, 2, figsize=(12, 6))
 rows = {"panel": [], "x_br_frac": [], "theta_end_deg": [], "alpha_deg": [], "radius_fit_m": [], "radius_steady_m": []}
 for (name, cases), ax in zip(panels.items(), axes):
     found = []

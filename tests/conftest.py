@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from kbctrl.params import load_params
+from kbctrl.model.params import load_params
 
 REPO = Path(__file__).resolve().parent.parent
 

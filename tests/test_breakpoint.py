@@ -5,15 +5,22 @@ import math
 import numpy as np
 import pytest
 
-from conftest import assert_user_error, run_module
-from kbctrl.breakpoint import (_yaw_moment_solver, cruise_speed, optimise_breakpoint, yaw_moment,
-                               yaw_moment_function, yaw_moment_map)
+from kbctrl.breakpoint.optimise import (
+    _yaw_moment_solver,
+    cruise_speed,
+    optimise_breakpoint,
+    yaw_moment,
+    yaw_moment_function,
+    yaw_moment_map,
+)
 from kbctrl.errors import UserError
-from kbctrl.fin import alpha_from_theta_end, ray_positions
-from kbctrl.geometry import fit_circle
-from kbctrl.model import NO_TERMS, CoupledTerms, build_model, model_for, param_vector
-from kbctrl.simulate import Schedule, Simulator
-from kbctrl.steady import steady_state
+from kbctrl.model.dynamics import NO_TERMS, CoupledTerms, build_model, model_for, param_vector
+from kbctrl.model.fin import alpha_from_theta_end, ray_positions
+from kbctrl.model.geometry import fit_circle
+from kbctrl.sim.simulator import Schedule, Simulator
+from kbctrl.sim.steady import steady_state
+
+from conftest import assert_user_error, run_module
 
 RAD = math.radians
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from kbctrl.campaign import (RESULTS_FILE, ResultsLog, load_spec, run_campaign, spec_from_dict)
+from kbctrl.campaign.runner import RESULTS_FILE, ResultsLog, load_spec, run_campaign, spec_from_dict
 from kbctrl.errors import UserError
 
 from conftest import REPO, assert_user_error, run_module
@@ -76,7 +76,7 @@ def engines(tmp_path_factory):
         pass
     for name, kw in engines:
         outs[name] = base / name
-        run_campaign(spec, outs[name], plots=False, **kw)
+        run_campaign(spec, outs[name], **kw)
     return spec, outs
 
 
@@ -166,7 +166,7 @@ def test_summary_numbers_agree_with_the_jsonl(engines, tmp_path):
         assert summary["time_s"]["n"] == 0 and summary["time_s"]["p50"] is None
     # Resuming a complete campaign with a different success criterion is refused (the spec differs).
     with pytest.raises(UserError, match="spec differs"):
-        run_campaign(spec_tight, out, resume=True, plots=False)
+        run_campaign(spec_tight, out, resume=True)
 
 
 def test_summary_counts_success_by_the_spec_criteria(tmp_path):
@@ -179,7 +179,7 @@ def test_summary_counts_success_by_the_spec_criteria(tmp_path):
             {**base, "run_id": 2, "finished": False, "cte_max_m": 0.2},
             {"run_id": 3, "error": "ValueError: x_br outside [0, L_fin]", "finished": False},
             {**base, "run_id": 0, "finished": False, "cte_max_m": 9.0}]  # a duplicate: ignored
-    from kbctrl.campaign import summarise
+    from kbctrl.campaign.runner import summarise
     s = summarise(spec, recs)
     assert (s["runs_recorded"], s["successes"], s["runs_error"], s["finished"]) == (4, 1, 1, 2)
     assert s["success_rate"] == 0.25
@@ -287,7 +287,7 @@ def test_dask_missing_is_one_clear_error(tmp_path, monkeypatch):
 
 
 def test_breakpoint_sweep_records_the_optimiser_at_each_grid_point(tmp_path, params):
-    from kbctrl.breakpoint import optimise_breakpoint
+    from kbctrl.breakpoint.optimise import optimise_breakpoint
 
     spec = spec_from_dict({"kind": "breakpoint", "theta_end_deg": [20, 40], "f_hz": 2.0,
                            "speed_m_s": ["hover", 0.1]}, "bp")
@@ -301,6 +301,8 @@ def test_breakpoint_sweep_records_the_optimiser_at_each_grid_point(tmp_path, par
         assert r["xbr_opt_m"] == pytest.approx(direct.x_br_m, rel=1e-9)
         assert r["value"] == pytest.approx(direct.value, rel=1e-9)
     assert summary["xbr_opt_frac"]["max"] == pytest.approx(max(r["xbr_opt_frac"] for r in recs))
+    from kbctrl.plots.campaign import plot_campaign
+    plot_campaign(spec, recs, tmp_path / "bp")
     assert (tmp_path / "bp" / "breakpoint_sweep.png").stat().st_size > 0
 
 

@@ -7,13 +7,15 @@ import control
 import numpy as np
 import pytest
 
-from kbctrl import analysis, lqr, pid
+from kbctrl.analysis import cli as analysis_cli
+from kbctrl.analysis import loops as analysis
+from kbctrl.design import lqr, pid
+from kbctrl.design.linearize import linearize, trim_straight
+from kbctrl.design.servo import closed_loop, feedback_poles, plant
 from kbctrl.errors import run_cli
-from kbctrl.fin import coupling_excess
-from kbctrl.linearize import linearize, trim_straight
-from kbctrl.params import load_params
-from kbctrl.servo import closed_loop, feedback_poles, plant
-from kbctrl.simulate import Schedule, Simulator
+from kbctrl.model.fin import coupling_excess
+from kbctrl.model.params import load_params
+from kbctrl.sim.simulator import Schedule, Simulator
 
 P = load_params()
 X_BR0 = 0.133 * P.l_fin_m
@@ -172,7 +174,7 @@ def test_margins_ignore_crossings_beyond_the_nyquist_frequency():
 
 def _cli(argv, capsys):
     with pytest.raises(SystemExit) as exc:
-        run_cli(analysis.main, argv)
+        run_cli(analysis_cli.main, argv)
     return exc.value.code, capsys.readouterr()
 
 
@@ -245,7 +247,7 @@ def test_scheduled_lqr_tracks_a_speed_change_across_the_table():
     u_target = trim_straight(P, 1.9, X_BR0).u0_m_s
     ctrl = lqr.controller_from_config(P, LQR_CFG, 1.0, X_BR0, u_ref=u_target, psi_ref=0.0, scheduled=True)
     assert len(ctrl.designs) == len(LQR_CFG.schedule_f0_hz)
-    from kbctrl.simulate import Simulator
+    from kbctrl.sim.simulator import Simulator
     res = Simulator(P).run(trim.s, ctrl, 40.0)
     assert abs(res.states[-1, 3] - u_target) < 0.02 * (u_target - trim.u0_m_s)
     assert res.inputs[-1, 0] == pytest.approx(1.9, abs=0.02)  # the trim frequency of the new speed

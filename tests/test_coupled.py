@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from kbctrl.model import NO_TERMS, TERM_NAMES, CoupledTerms, build_model, param_vector
-from kbctrl.params import load_params
-from kbctrl.simulate import Schedule, Simulator
+from kbctrl.model.dynamics import NO_TERMS, TERM_NAMES, CoupledTerms, build_model, param_vector
+from kbctrl.model.params import load_params
+from kbctrl.sim.simulator import Schedule, Simulator
 
 C0 = np.zeros(2)
 RHO = 1000.0
@@ -192,7 +192,7 @@ def test_all_terms_mirror_symmetric(pv):
 def test_straight_cruise_is_unstable_at_the_rate_of_the_linearisation(params, pv):
     # The positive sway-yaw eigenvalue of the exact Jacobian at straight cruise, and the growth
     # of a small yaw-rate nudge in the nonlinear simulation, two ways to the same number.
-    from kbctrl.steady import steady_state
+    from kbctrl.sim.steady import steady_state
     model = build_model("coupled")
     u0 = steady_state(params, (2.0, 0.04, 0.0), "coupled").u
     s, a = ca.SX.sym("s", 6), ca.SX.sym("a", 3)
@@ -211,7 +211,7 @@ def test_straight_cruise_is_unstable_at_the_rate_of_the_linearisation(params, pv
 
 
 def test_fin_straight_nudge_settles_into_a_spiral_either_way(params):
-    from kbctrl.steady import steady_state
+    from kbctrl.sim.steady import steady_state
     u0 = steady_state(params, (2.0, 0.04, 0.0), "coupled").u
     sim = Simulator(params, "coupled")
     ends = [sim.run([0, 0, 0, u0, 0, nudge], Schedule.constant((2.0, 0.04, 0.0)), 120.0).states[-1]
@@ -223,7 +223,7 @@ def test_fin_straight_nudge_settles_into_a_spiral_either_way(params):
 
 
 def test_opposite_deflection_pulls_the_vessel_out_of_a_spiral(params):
-    from kbctrl.fin import alpha_max
+    from kbctrl.model.fin import alpha_max
     spiral = [0, 0, 0, 0.1633, -0.0159, 0.1469]
     res = Simulator(params, "coupled").run(spiral, Schedule.constant((2.0, 0.04, -float(alpha_max(0.04, params)))), 60.0)
     assert res.states[-1, 5] < -0.1
@@ -235,7 +235,7 @@ def test_paper_turn_yaw_rate_two_seconds_after_deflection_by_hand(params):
     # Straight cruise, then the trailing segment deflects at t = 0. Integrate the yaw equation
     # by hand, I_z (1 + a_yaw) r' = M_yaw - N_rr |r| r, with N_rdot from the spheroid and N_rr
     # from the hull's strip integral, on the fin moment the simulator logs.
-    from kbctrl.steady import steady_state
+    from kbctrl.sim.steady import steady_state
     u0 = steady_state(params, (2.0, 0.04, 0.0)).u
     res = Simulator(params).run([0, 0, 0, u0, 0, 0], Schedule.constant((2.0, 0.04, 0.5)), 2.0)
     n_rr = 0.5 * RHO * 0.86 * H_HULL * L_HULL ** 4 / 32
@@ -262,7 +262,8 @@ c_t: {value: 0.5, unit: "-", source: test, table: {v_wave_per_l_fin: [0.25, 0.5,
 @pytest.fixture(scope="module")
 def tabled(tmp_path_factory):
     import yaml
-    from kbctrl.config import read_yaml
+
+    from kbctrl.model.config import read_yaml
     base = read_yaml(load_params().source)
     extra = tmp_path_factory.mktemp("extra") / "tables.yaml"
     extra.write_text(TABLE_CONFIG)
@@ -277,7 +278,7 @@ K_BRAKE = 0.5 * 0.45 * RHO * 2 * H_FIN * 0.5   # f = 0: the fin brakes with C_t 
 
 def test_tables_pass_through_their_points_and_hold_outside(tabled):
     # u' m (1 + a_surge) = -(1/2 rho C_D(Re) A u^2) - k L_fin u^2 at f = 0 (the still fin brakes).
-    from kbctrl.model import model_for
+    from kbctrl.model.dynamics import model_for
     model, pv = model_for(tabled), param_vector(tabled)
     area = math.pi * H_HULL * W_HULL / 4
     for re, cd in [(2.0e4, 0.8), (1.0e5, 0.6), (3.5e5, 0.5), (1.0e6, 0.5), (1.0e3, 0.8)]:
@@ -291,7 +292,7 @@ def test_tables_pass_through_their_points_and_hold_outside(tabled):
 
 
 def test_tables_are_smooth_and_monotone_between_points(tabled):
-    from kbctrl.model import model_for
+    from kbctrl.model.dynamics import model_for
     model, pv = model_for(tabled), param_vector(tabled)
     s, a = ca.SX.sym("s", 6), ca.SX.sym("a", 3)
     acc = model.dynamics(s, a, pv, C0)[3]
@@ -314,7 +315,7 @@ def test_tables_are_smooth_and_monotone_between_points(tabled):
 
 def test_a_table_scales_with_its_parameter(tabled):
     # A perturbed plant (c_d_surge x 1.2 in p) scales the whole table: the hull drag grows by 20 %.
-    from kbctrl.model import P_FIELDS, model_for
+    from kbctrl.model.dynamics import P_FIELDS, model_for
     model, pv = model_for(tabled), param_vector(tabled)
     pv2 = pv.copy()
     pv2[P_FIELDS.index("c_d_surge")] *= 1.2

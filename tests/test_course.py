@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import REPO, assert_user_error, run_module
-from kbctrl.course import load_course
 from kbctrl.errors import ConfigError
+from kbctrl.mpc.course import load_course
+
+from conftest import REPO, assert_user_error, run_module
 
 PATHS = sorted((REPO / "configs" / "paths").glob("*.yaml"))
 GOOD = {"start": {"x": 0.0, "y": 0.0, "psi_deg": 0.0}, "acceptance_radius": 1.0,
@@ -93,7 +94,7 @@ def test_turn_round_ends_where_the_predicted_heading_comes_round():
     # predicted heading is still more than 90 deg from the LOS reference (south, 180 deg) are
     # told to turn on, 90 deg beyond their own predicted heading; the stages predicted to have
     # come round follow LOS, without cross-track cost while the turn round lasts.
-    from kbctrl import guidance as G
+    from kbctrl.mpc import guidance as G
     course = load_course(REPO / "configs" / "paths" / "behind.yaml")
     g = G.Guidance(course, lookahead_m=2.5, r_turn_m=1.0)
     psi_pred = np.radians([0.0, 30.0, 60.0, 85.0, 95.0, 120.0, 180.0, 200.0])

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from kbctrl.disturbance import CurrentField, Sensor
+from kbctrl.campaign.scenario import Scenario, run_scenario
 from kbctrl.errors import ConfigError
-from kbctrl.scenario import Scenario, run_scenario
-from kbctrl.simulate import Schedule, Simulator
+from kbctrl.sim.disturbance import CurrentField, Sensor
+from kbctrl.sim.simulator import Schedule, Simulator
 
 NOISE = {"position_m": 0.1, "heading_deg": 1.0, "yaw_rate_deg_s": 0.2}
 
@@ -114,9 +114,9 @@ def test_scenario_is_deterministic_and_plain_data():
 
 
 def test_plant_mismatch_slows_the_plant(params):
-    from kbctrl.course import load_course
-    from kbctrl.disturbance import setup_run
-    from kbctrl.nmpc import load_mpc_settings
+    from kbctrl.campaign.scenario import setup_run
+    from kbctrl.mpc.course import load_course
+    from kbctrl.mpc.nmpc import load_mpc_settings
     sc = Scenario.from_dict({"course": "configs/paths/uturn.yaml", "plant_scale": {"c_t": 0.8, "m_kg": 1.1}})
     run = setup_run(sc, params, load_mpc_settings(params=params), load_course(sc.resolved(sc.course)))
     assert run.plant.params.c_t == pytest.approx(0.8 * params.c_t)
@@ -156,12 +156,12 @@ def test_bad_scenario(bad, fragment):
 def test_paper_model_mpc_steers_the_coupled_plant():
     # Scenario plant_fidelity: the MPC predicts with the paper model while the plant is coupled,
     # with a drawn Munk factor. The plant is checked by replaying the run's inputs.
-    from kbctrl.course import load_course
-    from kbctrl.disturbance import setup_run
-    from kbctrl.mission import run_mission
-    from kbctrl.nmpc import load_mpc_settings
-    from kbctrl.params import load_params
-    from kbctrl.simulate import Schedule
+    from kbctrl.campaign.scenario import setup_run
+    from kbctrl.model.params import load_params
+    from kbctrl.mpc.course import load_course
+    from kbctrl.mpc.mission import run_mission
+    from kbctrl.mpc.nmpc import load_mpc_settings
+    from kbctrl.sim.simulator import Schedule
 
     base = {"course": "configs/paths/square.yaml", "t_max_s": 40.0, "start_offset": {"psi_deg": 30.0}}
     params = load_params()

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from kbctrl.design.linearize import I_R, I_V, describing_function, linearize, trim_straight, trim_turn
+from kbctrl.design.servo import plant
 from kbctrl.errors import UserError
-from kbctrl.geometry import ssa
-from kbctrl.linearize import (I_R, I_V, describing_function, linearize, trim_straight, trim_turn)
-from kbctrl.servo import plant
-from kbctrl.model import INPUT_NAMES, STATE_NAMES, build_model, param_vector
-from kbctrl.params import load_params
+from kbctrl.model.dynamics import INPUT_NAMES, STATE_NAMES, build_model, param_vector
+from kbctrl.model.geometry import ssa
+from kbctrl.model.params import load_params
 
 P = load_params()
 X_BR0 = 0.133 * P.l_fin_m

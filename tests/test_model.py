@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from kbctrl.model import NO_TERMS, CoupledTerms, build_model, param_vector, power_function
-from kbctrl.steady import steady_state
+from kbctrl.model.dynamics import NO_TERMS, CoupledTerms, build_model, param_vector, power_function
+from kbctrl.sim.steady import steady_state
 
 C0 = np.zeros(2)
 
@@ -143,7 +143,7 @@ def test_coupled_munk_moment_sign(pv):
 @pytest.mark.parametrize("fidelity", ["paper", "coupled"])
 def test_current_carries_a_still_vessel(params, fidelity):
     # Fin off: the vessel accelerates until it moves with the water (relative velocity -> 0).
-    from kbctrl.simulate import Schedule, Simulator
+    from kbctrl.sim.simulator import Schedule, Simulator
     sim = Simulator(params, fidelity=fidelity, current=(0.05, -0.08))
     res = sim.run(np.zeros(6), Schedule.constant((0.0, 0.0, 0.0)), 600.0)
     psi, u, v = res.states[-1, 2], res.states[-1, 3], res.states[-1, 4]

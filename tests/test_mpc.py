@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
+from kbctrl.model.fin import ray_positions
+from kbctrl.mpc.course import load_course
+from kbctrl.mpc.mission import run_mission
+from kbctrl.mpc.nmpc import IpoptSolver, PathMPC, RTISolver, load_mpc_settings
+
 from conftest import REPO, assert_user_error, run_module
-from kbctrl.course import load_course
-from kbctrl.fin import ray_positions
-from kbctrl.mission import run_mission
-from kbctrl.nmpc import IpoptSolver, PathMPC, RTISolver, load_mpc_settings
 
 PATHS = REPO / "configs" / "paths"
 TOL = 1e-9  # constraint tolerance on logged inputs
@@ -157,7 +158,7 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
 def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, name):
     # The coupled plant is directionally unstable at cruise (with the fin straight it spirals);
     # the coupled-model MPC must turn round (behind) or open the distance (close) and still finish.
-    from kbctrl.simulate import Simulator
+    from kbctrl.sim.simulator import Simulator
     course = load_course(PATHS / f"{name}.yaml")
     res = run_mission(params, course, settings, fidelity="coupled")
     s = res.summary()
@@ -166,7 +167,7 @@ def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, 
     check_logged_inputs(res, settings, params)
     # The plant really was the coupled model: its inputs replayed in a coupled simulator give its
     # trajectory again, and in the paper model a different one.
-    from kbctrl.simulate import Schedule
+    from kbctrl.sim.simulator import Schedule
     tr = res.trajectory
     sched = Schedule(tuple(res.log_t_s), tuple(map(tuple, res.log_inputs)))
     t_end = res.log_t_s[-1] + settings.dt_s
@@ -176,7 +177,7 @@ def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, 
     paper = Simulator(params, "paper").run(tr.states[0], sched, t_end)
     assert np.max(np.hypot(*(paper.states[:n + 1, :2] - tr.states[:n + 1, :2]).T)) > 1.0
     # The guidance used the coupled model's turning circle, not the paper's.
-    from kbctrl.steady import min_turn_radius
+    from kbctrl.sim.steady import min_turn_radius
     mpc = PathMPC(params, settings, course, fidelity="coupled")
     assert mpc.guidance.r_turn_m == pytest.approx(min_turn_radius(params, settings.alpha_max_deg, "coupled")
                                                   * settings.turn_margin)

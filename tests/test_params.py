@@ -4,9 +4,10 @@ import math
 import pytest
 import yaml
 
-from conftest import assert_user_error, run_module
 from kbctrl.errors import ConfigError
-from kbctrl.params import DEFAULT_CONFIG, load_params
+from kbctrl.model.params import DEFAULT_CONFIG, load_params
+
+from conftest import assert_user_error, run_module
 
 RAW = yaml.safe_load(DEFAULT_CONFIG.read_text())
 

@@ -4,8 +4,9 @@ import math
 
 import pytest
 
+from kbctrl.model.fin import alpha_from_theta_end
+
 from conftest import assert_user_error, run_module
-from kbctrl.fin import alpha_from_theta_end
 
 
 def test_turn_json_and_files(tmp_path, params):

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from kbctrl.fin import alpha_from_theta_end
-from kbctrl.geometry import fit_circle, ssa
-from kbctrl.simulate import Schedule, Simulator
-from kbctrl.steady import steady_state
+from kbctrl.model.fin import alpha_from_theta_end
+from kbctrl.model.geometry import fit_circle, ssa
+from kbctrl.sim.simulator import Schedule, Simulator
+from kbctrl.sim.steady import steady_state
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,107 @@
+"""``python -m kbctrl.mpc --waypoints path.yaml``: steer the Knifebot through a course with the NMPC.
+
+The MPC chooses f, x_br and alpha at every sample (configs/mpc.yaml); the plant
+is integrated at 0.01 s with the input held in between. ``--fidelity`` picks the
+model of both, the plant and the MPC's prediction (paper or coupled). Writes log.csv,
+trajectory.csv and summary.json into --out (default a new folder under runs/),
+and with --plot the figures. Every input file is checked before anything runs.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from kbctrl.errors import ArgumentParser, UserError
+from kbctrl.io import write_json
+from kbctrl.model.dynamics import FIDELITIES
+from kbctrl.model.params import DEFAULT_CONFIG, load_params
+from kbctrl.mpc.course import load_course
+from kbctrl.mpc.mission import default_t_max_s, run_mission
+from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
+from kbctrl.progress import ProgressBar
+from kbctrl.resources import resolve
+
+
+def parse_args(argv):
+    ap = ArgumentParser(prog="python -m kbctrl.mpc", description=__doc__.splitlines()[0])
+    ap.add_argument("--waypoints", type=Path, required=True,
+                    help="course file (YAML), or the name of a shipped course (square, zigzag, uturn, behind, close)")
+    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
+    ap.add_argument("--mpc", type=Path, default=DEFAULT_MPC_CONFIG, help="MPC settings (YAML)")
+    ap.add_argument("--solver", help=f"one of {', '.join(SOLVERS)} (default: the MPC config's, rti)")
+    ap.add_argument("--fidelity", choices=FIDELITIES, default="paper",
+                    help="model fidelity of the plant and of the MPC's prediction (default: paper)")
+    ap.add_argument("--t-max", type=float, help="time limit in s (default: from the course's length)")
+    ap.add_argument("--rays", action="store_true", help="keep x_br on the robot's ray positions k L_fin / 15")
+    ap.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
+    ap.add_argument("--json", type=Path, help="also write the summary JSON here")
+    ap.add_argument("--plot", action="store_true", help="write path, states, inputs and solve-time PNGs")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    return ap.parse_args(argv)
+
+
+class Progress:
+    """The course run's progress: waypoints reached or time used, whichever is further."""
+
+    def __init__(self, t_max_s: float, enabled: bool):
+        self.t_max_s = t_max_s
+        self.bar = ProgressBar(enabled)
+
+    def __call__(self, t: float, mpc) -> None:
+        g = mpc.guidance
+        self.bar.show(max(len(g.reached_at_s) / g.course.n, t / self.t_max_s),
+                      f"t = {t:6.1f} s  waypoint {min(g.active + 1, g.course.n)}/{g.course.n}  "
+                      f"failures {mpc.failures}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _default_out(course_name: str) -> Path:
+    base = Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{course_name}"
+    out, k = base, 1
+    while out.exists():
+        k += 1
+        out = base.with_name(f"{base.name}-{k}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    params = load_params(args.config)
+    settings = load_mpc_settings(args.mpc, params)
+    course = load_course(resolve(args.waypoints, "course"))
+    solver = args.solver or settings.solver
+    if solver not in SOLVERS:
+        raise UserError(f"--solver {solver!r}: expected one of {', '.join(SOLVERS)}")
+    if args.t_max is not None and not (math.isfinite(args.t_max) and args.t_max > 0):
+        raise UserError(f"--t-max must be a positive number of seconds, got {args.t_max:g}")
+    t_max = args.t_max if args.t_max is not None else default_t_max_s(course, settings)
+    out = args.out or _default_out(course.name)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a folder")
+
+    progress = Progress(t_max, not args.quiet)
+    res = run_mission(params, course, settings, solver=solver, t_max_s=t_max, rays=args.rays, on_step=progress,
+                      fidelity=args.fidelity)
+    progress.close()
+    summary = res.summary()
+    summary.update({"waypoints_file": str(args.waypoints), "rays": args.rays})
+    paths = res.write(out)
+    write_json(paths["summary"], summary)
+    if args.json:
+        write_json(args.json, summary)
+    if args.plot:
+        from kbctrl.plots.mpc import plot_mission
+        plot_mission(res, out)
+    s = summary
+    state = "finished" if s["finished"] else f"NOT finished within {t_max:.0f} s"
+    print(f"kbctrl.mpc [{solver}{', rays' if args.rays else ''}, {args.fidelity} fidelity] {course.name}: {state}: "
+          f"{s['waypoints_reached']}/{s['waypoints_total']} waypoints in {s['time_s']:.1f} s")
+    print(f"  cross-track RMS {s['cte_rms_m']:.3f} m, max {s['cte_max_m']:.3f} m; energy {s['energy_j']:.1f} J")
+    print(f"  MPC step: median {s['solve_ms']['median']:.2f} ms, p95 {s['solve_ms']['p95']:.2f} ms, "
+          f"p99 {s['solve_ms']['p99']:.2f} ms, max {s['solve_ms']['max']:.2f} ms over {s['n_steps']} steps; "
+          f"{s['solver_failures']} solver failures; horizon {s['horizon']} x {s['dt_s']:g} s")
+    print(f"  largest constraint violation {s['max_constraint_violation']:.2e}; wrote {out}")
+    return 0

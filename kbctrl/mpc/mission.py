@@ -1,0 +1,207 @@
+"""A course run: the MPC in closed loop with the simulated vessel, and what came of it.
+
+The MPC runs at its sample time; between samples the plant is integrated by
+the simulator at 0.01 s with the input held. Waypoints count as reached when a
+plant position (every 0.01 s) enters the acceptance circle. The run ends at the
+last waypoint or at the time limit (then it is reported as not finished).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from kbctrl.io import atomic_write_text, write_json
+from kbctrl.model.dynamics import STATE_NAMES
+from kbctrl.model.fin import coupling_excess
+from kbctrl.model.params import VesselParams
+from kbctrl.mpc.course import Course
+from kbctrl.mpc.nmpc import MPCSettings, PathMPC
+from kbctrl.sim.simulator import SimResult, Simulator
+
+
+def default_t_max_s(course: Course, settings: MPCSettings) -> float:
+    """Time limit: two and a half times the course at cruise speed, plus a minute to start and turn."""
+    return 2.5 * course.length_m / settings.u_ref_m_s + 60.0
+
+
+@dataclass
+class MissionResult:
+    """One course run. ``log_*`` arrays have a row per MPC step; ``trajectory`` is the plant at 0.01 s."""
+
+    course: Course
+    settings: MPCSettings
+    params: VesselParams
+    solver: str
+    finished: bool
+    reached_at_s: list[float]
+    log_t_s: np.ndarray
+    log_states: np.ndarray
+    log_inputs: np.ndarray
+    log_cte_m: np.ndarray
+    log_active: np.ndarray
+    log_solve_s: np.ndarray
+    log_status: list[str]
+    log_ok: np.ndarray
+    log_stage_cost: np.ndarray
+    trajectory: SimResult
+    t_max_s: float
+    violations: dict = field(default_factory=dict)
+    observer: object | None = None
+    fidelity: str = "paper"
+    """The MPC's model."""
+    plant_fidelity: str = "paper"
+    plant_terms: dict | None = None
+    """The coupled plant's CoupledTerms (None for the paper fidelity)."""
+
+    def estimator_report(self) -> dict:
+        return {"kind": "truth"} if self.observer is None else self.observer.report()
+
+    @property
+    def time_s(self) -> float:
+        return self.reached_at_s[-1] if self.finished else float(self.trajectory.t_s[-1])
+
+    def summary(self) -> dict:
+        ms = 1e3 * self.log_solve_s
+        return {
+            "course": self.course.name,
+            "solver": self.solver,
+            "fidelity": self.fidelity,
+            "plant_fidelity": self.plant_fidelity,
+            "plant_terms": self.plant_terms,
+            "finished": self.finished,
+            "waypoints_reached": len(self.reached_at_s),
+            "waypoints_total": self.course.n,
+            "time_s": self.time_s,
+            "t_max_s": self.t_max_s,
+            "reached_at_s": self.reached_at_s,
+            "cte_rms_m": float(np.sqrt(np.mean(self.log_cte_m ** 2))),
+            "cte_max_m": float(np.max(np.abs(self.log_cte_m))),
+            "energy_j": float(self.trajectory.energy_j[-1]),
+            "closed_loop_cost": float(np.sum(self.log_stage_cost) * self.settings.dt_s),
+            "solve_ms": {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+                         "p99": float(np.percentile(ms, 99)), "max": float(np.max(ms))},
+            "solver_failures": int(np.sum(~self.log_ok)),
+            "n_steps": int(len(self.log_t_s)),
+            "horizon": self.settings.horizon,
+            "horizon_s": self.settings.horizon * self.settings.dt_s,
+            "dt_s": self.settings.dt_s,
+            "max_constraint_violation": max(self.violations.values()),
+            "constraint_violation": self.violations,
+        }
+
+    def log_columns(self) -> dict[str, np.ndarray]:
+        cols = {"t_s": self.log_t_s}
+        for name, unit, col in zip(STATE_NAMES, ("m", "m", "rad", "m_s", "m_s", "rad_s"), self.log_states.T):
+            cols[f"{name}_{unit}"] = col
+        cols.update({"f_hz": self.log_inputs[:, 0], "x_br_m": self.log_inputs[:, 1], "alpha_rad": self.log_inputs[:, 2],
+                     "cross_track_m": self.log_cte_m, "active_waypoint": self.log_active,
+                     "solve_ms": 1e3 * self.log_solve_s, "solver_ok": self.log_ok.astype(float)})
+        return cols
+
+    def write(self, out_dir: str | Path) -> dict[str, Path]:
+        """log.csv (per MPC step, with the solver status), trajectory.csv (0.01 s) and summary.json."""
+        out = Path(out_dir)
+        cols = self.log_columns()
+        names = list(cols)
+        lines = [",".join(names + ["solver_status"])]
+        for k in range(len(self.log_t_s)):
+            lines.append(",".join(f"{cols[n][k]:.10g}" for n in names) + f",{self.log_status[k].replace(',', ';')}")
+        paths = {"log": atomic_write_text(out / "log.csv", "\n".join(lines) + "\n"),
+                 "trajectory": self.trajectory.to_csv(out / "trajectory.csv"),
+                 "summary": write_json(out / "summary.json", self.summary())}
+        return paths
+
+
+def constraint_violations(inputs: np.ndarray, a0: np.ndarray, settings: MPCSettings, params: VesselParams) -> dict:
+    """Largest violation of each input constraint over the applied inputs (0 when all hold)."""
+    a = np.vstack([a0, inputs])
+    d = np.abs(np.diff(a, axis=0))
+    f, x_br, alpha = inputs.T
+    return {
+        "f_bounds_hz": float(max(0.0, np.max(f - settings.f_max_hz), np.max(settings.f_min_hz - f))),
+        "x_br_bounds_m": float(max(0.0, np.max(x_br - params.l_fin_m), np.max(-x_br))),
+        "coupling_m": float(max(0.0, np.max(coupling_excess(x_br, alpha, params)))),
+        "rate_f_hz": float(max(0.0, np.max(d[:, 0] - settings.rates[0]))),
+        "rate_x_br_m": float(max(0.0, np.max(d[:, 1] - settings.rates[1]))),
+        "rate_alpha_rad": float(max(0.0, np.max(d[:, 2] - settings.rates[2]))),
+    }
+
+
+def run_mission(params: VesselParams, course: Course, settings: MPCSettings, solver: str | None = None,
+                t_max_s: float | None = None, rays: bool = False, plant: Simulator | None = None,
+                mpc: PathMPC | None = None, sensor=None,
+                on_step: Callable[[float, PathMPC], None] | None = None,
+                fidelity: str = "paper") -> MissionResult:
+    """Steer the simulated vessel through ``course`` with the MPC.
+
+    Parameters
+    ----------
+    params : VesselParams
+        The controller's model and, unless ``plant`` is given, the plant.
+    fidelity : {"paper", "coupled"}
+        The model fidelity of the MPC and, unless ``plant`` is given, of the plant
+        (coupled: all of :class:`kbctrl.model.CoupledTerms` on).
+    plant : Simulator, optional
+        A plant that differs from the model (parameters, fidelity, current).
+    mpc : PathMPC, optional
+        A prepared controller (e.g. with a forced failure for testing); its own fidelity counts.
+    sensor : observer, optional
+        What the MPC sees (kbctrl.estimator.EKFObserver): without one it reads the true state.
+        With an observer that estimates the current, the MPC predicts with its estimate.
+    on_step : callable, optional
+        Called after every MPC step with (t, mpc), e.g. for a progress bar.
+    """
+    mpc = mpc or PathMPC(params, settings, course, solver=solver, rays=rays, fidelity=fidelity)
+    plant = plant or Simulator(params, fidelity)
+    t_max_s = default_t_max_s(course, settings) if t_max_s is None else t_max_s
+    n_sub = int(round(settings.dt_s / plant.dt_s))
+    n_max = int(math.ceil(t_max_s / settings.dt_s))
+    s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
+    a0 = mpc.a_prev.copy()
+    plant.reset(a0)
+    states = [s[None, :]]
+    inputs = []
+    log = {"t": [], "s": [], "a": [], "cte": [], "active": [], "cost": []}
+    k = 0
+    while k < n_max and not mpc.guidance.finished:
+        t = k * settings.dt_s
+        active = mpc.guidance.active
+        a_before = mpc.a_prev.copy()
+        if sensor is None:
+            a = mpc(t, s)
+        else:
+            s_hat, c_hat = sensor.estimate(t, s, plant.current_at(s[0], s[1]))
+            if sensor.estimate_current:
+                mpc.current = c_hat
+            a = mpc(t, s_hat)
+            sensor.applied(a)
+        log["t"].append(t); log["s"].append(s); log["a"].append(a); log["active"].append(active)
+        log["cte"].append(float(course.cross_track_m(active, s[:2])[0]))
+        log["cost"].append(mpc.ocp.stage_cost(np.r_[s, a_before], a, mpc.stage[0], mpc.current))
+        traj = plant.advance(s, a, n_sub)
+        mpc.guidance.update(t + plant.dt_s * np.arange(1, n_sub + 1), traj[:, :2])
+        states.append(traj)
+        inputs.append(plant.last_inputs)
+        s = traj[-1]
+        k += 1
+        if on_step is not None:
+            on_step(t + settings.dt_s, mpc)
+    states = np.vstack(states)
+    inputs = np.vstack(inputs + [inputs[-1][-1:]])
+    t_plant = np.arange(len(states)) * plant.dt_s
+    trajectory = plant.result(t_plant, states, inputs)
+    log_inputs = np.array(log["a"])
+    return MissionResult(
+        course=course, settings=settings, params=mpc.params, solver=mpc.solver.name, finished=mpc.guidance.finished,
+        reached_at_s=list(mpc.guidance.reached_at_s), log_t_s=np.array(log["t"]), log_states=np.array(log["s"]),
+        log_inputs=log_inputs, log_cte_m=np.array(log["cte"]), log_active=np.array(log["active"], dtype=float),
+        log_solve_s=np.array([lg.solve_s for lg in mpc.logs]), log_status=[lg.status for lg in mpc.logs],
+        log_ok=np.array([lg.ok for lg in mpc.logs]), log_stage_cost=np.array(log["cost"]), trajectory=trajectory,
+        t_max_s=t_max_s, violations=constraint_violations(log_inputs, a0, settings, mpc.params), observer=sensor,
+        fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,
+        plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms))

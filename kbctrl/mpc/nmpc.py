@@ -1,0 +1,535 @@
+"""Nonlinear MPC of the Knifebot: f, x_br and alpha chosen at every stage.
+
+The optimal control problem, in the order of its maths:
+
+* variables: per stage k the augmented state ``z_k = (s_k, a_{k-1})`` (the six
+  states and the input applied before, so that rate terms stay local to a
+  stage), the input ``a_k = (f, x_br, alpha)`` and two slacks of the coupling;
+* dynamics (multiple shooting): ``s_{k+1} = RK4(s_k, a_k)`` on the one model of
+  kbctrl.model, ``a_prev_{k+1} = a_k``; ``z_0`` equals the measured state;
+* bounds: ``f_min <= f <= f_max``, ``0 <= x_br <= L_fin``, ``|alpha| <= alpha_max``;
+  rate limits ``|a_k - a_{k-1}| <= rate dt``; the actuator coupling
+  ``x_br |tan alpha| <= h_ref sin(theta_end,max)``, written as
+  ``+-x_br sin(alpha) - C cos(alpha) <= slack`` (smooth, and exact for |alpha| < 90 deg), softened
+  with an exact L1 penalty because its linearisation can exclude the previous
+  input; the applied input is projected onto the exact constraints;
+* cost: least squares of stage residuals (cross-track error, heading against
+  the guidance reference as a chordal unit-vector difference, surge speed,
+  input regularisation and input rates), so Gauss-Newton gives the Hessian.
+
+Path following: the references are line-of-sight on the predicted positions
+(kbctrl.guidance), chosen over a contouring formulation with a progress
+variable because LOS needs no extra state, has one tuning length (the
+lookahead), and keeps every stage's cost a function of that stage alone.
+
+Two solvers share the problem:
+
+* ``rti`` (default): one SQP real-time iteration per sample. The QP's matrices
+  come from one compiled CasADi Function whose outputs are the nonzeros in
+  OSQP's CSC order, so OSQP is set up once and its matrices are updated in
+  place, warm-started from the previous solution. A Levenberg-Marquardt term
+  on the inputs' step (``rti_step_damping``) stands in for the line search a
+  full-step SQP lacks: it leaves the converged solution as it is.
+* ``ipopt``: the full NLP solved to convergence (exact Hessian), warm-started
+  from the shifted plan: the reference for quality and the benchmark.
+
+With ``rays=True`` the breaking point is kept on the robot's rays
+``k L_fin / 15``: each sample's QP is solved with x_br continuous (relaxation),
+and the applied x_br is rounded to the nearest ray reachable within its rate
+limit, after which alpha is re-projected onto the coupling at that ray.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from kbctrl.errors import ConfigError, UserError
+from kbctrl.model.codegen import Native
+from kbctrl.model.config import check_keys, number, read_yaml
+from kbctrl.model.dynamics import NC, NP, NU, NX, CoupledTerms, model_for, param_vector
+from kbctrl.model.fin import ray_positions
+from kbctrl.model.integrators import rk4_step
+from kbctrl.model.params import VesselParams
+from kbctrl.mpc import guidance as G
+from kbctrl.resources import shipped
+from kbctrl.sim.steady import min_turn_radius, steady_state
+
+DEFAULT_MPC_CONFIG = shipped("mpc.yaml")
+SOLVERS = ("rti", "ipopt")
+NZ = NX + NU          # augmented state: s and the previous input
+NS = 2                # coupling slacks per stage
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """MPC settings (configs/mpc.yaml); every field is documented there."""
+
+    dt_s: float = 0.4
+    horizon: int = 25
+    rk4_substeps: int = 1
+    solver: str = "rti"
+    f_min_hz: float = -1.0
+    f_max_hz: float = 3.0
+    alpha_max_deg: float = 80.0
+    rate_f_hz_s: float = 1.5
+    rate_x_br_m_s: float = 0.10
+    rate_alpha_deg_s: float = 60.0
+    u_ref_m_s: float = 0.14
+    lookahead_m: float = 2.5
+    turn_margin: float = 1.15
+    w_cross_track: float = 2.0
+    w_heading: float = 1.0
+    w_speed: float = 50.0
+    w_f: float = 0.01
+    w_x_br: float = 1.0
+    x_br_nominal_m: float = 0.04
+    w_alpha: float = 0.2
+    w_rate_f: float = 0.5
+    w_rate_x_br: float = 50.0
+    w_rate_alpha: float = 1.0
+    w_slack: float = 100.0
+    rti_step_damping: float = 0.1
+    osqp_eps: float = 1e-3
+    osqp_max_iter: int = 400
+    sqp_iterations: int = 1
+    sqp_step_tol: float = 0.0
+    ipopt_tol: float = 1e-8
+    ipopt_max_iter: int = 300
+
+    @property
+    def rates(self) -> np.ndarray:
+        """Largest input change per sample: (Hz, m, rad)."""
+        return np.array([self.rate_f_hz_s, self.rate_x_br_m_s, math.radians(self.rate_alpha_deg_s)]) * self.dt_s
+
+    def replace(self, **changes) -> MPCSettings:
+        import dataclasses
+        return dataclasses.replace(self, **changes)
+
+
+_INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations"}
+_SIGNED_FIELDS = {"f_min_hz"}
+_NONNEG_FIELDS = {f.name for f in fields(MPCSettings) if f.name.startswith("w_")} | {"x_br_nominal_m", "rti_step_damping"}
+
+
+def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None) -> MPCSettings:
+    """Read and check an MPC config; with ``params``, also check it against the vessel."""
+    path = Path(path) if path is not None else DEFAULT_MPC_CONFIG
+    data = read_yaml(path)
+    where = str(path)
+    names = [f.name for f in fields(MPCSettings)]
+    check_keys(data, where, required=(), optional=names)
+    values = {}
+    for name, raw in data.items():
+        at = f"{where}: '{name}'"
+        if name == "solver":
+            if raw not in SOLVERS:
+                raise ConfigError(f"{at}: expected one of {', '.join(SOLVERS)}, got {raw!r}")
+            values[name] = raw
+        elif name in _INT_FIELDS:
+            values[name] = int(number(raw, at, integer=True, positive=True))
+        elif name in _SIGNED_FIELDS:
+            values[name] = number(raw, at)
+        elif name in _NONNEG_FIELDS:
+            values[name] = number(raw, at, nonneg=True)
+        elif name == "alpha_max_deg":
+            values[name] = number(raw, at, lo=0.0, hi=90.0, open_interval=True)
+        else:
+            values[name] = number(raw, at, positive=True)
+    s = MPCSettings(**values)
+    if s.f_min_hz >= s.f_max_hz:
+        raise ConfigError(f"{where}: 'f_min_hz' ({s.f_min_hz:g}) must be below 'f_max_hz' ({s.f_max_hz:g})")
+    if s.horizon * s.dt_s < 1.0:
+        raise ConfigError(f"{where}: horizon x dt_s = {s.horizon * s.dt_s:g} s is too short to steer (need >= 1 s)")
+    if abs(round(s.dt_s / 0.01) * 0.01 - s.dt_s) > 1e-9:
+        raise ConfigError(f"{where}: 'dt_s' ({s.dt_s:g}) must be a multiple of the plant step 0.01 s")
+    if params is not None:
+        check_against_vessel(s, params, where)
+    return s
+
+
+def check_against_vessel(s: MPCSettings, params: VesselParams, where: str = "MPC settings") -> None:
+    if s.f_max_hz > params.f_max_hz or -s.f_min_hz > params.f_max_hz:
+        raise UserError(f"{where}: f limits [{s.f_min_hz:g}, {s.f_max_hz:g}] Hz exceed the vessel's "
+                        f"f_max = {params.f_max_hz:g} Hz")
+    if s.x_br_nominal_m > params.l_fin_m:
+        raise UserError(f"{where}: 'x_br_nominal_m' ({s.x_br_nominal_m:g}) exceeds L_fin = {params.l_fin_m:g} m")
+
+
+# --------------------------------------------------------------------------- problem
+
+class OCP:
+    """The optimal control problem's symbols and Functions, built once per (settings, model)."""
+
+    def __init__(self, settings: MPCSettings, params: VesselParams, fidelity: str = "paper",
+                 terms: CoupledTerms | None = None):
+        self.settings = s = settings
+        self.N = N = s.horizon
+        model = model_for(params, fidelity, terms)
+        self.step = step = rk4_step(model, s.dt_s, s.rk4_substeps)
+        c_limit = params.coupling_limit_m
+        # ---- variables, stage by stage: z_0, a_0, sl_0, z_1, ..., z_N
+        Z = [ca.SX.sym(f"z{k}", NZ) for k in range(N + 1)]
+        A = [ca.SX.sym(f"a{k}", NU) for k in range(N)]
+        SL = [ca.SX.sym(f"sl{k}", NS) for k in range(N)]
+        parts, self.iz, self.ia, self.isl = [], [], [], []
+        offset = 0
+        for k in range(N + 1):
+            parts.append(Z[k]); self.iz.append(np.arange(offset, offset + NZ)); offset += NZ
+            if k < N:
+                parts.append(A[k]); self.ia.append(np.arange(offset, offset + NU)); offset += NU
+                parts.append(SL[k]); self.isl.append(np.arange(offset, offset + NS)); offset += NS
+        w = ca.vertcat(*parts)
+        self.nw = offset
+        self.ia_all = np.concatenate(self.ia)
+        # ---- parameters: measured z, stage parameters, vessel parameters, the current's estimate
+        z_init = ca.SX.sym("z_init", NZ)
+        SP = ca.SX.sym("stage", G.N_STAGE_PARAMS, N + 1)
+        p = ca.SX.sym("p", NP)
+        current = ca.SX.sym("c", NC)
+        P = ca.vertcat(z_init, ca.vec(SP), p, current)
+        self.np_ = P.numel()
+        # ---- constraints: initial value, dynamics, rates, coupling
+        g, lbg, ubg = [Z[0] - z_init], [np.zeros(NZ)], [np.zeros(NZ)]
+        rates = s.rates
+        for k in range(N):
+            s_next = step(Z[k][:NX], A[k], p, current)
+            g.append(Z[k + 1] - ca.vertcat(s_next, A[k]))
+            lbg.append(np.zeros(NZ)); ubg.append(np.zeros(NZ))
+            g.append(A[k] - Z[k][NX:])
+            lbg.append(-rates); ubg.append(rates)
+            x_br, alpha = A[k][1], A[k][2]
+            # Divided by C, so the slack and its multiplier are O(1) like the rest of the problem.
+            g.append(ca.vertcat((x_br * ca.sin(alpha) - c_limit * ca.cos(alpha)) / c_limit - SL[k][0],
+                                (-x_br * ca.sin(alpha) - c_limit * ca.cos(alpha)) / c_limit - SL[k][1]))
+            lbg.append(np.full(NS, -np.inf)); ubg.append(np.zeros(NS))
+        g = ca.vertcat(*g)
+        self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        # ---- bounds on the inputs and slacks (states are free)
+        self.lbx = np.full(self.nw, -np.inf)
+        self.ubx = np.full(self.nw, np.inf)
+        a_max = math.radians(s.alpha_max_deg)
+        for ia, isl in zip(self.ia, self.isl):
+            self.lbx[ia] = [s.f_min_hz, 0.0, -a_max]
+            self.ubx[ia] = [s.f_max_hz, params.l_fin_m, a_max]
+            self.lbx[isl] = 0.0
+        # ---- cost: least-squares residuals per stage, L1 on the slacks
+        # The centre of f's regulariser: the wave that swims steadily at u_ref (u is linear in f).
+        f_cruise = s.u_ref_m_s / steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u
+        self.stage_residual = self._stage_residual_function(s, f_cruise)
+        res = [self.stage_residual(Z[k], A[k] if k < N else Z[k][NX:], SP[:, k], current) for k in range(N + 1)]
+        R = ca.vertcat(*res)
+        slack = ca.vertcat(*SL)
+        J = 0.5 * ca.sumsqr(R) + s.w_slack * ca.sum1(slack)
+        self.nlp = {"x": w, "p": P, "f": J, "g": g}
+        # ---- the QP of one Gauss-Newton SQP iteration, in OSQP's layout
+        sel = np.flatnonzero(np.isfinite(self.lbx) | np.isfinite(self.ubx))
+        self.bound_idx = sel
+        Jr = ca.jacobian(R, w)
+        H = ca.triu(ca.mtimes(Jr.T, Jr)) + ca.diag(ca.DM(self._regularisation()))
+        q = ca.mtimes(Jr.T, R) + s.w_slack * ca.jacobian(ca.sum1(slack), w).T
+        Acon = ca.jacobian(ca.vertcat(g, w[sel.tolist()]), w)
+        self.H_sp, self.A_sp = H.sparsity(), Acon.sparsity()
+        qp = ca.Function("kb_mpc_qp", [w, P],
+                         [ca.vertcat(*H.nonzeros()), ca.densify(q), ca.vertcat(*Acon.nonzeros()), ca.densify(g)],
+                         ["w", "P"], ["Hx", "q", "Ax", "g"])
+        self.qp_data = Native(qp)
+        self.cost = ca.Function("kb_mpc_cost", [w, P], [J])
+        self.p_vessel = param_vector(params)
+        self.params = params
+
+    def _regularisation(self) -> np.ndarray:
+        """The diagonal added to the QP's Gauss-Newton Hessian, on the step from the linearisation point.
+
+        A tiny diagonal keeps the QP strictly convex in the slacks and free states.
+        On the inputs, ``rti_step_damping / rate^2`` (Levenberg-Marquardt): a step of
+        one sample's rate limit in one input of one stage costs ``rti_step_damping / 2``.
+        It damps the step only, so a converged SQP (step 0) solves the same NLP.
+        """
+        reg = np.full(self.nw, 1e-8)
+        for ia in self.ia:
+            reg[ia] += self.settings.rti_step_damping / self.settings.rates ** 2
+        return reg
+
+    @staticmethod
+    def _stage_residual_function(s: MPCSettings, f_cruise: float) -> ca.Function:
+        z = ca.SX.sym("z", NZ)
+        a = ca.SX.sym("a", NU)
+        sp_ = ca.SX.sym("sp", G.N_STAGE_PARAMS)
+        c = ca.SX.sym("c", NC)
+        x, y, psi, u = z[0], z[1], z[2], z[3]
+        a_prev = z[NX:]
+        t = ca.vertcat(sp_[G.TX], sp_[G.TY])
+        e = -(x - sp_[G.P0X]) * t[1] + (y - sp_[G.P0Y]) * t[0]
+        normal = ca.vertcat(-t[1], t[0])
+        los = s.lookahead_m * t - e * normal
+        los = los / ca.sqrt(ca.sumsqr(los))
+        to_wp = ca.vertcat(sp_[G.WX] - x, sp_[G.WY] - y)
+        # Pursuit direction, its length tapered inside 0.1 m so it is smooth at the waypoint itself.
+        pursuit = to_wp / ca.sqrt(ca.sumsqr(to_wp) + 0.01)
+        course = sp_[G.M_LOS] * los + sp_[G.M_PUR] * pursuit + sp_[G.M_FIX] * ca.vertcat(sp_[G.HX], sp_[G.HY])
+        # The guidance gives a course over ground; in a current c the vessel must head along
+        # u_ref * course - c (the crab angle) for its track over ground to follow it. With no
+        # current h_ref is the course itself. (Assumes a current slower than u_ref.)
+        water = s.u_ref_m_s * course - c
+        h_ref = ca.norm_2(course) * water / ca.norm_2(water)
+        h = ca.vertcat(ca.cos(psi), ca.sin(psi))
+        r = ca.vertcat(
+            math.sqrt(s.w_cross_track) * sp_[G.W_CTE] * e,
+            math.sqrt(s.w_heading) * (h - h_ref),
+            # Speed through the water, which is what gives the fin its authority.
+            math.sqrt(s.w_speed) * (u - (c[0] * ca.cos(psi) + c[1] * ca.sin(psi)) - sp_[G.U_SCALE] * s.u_ref_m_s),
+            math.sqrt(s.w_f) * (a[0] - f_cruise),
+            math.sqrt(s.w_x_br) * (a[1] - s.x_br_nominal_m),
+            math.sqrt(s.w_alpha) * a[2],
+            math.sqrt(s.w_rate_f) * (a[0] - a_prev[0]) / s.dt_s,
+            math.sqrt(s.w_rate_x_br) * (a[1] - a_prev[1]) / s.dt_s,
+            math.sqrt(s.w_rate_alpha) * (a[2] - a_prev[2]) / s.dt_s,
+        )
+        return ca.Function("kb_mpc_stage_residual", [z, a, sp_, c], [r])
+
+    def parameters(self, z_init: np.ndarray, stage: np.ndarray, p_vessel: np.ndarray | None = None,
+                   current: np.ndarray | None = None) -> np.ndarray:
+        """The parameter vector P; ``stage`` is (N + 1, 13), one row per stage; ``current`` (north, east) m/s."""
+        pv = self.p_vessel if p_vessel is None else p_vessel
+        c = np.zeros(NC) if current is None else np.asarray(current, dtype=float)
+        return np.concatenate([z_init, stage.ravel(order="C"), pv, c])
+
+    def stage_cost(self, z: np.ndarray, a: np.ndarray, stage: np.ndarray, current=(0.0, 0.0)) -> float:
+        """0.5 |residual|^2 of one stage: the closed-loop cost adds these up."""
+        return 0.5 * float(ca.sumsqr(self.stage_residual(z, a, stage, current)))
+
+
+@functools.lru_cache(maxsize=8)
+def build_ocp(settings: MPCSettings, params: VesselParams, fidelity: str = "paper",
+              terms: CoupledTerms | None = None) -> OCP:
+    return OCP(settings, params, fidelity, terms)
+
+
+# --------------------------------------------------------------------------- solvers
+
+@dataclass
+class SolveInfo:
+    ok: bool
+    status: str
+    iterations: int
+
+
+class RTISolver:
+    """One Gauss-Newton SQP iteration per call, its QP solved by OSQP updated in place."""
+
+    name = "rti"
+
+    def __init__(self, ocp: OCP):
+        self.ocp = ocp
+        s = ocp.settings
+        n = ocp.nw
+        self.lb_all = np.concatenate([ocp.lbg, ocp.lbx[ocp.bound_idx]])
+        self.ub_all = np.concatenate([ocp.ubg, ocp.ubx[ocp.bound_idx]])
+        self.n_g = len(ocp.lbg)
+        self.solver = None
+        self._settings = dict(eps_abs=s.osqp_eps, eps_rel=s.osqp_eps, max_iter=s.osqp_max_iter, polishing=False,
+                              verbose=False, warm_starting=True, adaptive_rho=True, check_termination=10)
+        self._H = _csc(ocp.H_sp, n, n)
+        self._A = _csc(ocp.A_sp, len(self.lb_all), n)
+
+    def solve(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+        """``sqp_iterations`` Gauss-Newton SQP iterations from ``w_bar`` (one: real-time iteration)."""
+        w, iters = w_bar, 0
+        s = self.ocp.settings
+        ia = self.ocp.ia_all
+        for _ in range(s.sqp_iterations):
+            w_new, info = self._iterate(w, P)
+            iters += info.iterations
+            if not info.ok:
+                return w_bar, SolveInfo(False, info.status, iters)
+            # Another iteration only while the plan's inputs still move by more than the tolerance
+            # (a fraction of one sample's rate limit): after a reference switch, not in steady tracking.
+            step = np.max(np.abs(w_new[ia] - w[ia]).reshape(-1, NU) / s.rates)
+            w = w_new
+            if step < s.sqp_step_tol:
+                break
+        return w, SolveInfo(True, info.status, iters)
+
+    def _iterate(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+        Hx, q, Ax, g = self.ocp.qp_data(w_bar, P)
+        Hx, q, Ax, g = Hx.ravel(), q.ravel(), Ax.ravel(), g.ravel()
+        lin = np.concatenate([g, w_bar[self.ocp.bound_idx]])
+        lo, hi = self.lb_all - lin, self.ub_all - lin
+        if self.solver is None:
+            # Set up once, with the pattern's every entry nonzero so none is dropped.
+            H0 = self._H.copy(); H0.data = np.where(Hx == 0, 1e-30, Hx)
+            A0 = self._A.copy(); A0.data = np.where(Ax == 0, 1e-30, Ax)
+            self.solver = osqp.OSQP()
+            self.solver.setup(H0, q, A0, lo, hi, **self._settings)
+        else:
+            self.solver.update(Px=Hx, Ax=Ax, q=q, l=lo, u=hi)
+        res = self.solver.solve(raise_error=False)
+        status = str(res.info.status)
+        ok = res.info.status_val in (1, 2) and np.all(np.isfinite(res.x))  # solved, solved inaccurate
+        if not ok:
+            return w_bar, SolveInfo(False, status, int(res.info.iter))
+        return w_bar + res.x, SolveInfo(True, status, int(res.info.iter))
+
+
+class IpoptSolver:
+    """The full NLP to convergence with IPOPT (exact Hessian): the reference."""
+
+    name = "ipopt"
+
+    def __init__(self, ocp: OCP):
+        self.ocp = ocp
+        s = ocp.settings
+        opts = {"ipopt": {"print_level": 0, "tol": s.ipopt_tol, "max_iter": s.ipopt_max_iter, "sb": "yes",
+                          "mu_strategy": "adaptive"}, "print_time": False, "error_on_fail": False}
+        self.nlpsol = ca.nlpsol("kb_mpc_ipopt", "ipopt", ocp.nlp, opts)
+
+    def solve(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+        o = self.ocp
+        sol = self.nlpsol(x0=w_bar, p=P, lbx=o.lbx, ubx=o.ubx, lbg=o.lbg, ubg=o.ubg)
+        st = self.nlpsol.stats()
+        ok = bool(st["success"])
+        w = np.asarray(sol["x"]).ravel()
+        return (w if ok else w_bar), SolveInfo(ok, st["return_status"], int(st.get("iter_count", 0)))
+
+
+def _csc(sp_: ca.Sparsity, nrow: int, ncol: int) -> sp.csc_matrix:
+    colind, row = sp_.get_ccs()
+    return sp.csc_matrix((np.ones(len(row)), np.asarray(row), np.asarray(colind)), shape=(nrow, ncol))
+
+
+def make_solver(name: str, ocp: OCP):
+    if name == "rti":
+        return RTISolver(ocp)
+    if name == "ipopt":
+        return IpoptSolver(ocp)
+    raise UserError(f"unknown solver {name!r}: expected one of {', '.join(SOLVERS)}")
+
+
+# --------------------------------------------------------------------------- controller
+
+@dataclass
+class StepLog:
+    solve_s: float
+    status: str
+    ok: bool
+    iterations: int
+    violation: float
+    """Largest violation of bounds, rates or coupling by the QP/NLP's first input, before projection."""
+
+
+class PathMPC:
+    """The MPC as a controller: ``mpc(t, s) -> a`` with sample time ``dt_s``.
+
+    It keeps the plan (warm start), the guidance and a log of every step. A
+    failed solve never ends the run: the shifted previous plan's input is used
+    (projected onto the constraints) and the failure is counted.
+    """
+
+    def __init__(self, params: VesselParams, settings: MPCSettings, course, solver: str | None = None,
+                 rays: bool = False, fidelity: str = "paper", terms: CoupledTerms | None = None):
+        check_against_vessel(settings, params)
+        self.params = params
+        self.settings = settings
+        self.fidelity, self.terms = fidelity, terms
+        self.dt_s = settings.dt_s
+        self.ocp = build_ocp(settings, params, fidelity, terms)
+        self.current = np.zeros(NC)
+        """The current (north, east) the prediction assumes: an estimator's, or zero."""
+        self.solver = make_solver(solver or settings.solver, self.ocp)
+        self.rays = ray_positions(params) if rays else None
+        r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)
+        self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin)
+        self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
+        if self.rays is not None:
+            self.a_prev[1] = self.rays[np.argmin(np.abs(self.rays - settings.x_br_nominal_m))]
+        self.w = None
+        self.logs: list[StepLog] = []
+        self.failures = 0
+        self.stage = None
+        self._fail_steps: set[int] = set()
+        o = self.ocp
+        self._xy_idx = np.array([iz[:2] for iz in o.iz])
+        self._psi_idx = np.array([iz[2] for iz in o.iz])
+        dst = [o.iz[k] for k in range(o.N)] + [o.ia[k] for k in range(o.N - 1)] + [o.isl[k] for k in range(o.N - 1)]
+        src = [o.iz[k + 1] for k in range(o.N)] + [o.ia[k + 1] for k in range(o.N - 1)] + \
+            [o.isl[k + 1] for k in range(o.N - 1)]
+        self._shift_dst, self._shift_src = np.concatenate(dst), np.concatenate(src)
+
+    def force_failure_at(self, steps) -> None:
+        """Testing hook: make the solver report failure at these step numbers."""
+        self._fail_steps = set(steps)
+
+    def _initial_plan(self, s: np.ndarray) -> np.ndarray:
+        o = self.ocp
+        w = np.zeros(o.nw)
+        z = np.r_[s, self.a_prev]
+        for k in range(o.N + 1):
+            w[o.iz[k]] = z
+            if k < o.N:
+                w[o.ia[k]] = self.a_prev
+                z = np.r_[np.asarray(o.step(z[:NX], self.a_prev, o.p_vessel, self.current)).ravel(), self.a_prev]
+        return w
+
+    def _shift(self, w: np.ndarray) -> np.ndarray:
+        """The plan moved one stage on; the last stage repeats (warm start for the next sample)."""
+        out = w.copy()
+        out[self._shift_dst] = w[self._shift_src]
+        return out
+
+    def __call__(self, t: float, s: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        o = self.ocp
+        s = np.asarray(s, dtype=float)
+        z_init = np.r_[s, self.a_prev]
+        if self.w is None:
+            self.w = self._initial_plan(s)
+        w_bar = self.w
+        xy_pred = w_bar[self._xy_idx]
+        psi_pred = w_bar[self._psi_idx]
+        psi_pred[0] = s[2]
+        self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred)
+        P = o.parameters(z_init, self.stage, current=self.current)
+        if len(self.logs) in self._fail_steps:
+            w_new, info = w_bar, SolveInfo(False, "forced failure (test)", 0)
+        else:
+            w_new, info = self.solver.solve(w_bar, P)
+        if not info.ok:
+            self.failures += 1
+        a_plan = w_new[o.ia[0]]
+        a = self.project(a_plan)
+        violation = float(np.max(np.abs(a - a_plan)))
+        self.a_prev = a
+        self.w = self._shift(w_new)
+        self.logs.append(StepLog(time.perf_counter() - t0, info.status, info.ok, info.iterations, violation))
+        return a
+
+    def project(self, a: np.ndarray) -> np.ndarray:
+        """The nearest input that meets the bounds, the rate limits and the coupling exactly."""
+        s, p = self.settings, self.params
+        lo_rate, hi_rate = self.a_prev - s.rates, self.a_prev + s.rates
+        f = float(np.clip(a[0], max(s.f_min_hz, lo_rate[0]), min(s.f_max_hz, hi_rate[0])))
+        a_lim = math.radians(s.alpha_max_deg)
+        alpha_lo, alpha_hi = max(-a_lim, lo_rate[2]), min(a_lim, hi_rate[2])
+        # The smallest |alpha| the rate limit allows bounds x_br through the coupling; the
+        # previous input was feasible, so this bound is never below the previous x_br.
+        least = min(abs(alpha_lo), abs(alpha_hi)) if alpha_lo * alpha_hi > 0 else 0.0
+        x_hi = min(p.l_fin_m, hi_rate[1])
+        if least > 0:
+            x_hi = min(x_hi, p.coupling_limit_m / math.tan(least))
+        x_lo = max(0.0, lo_rate[1])
+        x_br = float(np.clip(a[1], x_lo, x_hi))
+        if self.rays is not None:
+            reachable = self.rays[(self.rays >= x_lo - 1e-12) & (self.rays <= x_hi + 1e-12)]
+            if reachable.size:
+                x_br = float(reachable[np.argmin(np.abs(reachable - x_br))])
+        bound = math.atan2(p.coupling_limit_m, x_br)
+        alpha = float(np.clip(a[2], max(alpha_lo, -bound), min(alpha_hi, bound)))
+        return np.array([f, x_br, alpha])
