@@ -34,3 +34,22 @@ suppress_warnings = ["myst.xref_missing"]
 
 html_theme = "alabaster"
 html_static_path: list[str] = []
+
+
+# Docstrings write absolute values as |x|, as the equations do; in reStructuredText that
+# would be a substitution reference. Escape each bar outside inline literals.
+import re  # noqa: E402
+
+_LITERAL = re.compile(r"(``.*?``)")
+
+
+def _escape_bars(app, what, name, obj, options, lines):
+    for i, line in enumerate(lines):
+        if "|" not in line or line.lstrip().startswith("|"):
+            continue
+        parts = _LITERAL.split(line)
+        lines[i] = "".join(p if p.startswith("``") else re.sub(r"(?<!\\)\|", r"\\|", p) for p in parts)
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _escape_bars)
