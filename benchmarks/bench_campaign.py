@@ -48,8 +48,8 @@ def main():
                  Path(tempfile.mkdtemp()) / "out")
 
     print(f"cores: {os.cpu_count()}; medians of {REPEATS} campaigns each")
-    print(f"{'engine':32s} {'square x ' + str(RUNS) + ' [s]':>16s} {'runs/s':>8s} {'sweep x ' + str(sweep.runs) + ' [s]':>16s} "
-          f"{'ms/run':>8s}")
+    print(f"{'engine':32s} {'square x ' + str(RUNS) + ' [s]':>16s} {'runs/s':>8s} "
+          f"{'sweep x ' + str(sweep.runs) + ' [s]':>16s} {'ms/run':>8s}")
     rows = {}
     for name, kw in ENGINES:
         t_sq = median_s(square, kw)

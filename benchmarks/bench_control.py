@@ -24,7 +24,8 @@ def median_ms(fn, repeats=REPEATS):
 params = load_params()
 x_br0 = analysis.DEFAULT_XBR_FRAC * params.l_fin_m
 
-for fid in ("paper", "coupled"):
+
+def bench(fid):
     lqr_cfg, pid_cfg = lqr.load_lqr_config(fidelity=fid), pid.load_pid_config(fidelity=fid)
     damping = dict(damping=lqr_cfg.damping, amplitude_frac=lqr_cfg.amplitude_frac)
     print(f"--- {fid} fidelity (design damping: {lqr_cfg.damping})")
@@ -46,8 +47,13 @@ for fid in ("paper", "coupled"):
               "pid": analysis.setup_pid(params, pid_cfg, 2.0, x_br0),
               "pid scheduled": analysis.setup_pid(params, pid_cfg, 2.0, x_br0, scheduled=True)}
     for kind, su in setups.items():
-        ms = median_ms(lambda: analysis.step_run(params, su, "heading", math.radians(30), 100.0))
+        ms = median_ms(lambda su=su: analysis.step_run(params, su, "heading", math.radians(30), 100.0))
         print(f"{kind:13s} 30 deg heading step, 100 s, lin + nonlin: median {ms:8.2f} ms")
     for kind, cfg in (("LQR", lqr_cfg), ("PID", pid_cfg)):
-        ms = median_ms(lambda: analysis.analyse(params, setups[kind.lower()], envelope_cfg=cfg), repeats=3)
+        su = setups[kind.lower()]
+        ms = median_ms(lambda su=su, cfg=cfg: analysis.analyse(params, su, envelope_cfg=cfg), repeats=3)
         print(f"analyse ({kind}: loops, both steps, envelope of 7):      median {ms:8.2f} ms")
+
+
+for fid in ("paper", "coupled"):
+    bench(fid)

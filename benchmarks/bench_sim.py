@@ -35,8 +35,10 @@ Simulator(params.replace(c_t=0.45))
 print(f"second Simulator, other parameters (cache hit, no compile): {1e3 * (time.perf_counter() - t0):.1f} ms")
 
 a = schedule.sample(np.arange(6000) * 0.01)
-print(f"RK4 6000 steps (Simulator.advance, compiled chunks):  median {median_ms(lambda: sim.advance(np.zeros(6), a)):7.2f} ms")
-print(f"full run incl. fin forces, power, energy (Simulator.run): median {median_ms(lambda: sim.run(np.zeros(6), schedule, 60.0)):7.2f} ms")
+print(f"RK4 6000 steps (Simulator.advance, compiled chunks):  median "
+      f"{median_ms(lambda: sim.advance(np.zeros(6), a)):7.2f} ms")
+print(f"full run incl. fin forces, power, energy (Simulator.run): median "
+      f"{median_ms(lambda: sim.run(np.zeros(6), schedule, 60.0)):7.2f} ms")
 
 os.environ["KBCTRL_NO_COMPILE"] = "1"
 from kbctrl.model.dynamics import build_model, param_vector  # noqa: E402
@@ -44,7 +46,8 @@ from kbctrl.model.integrators import rk4_step  # noqa: E402
 
 vm = rk4_step(build_model(), 0.01).mapaccum(6000)
 p = param_vector(params)
-print(f"RK4 6000 steps in CasADi's VM (mapaccum, no C):       median {median_ms(lambda: vm(np.zeros(6), a.T, p, np.zeros(2)), 10):7.2f} ms")
+print(f"RK4 6000 steps in CasADi's VM (mapaccum, no C):       median "
+      f"{median_ms(lambda: vm(np.zeros(6), a.T, p, np.zeros(2)), 10):7.2f} ms")
 
 dyn = build_model().dynamics
 
@@ -59,5 +62,5 @@ for rtol in (1e-3, 1e-8):
     sol = scipy_run(rtol)
     ref = sim.run(np.zeros(6), schedule, 60.0).states
     err = np.abs(sol.y.T - ref).max()
-    print(f"scipy solve_ivp RK45 rtol={rtol:g}: median {median_ms(lambda: scipy_run(rtol), 5):7.1f} ms "
+    print(f"scipy solve_ivp RK45 rtol={rtol:g}: median {median_ms(lambda rtol=rtol: scipy_run(rtol), 5):7.1f} ms "
           f"({sol.nfev} RHS calls, max |difference| to RK4 {err:.1e})")

@@ -65,7 +65,8 @@ def run(fidelity: str) -> None:
               f"{max(exact.real):.4f} 1/s (exact A)")
 
     title = (f"Loops broken at each actuator, {fidelity} fidelity, f0 = {F0_HZ:g} Hz, x_br0 = {x_br0 * 1000:.1f} mm; "
-             f"design damping: {'none' if d.method == 'none' else f'describing function at {d.amplitude_frac:g} x full turn'}")
+             "design damping: "
+             + ("none" if d.method == "none" else f"describing function at {d.amplitude_frac:g} x full turn"))
     plot_bode([r.loops for r in results.values()], list(results), out / "bode.png", title=title)
     plot_steps([r.steps for r in results.values()], list(results), out / "steps.png",
                title=f"30 deg heading and 0.05 m/s surge steps, {fidelity} fidelity: linear closed loop (dashed) "
@@ -117,7 +118,8 @@ def run(fidelity: str) -> None:
     plot_sweep({k: sorted(v, key=lambda s: abs(s.amplitude)) for k, v in sweeps_s.items()}, out / "sweep_surge.png",
                title=f"Surge steps, {fidelity} fidelity: nonlinear vessel against the linear closed loop")
 
-    print("\nHeading steps: prediction error max|nonlinear - linear| / step, overshoot (nonlinear / linear), saturation")
+    print("\nHeading steps: prediction error max|nonlinear - linear| / step, overshoot (nonlinear / linear), "
+          "saturation")
     for name, steps in sweeps_h.items():
         for deg, st in zip(heading_deg, steps):
             print(f"  {name} {deg:4d} deg: error {100 * st.prediction_error:5.1f} %, overshoot "
@@ -144,8 +146,9 @@ def run(fidelity: str) -> None:
         r_amp = setups[name].lin.damping.r_amp_rad_s
         if r_amp > 0:
             peak = [float(np.max(np.abs(st.sim.states[:, 5]))) / r_amp for st in steps]
-            lines.append(f"      peak yaw rate / describing-function amplitude r_amp: {peak[0]:.2f} at {heading_deg[0]} "
-                         f"deg, {peak[heading_deg.index(30)]:.2f} at 30 deg, {peak[-1]:.2f} at {heading_deg[-1]} deg "
+            lines.append(f"      peak yaw rate / describing-function amplitude r_amp: {peak[0]:.2f} "
+                         f"at {heading_deg[0]} deg, {peak[heading_deg.index(30)]:.2f} at 30 deg, "
+                         f"{peak[-1]:.2f} at {heading_deg[-1]} deg "
                          "(below 1 the vessel has less yaw damping than the design model, above 1 more)")
     for name, steps in sweeps_s.items():
         good = [st.amplitude for st in steps if st.prediction_error <= TOL]
@@ -155,7 +158,8 @@ def run(fidelity: str) -> None:
     for name, res in results.items():
         env = res.envelope
         unstable = [r["f0_hz"] for r in env if max(r["max_real_pole"], r["max_real_pole_exact"]) >= 0]
-        held_unstable = [r["f0_hz"] for r in env if max(r["held"]["max_real_pole"], r["held"]["max_real_pole_exact"]) >= 0]
+        held_unstable = [r["f0_hz"] for r in env
+                         if max(r["held"]["max_real_pole"], r["held"]["max_real_pole_exact"]) >= 0]
         lines.append(f"  {name} over the envelope, retuned at each f0: smallest heading PM "
                      f"{min(r['heading']['pm_deg'] for r in env):.1f} deg; "
                      + (f"unstable at f0 = {unstable} Hz" if unstable else "stable at every f0")

@@ -237,7 +237,8 @@ tables = {
          [[r["name"], *(pole_text(r[f"poles_{f:g}hz"]) for f in POLE_F_HZ), r["cause"]] for r in results]),
     f"(b) fin straight after a {NUDGE_RAD_S:g} rad/s yaw-rate nudge, f = {F_HZ:g} Hz, {T_NUDGE_S:g} s":
         (["row", "outcome", "r at end [rad/s]", "heading turned [deg]", "radius [m] (speed/r; circle fit)"],
-         [[r["name"], r["nudge_outcome"], f"{r['nudge_r_end']:.4g}" if abs(r['nudge_r_end']) > 1e-9 else "0", f"{r['nudge_dpsi_deg']:.1f}",
+         [[r["name"], r["nudge_outcome"], f"{r['nudge_r_end']:.4g}" if abs(r['nudge_r_end']) > 1e-9 else "0",
+           f"{r['nudge_dpsi_deg']:.1f}",
            "-" if r["nudge_outcome"] != "spiral" else f"{r['nudge_radius_m']:.3f}; {r['nudge_radius_fit_m']:.3f}"]
           for r in results]),
     f"(c) steady turning radius [m], f = {F_HZ:g} Hz, starboard (the deflection's side), from rest":
@@ -288,8 +289,10 @@ for k, th in TURN_CASES:
     columns += [(f"R_{k}_{th:g}", f"turn_radius_m_{case}"), (f"r_{k}_{th:g}", f"turn_r_rad_s_{case}"),
                 (f"opp_R_{k}_{th:g}", f"from_port_radius_m_{case}"), (f"opp_r_{k}_{th:g}", f"from_port_r_rad_s_{case}")]
 for th in OPT_THETAS_DEG:
-    columns += [(f"hover_opt_{th:g}", f"hover_opt_xbr_frac_theta{th:g}"), (f"hover_M_{th:g}", f"hover_opt_m_yaw_Nm_theta{th:g}"),
-                (f"turn_opt_{th:g}", f"turn_opt_xbr_frac_theta{th:g}"), (f"turn_R_{th:g}", f"turn_opt_radius_m_theta{th:g}"),
+    columns += [(f"hover_opt_{th:g}", f"hover_opt_xbr_frac_theta{th:g}"),
+                (f"hover_M_{th:g}", f"hover_opt_m_yaw_Nm_theta{th:g}"),
+                (f"turn_opt_{th:g}", f"turn_opt_xbr_frac_theta{th:g}"),
+                (f"turn_R_{th:g}", f"turn_opt_radius_m_theta{th:g}"),
                 (f"turn_ray_{th:g}", f"turn_best_ray_theta{th:g}")]
 buf = io.StringIO()
 w = csv.writer(buf, lineterminator="\n")
@@ -424,7 +427,8 @@ pradii = [paper[f"R_{k}_{th:g}"] for k, th in TURN_CASES]
 print(f"  Steady turns at full deflection: coupled all {min(radii):.3f}-{max(radii):.3f} m, nearly independent of "
       f"x_br; paper {min(pradii):.3f}-{max(pradii):.3f} m. Started in its fin-straight port spiral, coupled all "
       + ("ends in the starboard turn in every case: a full deflection pulls the vessel out of the spiral into "
-         "the opposite turn." if "port kept" not in opposite_text(allr) else f"keeps a port turn: {opposite_text(allr)}."))
+         "the opposite turn." if "port kept" not in opposite_text(allr)
+         else f"keeps a port turn: {opposite_text(allr)}."))
 bistable = [r["name"] for r in results if "port kept" in opposite_text(r)]
 tighter = [r["name"] for r in spirals if r["nudge_radius_m"] < allr["nudge_radius_m"] - 1e-6]
 print(f"  Bistable (a full starboard deflection can leave the vessel in a port turn): "

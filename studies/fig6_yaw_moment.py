@@ -78,8 +78,9 @@ write_csv(out / "fig6_ridge.csv", {"theta_end_deg": np.degrees(theta_end), "xbr_
                                    "m_yaw_opt_Nm": ridge_value, "best_ray_frac": ridge_ray})
 
 i_th, i_x = np.unravel_index(np.argmax(ymap.m_yaw_nm), ymap.m_yaw_nm.shape)
-print(f"Fig. 6 (hover, f = {F_HZ:g} Hz): M_yaw on {N_X} x {N_THETA} points, largest {ymap.m_yaw_nm.max() * 1e3:.3f} mN m "
-      f"at theta_end = {np.degrees(theta_end[i_th]):.1f} deg, x_br = {100 * ymap.x_br_frac[i_x]:.1f} % L_fin")
+print(f"Fig. 6 (hover, f = {F_HZ:g} Hz): M_yaw on {N_X} x {N_THETA} points, "
+      f"largest {ymap.m_yaw_nm.max() * 1e3:.3f} mN m at theta_end = {np.degrees(theta_end[i_th]):.1f} deg, "
+      f"x_br = {100 * ymap.x_br_frac[i_x]:.1f} % L_fin")
 for deg in (30, 40, 45):
     r = optimise_breakpoint(params, math.radians(deg), F_HZ)
     inside = "inside" if 0.13 <= r.xbr_frac <= 0.20 else "OUTSIDE"

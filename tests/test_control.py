@@ -70,7 +70,8 @@ def test_pid_law_is_the_stated_filtered_pid(setups):
     K = g.law().feedback()  # da = -K(s) dy, inputs (psi, u, v, r), outputs (f, alpha)
     for w in (0.01, 0.2, 3.0):
         s = 1j * w
-        c_psi = g.heading_kp * (1 + 1 / (g.heading_ti_s * s) + g.heading_td_s * s / (1 + g.heading_td_s * s / g.heading_n))
+        td = g.heading_td_s
+        c_psi = g.heading_kp * (1 + 1 / (g.heading_ti_s * s) + td * s / (1 + td * s / g.heading_n))
         c_u = g.surge_kp * (1 + 1 / (g.surge_ti_s * s))
         Kw = np.asarray(K(s))
         assert Kw[1, 0] == pytest.approx(c_psi, rel=1e-10)

@@ -89,10 +89,12 @@ def test_coriolis_off_relative_acceleration_is_the_mass_balance(pv):
 
 def strip_integral(v: float, r: float) -> tuple[float, float]:
     """-1/2 rho int C H w|w| (1, x) dx over hull and fin, by adaptive quadrature."""
+    def w(x: float) -> float:
+        return v + x * r
+
     y = n = 0.0
     for lo, hi, cd_h in ((-L_HULL / 2, L_HULL / 2, 0.86 * H_HULL), (-L_TE, L_FIN - L_TE, 1.0 * H_FIN)):
         kink = [-v / r] if r != 0 and lo < -v / r < hi else None
-        w = lambda x: v + x * r  # noqa: E731
         y += -0.5 * RHO * cd_h * quad(lambda x: w(x) * abs(w(x)), lo, hi, points=kink)[0]
         n += -0.5 * RHO * cd_h * quad(lambda x: x * w(x) * abs(w(x)), lo, hi, points=kink)[0]
     return y, n
@@ -225,7 +227,8 @@ def test_fin_straight_nudge_settles_into_a_spiral_either_way(params):
 def test_opposite_deflection_pulls_the_vessel_out_of_a_spiral(params):
     from kbctrl.model.fin import alpha_max
     spiral = [0, 0, 0, 0.1633, -0.0159, 0.1469]
-    res = Simulator(params, "coupled").run(spiral, Schedule.constant((2.0, 0.04, -float(alpha_max(0.04, params)))), 60.0)
+    schedule = Schedule.constant((2.0, 0.04, -float(alpha_max(0.04, params))))
+    res = Simulator(params, "coupled").run(spiral, schedule, 60.0)
     assert res.states[-1, 5] < -0.1
 
 
@@ -255,7 +258,8 @@ def test_paper_turn_yaw_rate_two_seconds_after_deflection_by_hand(params):
 
 TABLE_CONFIG = """
 c_d_surge: {value: 0.86, unit: "-", source: test, table: {re: [2.0e4, 5.0e4, 1.0e5, 3.5e5], c_d: [0.8, 0.7, 0.6, 0.5]}}
-c_t: {value: 0.5, unit: "-", source: test, table: {v_wave_per_l_fin: [0.25, 0.5, 1.0, 2.0], c_t: [0.45, 0.44, 0.42, 0.30]}}
+c_t: {value: 0.5, unit: "-", source: test,
+      table: {v_wave_per_l_fin: [0.25, 0.5, 1.0, 2.0], c_t: [0.45, 0.44, 0.42, 0.30]}}
 """
 
 
@@ -309,7 +313,8 @@ def test_tables_are_smooth_and_monotone_between_points(tabled):
     u = 1.0e5 * 1e-6 / L_HULL
     g = float(f_acc([0, 0, 0, u, 0, 0], [0, 0, 0])[1][3])
     h = 1e-6
-    fd = (float(f_acc([0, 0, 0, u + h, 0, 0], [0, 0, 0])[0]) - float(f_acc([0, 0, 0, u - h, 0, 0], [0, 0, 0])[0])) / (2 * h)
+    a0 = [0, 0, 0]
+    fd = (float(f_acc([0, 0, 0, u + h, 0, 0], a0)[0]) - float(f_acc([0, 0, 0, u - h, 0, 0], a0)[0])) / (2 * h)
     assert g == pytest.approx(fd, rel=1e-5)
 
 

@@ -200,7 +200,8 @@ def test_coupled_describing_function_adds_only_the_cross_flow_by_hand():
     rho = P.rho_kg_m3
     y_vv = 0.5 * rho * (P.c_dc * P.h_hull_m * P.l_hull_m + P.c_d_fin * P.h_fin_m * P.l_fin_m)
     x_le = P.l_fin_m - P.l_te_m
-    n_rr = 0.5 * rho * (P.c_dc * P.h_hull_m * P.l_hull_m ** 4 / 32 + P.c_d_fin * P.h_fin_m * (P.l_te_m ** 4 + x_le ** 4) / 4)
+    n_rr = 0.5 * rho * (P.c_dc * P.h_hull_m * P.l_hull_m ** 4 / 32
+                        + P.c_d_fin * P.h_fin_m * (P.l_te_m ** 4 + x_le ** 4) / 4)
     df = 8 / (3 * math.pi)
     assert d.sway_1_s == pytest.approx(df * y_vv * d.v_amp_m_s / (P.m_kg * (1 + P.a_sway)), rel=1e-6)
     assert d.yaw_1_s == pytest.approx(df * n_rr * d.r_amp_rad_s / (P.i_z_kg_m2 * (1 + P.a_yaw)), rel=1e-6)

@@ -120,7 +120,8 @@ def test_coupled_with_extra_terms_zeroed_equals_paper(pv):
         s = rng.normal(size=6) * [3, 3, 3, 0.2, 0.05, 0.5]
         a = [rng.uniform(-3, 3), rng.uniform(0, 0.3), rng.uniform(-0.9, 0.9)]
         c = rng.normal(size=2) * 0.1
-        np.testing.assert_allclose(np.asarray(bare(s, a, pv, c)), np.asarray(paper(s, a, pv, c)), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(np.asarray(bare(s, a, pv, c)), np.asarray(paper(s, a, pv, c)),
+                                   rtol=1e-12, atol=1e-15)
     # ... and the extra terms are really there when switched on.
     s = np.array([0, 0, 0, 0.15, 0.02, 0.3])
     assert not np.allclose(np.asarray(full(s, [2, 0.04, 0.3], pv, C0)), np.asarray(paper(s, [2, 0.04, 0.3], pv, C0)))

@@ -64,12 +64,16 @@ BAD = {
     "wrong unit": (_edit("l_hull", "unit", "mm"), ["'l_hull'", "unit must be 'm'"]),
     "fractional rays": (_edit("n_rays", "value", 15.5), ["'n_rays'", "whole number"]),
     "negative munk factor": (_edit("k_munk", "value", -0.1), ["'k_munk'", ">= 0"]),
-    "table on a constant-only key": (_edit("c_dc", "table", {"re": [1, 2], "c_d": [1, 1]}), ["'c_dc'", "unknown key 'table'"]),
-    "table unequal lengths": (_edit("c_d_surge", "table", {"re": [2e4, 1e5], "c_d": [0.8]}), ["'c_d_surge' table", "same length"]),
+    "table on a constant-only key": (_edit("c_dc", "table", {"re": [1, 2], "c_d": [1, 1]}),
+                                     ["'c_dc'", "unknown key 'table'"]),
+    "table unequal lengths": (_edit("c_d_surge", "table", {"re": [2e4, 1e5], "c_d": [0.8]}),
+                              ["'c_d_surge' table", "same length"]),
     "table not increasing": (_edit("c_t", "table", {"v_wave_per_l_fin": [1.0, 0.5], "c_t": [0.4, 0.45]}),
                              ["'c_t' table", "strictly increasing"]),
-    "table wrong column": (_edit("c_t", "table", {"re": [1.0, 2.0], "c_t": [0.4, 0.45]}), ["'c_t' table", "'v_wave_per_l_fin'"]),
-    "table non-positive value": (_edit("c_d_surge", "table", {"re": [2e4, 1e5], "c_d": [0.8, 0.0]}), ["c_d[1]", "positive"]),
+    "table wrong column": (_edit("c_t", "table", {"re": [1.0, 2.0], "c_t": [0.4, 0.45]}),
+                           ["'c_t' table", "'v_wave_per_l_fin'"]),
+    "table non-positive value": (_edit("c_d_surge", "table", {"re": [2e4, 1e5], "c_d": [0.8, 0.0]}),
+                                 ["c_d[1]", "positive"]),
 }
 
 
