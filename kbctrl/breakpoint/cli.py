@@ -1,4 +1,7 @@
-"""The ``python -m kbctrl.breakpoint`` command (also ``kbctrl breakpoint``): parse, call kbctrl.breakpoint.optimise, print, write."""
+"""The ``python -m kbctrl.breakpoint`` command (also ``kbctrl breakpoint``).
+
+Parse, call kbctrl.breakpoint.optimise, print, write.
+"""
 from __future__ import annotations
 
 import math
@@ -33,8 +36,9 @@ def describe(res: BreakpointResult, params: VesselParams) -> str:
     if res.flow == "steady-turn":
         text += (f" The steady turn there has u = {res.u_m_s:.4f} m/s, v = {res.v_m_s:.4f} m/s, "
                  f"r = {math.degrees(res.r_rad_s):.3f} deg/s.")
-    text += (f" The robot breaks at rays only: the best is ray {res.best_ray_index} (x_br = {res.best_ray_m * 1e3:.1f} mm, "
-             f"{100 * res.best_ray_frac:.1f} % of L_fin), {fmt(res.best_ray_value)}, {loss:.1f} % "
+    text += (f" The robot breaks at rays only: the best is ray {res.best_ray_index} "
+             f"(x_br = {res.best_ray_m * 1e3:.1f} mm, {100 * res.best_ray_frac:.1f} % of L_fin), "
+             f"{fmt(res.best_ray_value)}, {loss:.1f} % "
              f"{'larger' if res.objective == 'turn-radius' else 'less'} than the continuous optimum.")
     if res.theta_end_rad > params.theta_end_max_rad + 1e-12:
         text += (f" Note: theta_end,mean is beyond the actuator limit theta_end_max = "

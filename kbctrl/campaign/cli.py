@@ -1,4 +1,7 @@
-"""The ``python -m kbctrl.campaign`` command (also ``kbctrl campaign``): parse, call kbctrl.campaign.runner, print, write."""
+"""The ``python -m kbctrl.campaign`` command (also ``kbctrl campaign``).
+
+Parse, call kbctrl.campaign.runner, print, write.
+"""
 from __future__ import annotations
 
 import time

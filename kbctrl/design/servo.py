@@ -26,7 +26,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Union
 
 import control
 import numpy as np
@@ -43,7 +42,7 @@ REFERENCES = ("u_ref", "psi_ref")
 _S_IDX = [STATE_NAMES.index(n) for n in PLANT_STATES]
 _A_IDX = [I_F, I_ALPHA]
 
-Signal = Union[float, Callable[[float], float]]
+Signal = float | Callable[[float], float]
 
 
 @dataclass(frozen=True)

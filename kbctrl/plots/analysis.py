@@ -168,7 +168,8 @@ def plot_sweep(sweeps: dict[str, Sequence[StepAnalysis]], path: str | Path, titl
         heading = steps[0].name == "heading"
         x = np.array([abs(st.amplitude) for st in steps]) * (math.degrees(1) if heading else 1.0)
         axes[0, 0].plot(x, [100 * st.prediction_error for st in steps], "o-", color=color, label=label)
-        axes[0, 1].plot(x, [st.nonlinear["overshoot_pct"] for st in steps], "o-", color=color, label=f"nonlinear {label}")
+        axes[0, 1].plot(x, [st.nonlinear["overshoot_pct"] for st in steps], "o-", color=color,
+                        label=f"nonlinear {label}")
         axes[0, 1].plot(x, [st.linear["overshoot_pct"] for st in steps], "x--", color=color, label=f"linear {label}")
         settle = lambda m: np.nan if m["settling_s"] is None else m["settling_s"]  # noqa: E731
         axes[1, 0].plot(x, [settle(st.nonlinear) for st in steps], "o-", color=color, label=f"nonlinear {label}")

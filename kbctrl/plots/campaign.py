@@ -74,7 +74,8 @@ def _unit(name: str) -> str:
         return "m/s"
     if name.startswith("plant_scale."):
         return "factor, -"
-    for suffix, unit in (("_m_s", "m/s"), ("_deg_s", "deg/s"), ("_m", "m"), ("_s", "s"), ("_deg", "deg"), ("_hz", "Hz")):
+    units = (("_m_s", "m/s"), ("_deg_s", "deg/s"), ("_m", "m"), ("_s", "s"), ("_deg", "deg"), ("_hz", "Hz"))
+    for suffix, unit in units:
         if name.split("[")[0].endswith(suffix):
             return unit
     return "-"
