@@ -1,4 +1,7 @@
-"""The ``python -m kbctrl.analysis`` command (also ``kbctrl analysis``): parse, call kbctrl.analysis.loops, print, write."""
+"""The ``python -m kbctrl.analysis`` command (also ``kbctrl analysis``).
+
+Parse, call kbctrl.analysis.loops, print, write.
+"""
 from __future__ import annotations
 
 import argparse
@@ -71,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     params = load_params(args.vessel)
     x_br0 = args.xbr_frac * params.l_fin_m
     check_operating_point(params, args.f, x_br0)
+    cfg: lqr_mod.LQRConfig | pid_mod.PIDConfig
     if args.controller == "lqr":
         cfg_path = args.config or lqr_mod.DEFAULT_LQR_CONFIG
         cfg = lqr_mod.load_lqr_config(cfg_path, args.fidelity)
@@ -96,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         write_json(args.json, result.to_dict())
     if args.write_gains:
+        assert isinstance(cfg, pid_mod.PIDConfig)  # --write-gains with LQR was refused above
         tuned = {"f0_hz": args.f, "x_br0_m": x_br0, "fidelity": args.fidelity}
         pid_mod.write_gains_yaml(args.write_gains, cfg, pid_mod.PIDGains(**_flat_gains(setup.design["gains"])), tuned)
     if args.plot:
@@ -129,8 +134,8 @@ def _print_summary(res: Analysis, params: VesselParams) -> None:
               f"r_amp {math.degrees(d.r_amp_rad_s):.2f} deg/s): d_v = {d.sway_1_s:.4f} 1/s, d_r = {d.yaw_1_s:.4f} 1/s")
     for name, loop in res.loops.items():
         m = loop.margins
-        print(f"  {name:7s} loop (at {loop.channel}): GM {fmt(m['gm_db'], '.1f', ' dB')}, PM {fmt(m['pm_deg'], '.1f', ' deg')}, "
-              f"crossover {fmt(m['wc_rad_s'], '.3f', ' rad/s')}")
+        print(f"  {name:7s} loop (at {loop.channel}): GM {fmt(m['gm_db'], '.1f', ' dB')}, "
+              f"PM {fmt(m['pm_deg'], '.1f', ' deg')}, crossover {fmt(m['wc_rad_s'], '.3f', ' rad/s')}")
     for name, st in res.steps.items():
         scale, unit = (180 / math.pi, "deg") if name == "heading" else (1.0, "m/s")
         nl, li = st.nonlinear, st.linear

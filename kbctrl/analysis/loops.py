@@ -39,6 +39,7 @@ import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import control
 import numpy as np
@@ -51,6 +52,7 @@ from kbctrl.design.servo import (
     PLANT_STATES,
     InputLimits,
     LinearLaw,
+    Signal,
     closed_loop,
     feedback_poles,
     loop_at_input,
@@ -58,7 +60,7 @@ from kbctrl.design.servo import (
     step_signal,
 )
 from kbctrl.model.params import VesselParams
-from kbctrl.sim.simulator import SimResult, Simulator
+from kbctrl.sim.simulator import Controller, SimResult, Simulator
 
 CONTROLLERS = ("lqr", "pid")
 DEFAULT_F0_HZ = 2.0
@@ -133,7 +135,7 @@ class Setup:
     law: LinearLaw
     limits: InputLimits
     dt_s: float
-    make: Callable[..., object]
+    make: Callable[..., Controller]
     """make(u_ref, psi_ref, anti_windup=True) -> a Simulator controller."""
     design: dict = field(default_factory=dict)
     """What was designed: LQR K, Q, R and states, or the PID gains and spec."""
@@ -266,6 +268,8 @@ def step_run(params: VesselParams, setup: Setup, name: str, amplitude: float, t_
     fidelity = _same_fidelity(setup, fidelity)
     trim = setup.lin.trim
     u0, psi0 = trim.u0_m_s, float(trim.s[2])
+    u_ref: Signal
+    psi_ref: Signal
     if name == "heading":
         u_ref, psi_ref = u0, step_signal(psi0, psi0 + amplitude, 0.0)
         ref_in, out_state, idx_s = 1, "psi", 2
@@ -312,21 +316,21 @@ def envelope_margins(params: VesselParams, kind: str, cfg, x_br0_m: float, f0_hz
     """
     lqr_mod.resolve_fidelity(cfg, fidelity)  # the config must be for the fidelity asked for
     if kind == "lqr":
-        designs = lqr_mod.schedule_lqr(params, cfg, x_br0_m)
+        lqr_designs = lqr_mod.schedule_lqr(params, cfg, x_br0_m)
         base = lqr_mod.design_at(params, cfg, f0_hz, x_br0_m).law()
-        laws = [d.law() for d in designs]
+        designs = [(d.lin, d.law()) for d in lqr_designs]
     else:
         base = pid_mod.design_pid_at(params, cfg, f0_hz, x_br0_m).law()
         if cfg.gains is None:
-            designs = pid_mod.schedule_pid(params, cfg, x_br0_m)
+            pid_designs = pid_mod.schedule_pid(params, cfg, x_br0_m)
         else:
-            designs = [pid_mod.design_pid_at(params, cfg, f, x_br0_m) for f in cfg.schedule_f0_hz]
-        laws = [d.law(scheduled=cfg.gains is None) for d in designs]
+            pid_designs = [pid_mod.design_pid_at(params, cfg, f, x_br0_m) for f in cfg.schedule_f0_hz]
+        designs = [(d.lin, d.law(scheduled=cfg.gains is None)) for d in pid_designs]
     rows = []
-    for d, law in zip(designs, laws):
-        row = _envelope_row(d.lin, law, cfg.dt_s)
+    for lin, law in designs:
+        row = _envelope_row(lin, law, cfg.dt_s)
         row["retuned"] = kind == "lqr" or cfg.gains is None
-        held = _envelope_row(d.lin, base, cfg.dt_s)
+        held = _envelope_row(lin, base, cfg.dt_s)
         row["held"] = {k: held[k] for k in ("heading", "surge", "max_real_pole", "max_real_pole_exact")}
         rows.append(row)
     return rows
@@ -334,7 +338,7 @@ def envelope_margins(params: VesselParams, kind: str, cfg, x_br0_m: float, f0_hz
 
 def _envelope_row(lin: Linearization, law: LinearLaw, dt_s: float) -> dict:
     P = plant(lin)
-    row = {"f0_hz": lin.trim.f0_hz, "u0_m_s": lin.trim.u0_m_s}
+    row: dict[str, Any] = {"f0_hz": lin.trim.f0_hz, "u0_m_s": lin.trim.u0_m_s}
     for name, channel in LOOPS.items():
         m = margins(loop_at_input(P, law, channel), math.pi / dt_s)
         row[name] = {k: m[k] for k in ("gm_db", "pm_deg", "wc_rad_s")}

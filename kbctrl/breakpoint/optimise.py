@@ -64,6 +64,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -80,8 +81,8 @@ UNITS = {"yaw-moment": "N m", "turn-radius": "m", "yaw-rate": "rad/s"}
 X_BR_MIN_FRAC = 1e-4   # the NLP never goes below this fraction of L_fin
 N_PER_RAY = 8          # grid points per ray gap (8: every 2.5 mm on the Knifebot)
 _NEWTON_TOL = 1e-10    # |nu_dot| accepted for a steady state on the grid
-_IPOPT_OPTS = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-               "ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-9, "ipopt.max_iter": 100}
+_IPOPT_OPTS: dict[str, Any] = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+                               "ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-9, "ipopt.max_iter": 100}
 
 
 # --------------------------------------------------------------------------- input checks

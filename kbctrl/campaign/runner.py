@@ -272,7 +272,8 @@ def _breakpoint_tasks(data: dict, where: str) -> list[Task]:
         if s in ("hover", "cruise"):
             speeds.append(s)
         else:
-            speeds.append(number(s, f"{where}: speed_m_s[{i}]" if isinstance(speeds_raw, list) else f"{where}: speed_m_s"))
+            at = f"{where}: speed_m_s[{i}]" if isinstance(speeds_raw, list) else f"{where}: speed_m_s"
+            speeds.append(number(s, at))
     if not speeds:
         raise ConfigError(f"{where}: speed_m_s: expected a number, 'hover', 'cruise' or a non-empty list")
     if objective != "yaw-moment" and speeds != ["hover"]:
@@ -385,6 +386,7 @@ class ResultsLog:
         return self
 
     def append(self, record: dict) -> None:
+        assert self.fd is not None, "append() needs the log open (inside its with block)"
         line = (json.dumps(jsonable(record), separators=(",", ":"), allow_nan=False) + "\n").encode()
         view = memoryview(line)
         while view:  # a regular file takes the whole line in one write; loop only for safety
@@ -454,7 +456,8 @@ def dask_client(address: str | None = None, n_workers: int = 2):
     try:
         return distributed.Client(address, timeout=10), None
     except (OSError, TimeoutError, ValueError) as exc:
-        raise UserError(f"--dask {address}: cannot connect to a Dask scheduler ({' '.join(str(exc).split())})") from None
+        reason = " ".join(str(exc).split())
+        raise UserError(f"--dask {address}: cannot connect to a Dask scheduler ({reason})") from None
 
 
 def run_dask(tasks: list[Task], on_result: Callable[[dict], None], client) -> None:

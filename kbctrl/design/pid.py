@@ -143,7 +143,7 @@ class PIDGains:
             By[2, ipsi] = 1.0
             Cc[1, 2] = kp * n * n / td
             Dy[1, ipsi] = -kp * (1 + n)
-            states = ("I_u", "I_psi", "x_d")
+            states: tuple[str, ...] = ("I_u", "I_psi", "x_d")
         else:
             Dy[1, ipsi] = -kp
             Dy[1, ir] = -kp * td
@@ -230,7 +230,7 @@ def _pid_config(data: dict, where: str, fidelity: str, source: str) -> PIDConfig
     spec_f0 = None
     if "spec_f0_hz" in data:
         spec_f0 = number(data["spec_f0_hz"], f"{where}: spec_f0_hz", lo=CRUISE_F_HZ[0], hi=CRUISE_F_HZ[1])
-    grid = DEFAULT_SCHEDULE_F0_HZ
+    grid: tuple[float, ...] = DEFAULT_SCHEDULE_F0_HZ
     if "schedule_f0_hz" in data:
         grid = tuple(number_list(data["schedule_f0_hz"], f"{where}: schedule_f0_hz",
                                  lo=CRUISE_F_HZ[0], hi=CRUISE_F_HZ[1]))
@@ -241,7 +241,8 @@ def _pid_config(data: dict, where: str, fidelity: str, source: str) -> PIDConfig
     if gains is not None and "tuned_at" in data["gains"]:
         tuned_at = data["gains"]["tuned_at"]
         if not isinstance(tuned_at, dict):
-            raise ConfigError(f"{where}: gains: tuned_at: expected a mapping (f0_hz, x_br0_m, fidelity), got {tuned_at!r}")
+            raise ConfigError(f"{where}: gains: tuned_at: expected a mapping (f0_hz, x_br0_m, fidelity), "
+                              f"got {tuned_at!r}")
         if tuned_at.get("fidelity", fidelity) not in FIDELITIES:
             raise ConfigError(f"{where}: gains: tuned_at: fidelity: expected one of {', '.join(FIDELITIES)}, "
                               f"got {tuned_at['fidelity']!r}")

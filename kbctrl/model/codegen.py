@@ -53,7 +53,7 @@ def _library(fn: ca.Function) -> Path | None:
         return None
     cc = _compiler()
     if cc is None:
-        warnings.warn("kbctrl: no C compiler found; CasADi Functions run in the virtual machine (slower)")
+        warnings.warn("kbctrl: no C compiler found; CasADi Functions run in the virtual machine (slower)", stacklevel=2)
         return None
     name = fn.name()
     with tempfile.TemporaryDirectory() as tmp:
@@ -62,7 +62,7 @@ def _library(fn: ca.Function) -> Path | None:
         gen.add(fn)
         gen.generate(tmp + os.sep)
         source = Path(tmp, c_file).read_bytes()
-        digest = hashlib.sha256(source + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:16]
+        digest = hashlib.sha256(source + " ".join(CFLAGS).encode() + ca.CasadiMeta.version().encode()).hexdigest()[:16]
         lib = cache_dir() / f"{name}_{digest}.so"
         if not lib.exists():
             t0 = time.perf_counter()
@@ -70,7 +70,8 @@ def _library(fn: ca.Function) -> Path | None:
             proc = subprocess.run([cc, *CFLAGS, "-o", str(partial), str(Path(tmp, c_file)), "-lm"],
                                   capture_output=True, text=True)
             if proc.returncode != 0:
-                warnings.warn(f"kbctrl: compiling {name} failed ({proc.stderr.strip()[:200]}); using the VM")
+                warnings.warn(f"kbctrl: compiling {name} failed ({proc.stderr.strip()[:200]}); using the VM",
+                              stacklevel=2)
                 return None
             # Move into place atomically, so parallel workers never load half a file.
             staged = lib.with_name(f".{lib.name}.{os.getpid()}")

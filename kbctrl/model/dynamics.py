@@ -44,6 +44,7 @@ from __future__ import annotations
 import functools
 import hashlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -109,6 +110,9 @@ class _P:
     def __init__(self, p: ca.SX):
         for i, name in enumerate(P_FIELDS):
             setattr(self, name, p[i])
+
+    if TYPE_CHECKING:  # the attributes are set from P_FIELDS above; tell the type checker what they are
+        def __getattr__(self, name: str) -> ca.SX: ...
 
 
 def _pchip(table: CoefficientTable, x):
@@ -367,6 +371,7 @@ def build_model(fidelity: str = "paper", terms: CoupledTerms | None = None,
     if fidelity == "paper":
         nu_r_dot = _paper_acceleration(nu_r, a, q, tables)
     else:
+        assert terms is not None  # set above for the coupled fidelity
         nu_r_dot = _coupled_acceleration(nu_r, a, q, tables, terms)
     s_dot = ca.vertcat(_kinematics(s), nu_r_dot + nu_c_dot)
     tau, f1, f2 = _fin(nu_r, a, q, tables, terms is not None and terms.segment)

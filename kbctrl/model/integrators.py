@@ -61,9 +61,9 @@ class Chunked:
         p = ca.MX.sym("p", fn.size1_in(2))
         c = ca.MX.sym("c", fn.size1_in(3), 1 if self.accumulate else n)
         mapped = fn.mapaccum(n) if self.accumulate else fn.map(n)
-        out = mapped(s, a, ca.repmat(p, 1, n), ca.repmat(c, 1, n) if self.accumulate else c)
-        out = out if isinstance(out, (list, tuple)) else [out]
-        return ca.Function(f"{fn.name()}_x{n}{'acc' if self.accumulate else 'map'}", [s, a, p, c], list(out))
+        res = mapped(s, a, ca.repmat(p, 1, n), ca.repmat(c, 1, n) if self.accumulate else c)
+        out = list(res) if isinstance(res, (list, tuple)) else [res]
+        return ca.Function(f"{fn.name()}_x{n}{'acc' if self.accumulate else 'map'}", [s, a, p, c], out)
 
     def __call__(self, s: np.ndarray, a: np.ndarray, p: np.ndarray, c: np.ndarray):
         n = a.shape[1]

@@ -12,6 +12,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -169,7 +170,8 @@ def _table(entry, key: str, where: str) -> CoefficientTable | None:
     x = number_list(table[x_name], f"{at} {x_name}", positive=True)
     y = number_list(table[y_name], f"{at} {y_name}", positive=True)
     if len(x) != len(y) or len(x) < 2:
-        raise ConfigError(f"{at}: '{x_name}' and '{y_name}' need the same length, at least 2 (got {len(x)} and {len(y)})")
+        raise ConfigError(f"{at}: '{x_name}' and '{y_name}' need the same length, at least 2 "
+                          f"(got {len(x)} and {len(y)})")
     if any(b <= a for a, b in zip(x, x[1:])):
         raise ConfigError(f"{at}: '{x_name}' must be strictly increasing")
     nu = number(table.get("nu_m2_s", 1.0e-6), f"{at} nu_m2_s", positive=True)
@@ -204,7 +206,7 @@ def _power(entry, where: str) -> dict:
 def params_from_dict(data: dict, where: str = "<config>") -> VesselParams:
     """Check a parsed config mapping and build :class:`VesselParams`."""
     check_keys(data, where, required=list(_SCALARS) + ["power"])
-    fields = {field: _scalar(data[key], key, unit, kind, where)
+    fields: dict[str, Any] = {field: _scalar(data[key], key, unit, kind, where)
               for key, (field, unit, kind) in _SCALARS.items()}
     fields.update(_power(data["power"], where))
     fields.update({f"{key}_table": _table(data[key], key, where) for key in _TABLES})

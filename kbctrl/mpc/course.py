@@ -74,7 +74,8 @@ def course_from_dict(data: dict, where: str, default_name: str = "course") -> Co
     wps = data["waypoints"]
     if not isinstance(wps, list) or not wps:
         raise ConfigError(f"{where}: 'waypoints' must be a non-empty list, got {wps!r}")
-    pts, radii = [], []
+    pts: list[tuple[float, float]] = []
+    radii: list[float] = []
     for i, wp in enumerate(wps):
         at = f"{where}: waypoints[{i}]"
         if isinstance(wp, list):

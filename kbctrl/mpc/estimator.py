@@ -84,10 +84,10 @@ class EKFObserver:
         self.H = np.zeros((len(H_ROWS), self.n))
         self.H[np.arange(len(H_ROWS)), H_ROWS] = 1.0
         self.tuning = tuning
-        self.x = None
-        self.P = None
-        self.a = None
-        self.log = {"t": [], "s_err": [], "c_err": [], "c_hat": [], "c_true": [], "nis": []}
+        self.x: np.ndarray | None = None
+        self.P: np.ndarray | None = None
+        self.a: np.ndarray | None = None
+        self.log: dict[str, list] = {"t": [], "s_err": [], "c_err": [], "c_hat": [], "c_true": [], "nis": []}
 
     def applied(self, a: np.ndarray) -> None:
         self.a = np.asarray(a, dtype=float)
@@ -102,17 +102,18 @@ class EKFObserver:
                        self.sensor.sigma[3], [self.tuning.p0_current_m_s] * (self.n - NX)]
             self.P = np.diag(np.square(np.maximum(p0, 1e-6)))
         else:
-            x_pred, F = self.process(self.x, self.a, self.p)
+            assert self.P is not None and self.a is not None  # set by the first call and by applied()
+            x_pred, F_dm = self.process(self.x, self.a, self.p)
             self.x = np.asarray(x_pred).ravel()
-            F = np.asarray(F)
-            self.P = F @ self.P @ F.T + self.Q
+            F = np.asarray(F_dm)
+            P = F @ self.P @ F.T + self.Q
             innovation = y - self.H @ self.x
             innovation[2] = ssa(innovation[2])
-            S = self.H @ self.P @ self.H.T + self.R
-            K = np.linalg.solve(S, self.H @ self.P).T
+            S = self.H @ P @ self.H.T + self.R
+            K = np.linalg.solve(S, self.H @ P).T
             self.x = self.x + K @ innovation
             I_KH = np.eye(self.n) - K @ self.H
-            self.P = I_KH @ self.P @ I_KH.T + K @ self.R @ K.T  # Joseph form: stays symmetric and PSD
+            self.P = I_KH @ P @ I_KH.T + K @ self.R @ K.T  # Joseph form: stays symmetric and PSD
             self.log["nis"].append(float(innovation @ np.linalg.solve(S, innovation)))
         s_hat = self.x[:NX].copy()
         c_hat = self.x[NX:].copy() if self.estimate_current else np.zeros(NC)

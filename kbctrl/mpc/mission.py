@@ -12,6 +12,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,9 @@ from kbctrl.model.params import VesselParams
 from kbctrl.mpc.course import Course
 from kbctrl.mpc.nmpc import MPCSettings, PathMPC
 from kbctrl.sim.simulator import SimResult, Simulator
+
+if TYPE_CHECKING:
+    from kbctrl.mpc.estimator import EKFObserver
 
 
 def default_t_max_s(course: Course, settings: MPCSettings) -> float:
@@ -51,7 +55,7 @@ class MissionResult:
     trajectory: SimResult
     t_max_s: float
     violations: dict = field(default_factory=dict)
-    observer: object | None = None
+    observer: EKFObserver | None = None
     fidelity: str = "paper"
     """The MPC's model."""
     plant_fidelity: str = "paper"
@@ -165,8 +169,8 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
     a0 = mpc.a_prev.copy()
     plant.reset(a0)
     states = [s[None, :]]
-    inputs = []
-    log = {"t": [], "s": [], "a": [], "cte": [], "active": [], "cost": []}
+    inputs: list[np.ndarray] = []
+    log: dict[str, list] = {"t": [], "s": [], "a": [], "cte": [], "active": [], "cost": []}
     k = 0
     while k < n_max and not mpc.guidance.finished:
         t = k * settings.dt_s
@@ -180,21 +184,27 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
                 mpc.current = c_hat
             a = mpc(t, s_hat)
             sensor.applied(a)
-        log["t"].append(t); log["s"].append(s); log["a"].append(a); log["active"].append(active)
+        log["t"].append(t)
+        log["s"].append(s)
+        log["a"].append(a)
+        log["active"].append(active)
         log["cte"].append(float(course.cross_track_m(active, s[:2])[0]))
+        assert mpc.stage is not None  # set by the call above
         log["cost"].append(mpc.ocp.stage_cost(np.r_[s, a_before], a, mpc.stage[0], mpc.current))
         traj = plant.advance(s, a, n_sub)
         mpc.guidance.update(t + plant.dt_s * np.arange(1, n_sub + 1), traj[:, :2])
         states.append(traj)
-        inputs.append(plant.last_inputs)
+        applied = plant.last_inputs
+        assert applied is not None  # set by advance
+        inputs.append(applied)
         s = traj[-1]
         k += 1
         if on_step is not None:
             on_step(t + settings.dt_s, mpc)
-    states = np.vstack(states)
-    inputs = np.vstack(inputs + [inputs[-1][-1:]])
-    t_plant = np.arange(len(states)) * plant.dt_s
-    trajectory = plant.result(t_plant, states, inputs)
+    all_states = np.vstack(states)
+    all_inputs = np.vstack(inputs + [inputs[-1][-1:]])
+    t_plant = np.arange(len(all_states)) * plant.dt_s
+    trajectory = plant.result(t_plant, all_states, all_inputs)
     log_inputs = np.array(log["a"])
     return MissionResult(
         course=course, settings=settings, params=mpc.params, solver=mpc.solver.name, finished=mpc.guidance.finished,

@@ -45,6 +45,7 @@ import math
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -116,7 +117,8 @@ class MPCSettings:
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations"}
 _SIGNED_FIELDS = {"f_min_hz"}
-_NONNEG_FIELDS = {f.name for f in fields(MPCSettings) if f.name.startswith("w_")} | {"x_br_nominal_m", "rti_step_damping"}
+_NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
+                  | {"x_br_nominal_m", "rti_step_damping"})
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None) -> MPCSettings:
@@ -182,10 +184,16 @@ class OCP:
         parts, self.iz, self.ia, self.isl = [], [], [], []
         offset = 0
         for k in range(N + 1):
-            parts.append(Z[k]); self.iz.append(np.arange(offset, offset + NZ)); offset += NZ
+            parts.append(Z[k])
+            self.iz.append(np.arange(offset, offset + NZ))
+            offset += NZ
             if k < N:
-                parts.append(A[k]); self.ia.append(np.arange(offset, offset + NU)); offset += NU
-                parts.append(SL[k]); self.isl.append(np.arange(offset, offset + NS)); offset += NS
+                parts.append(A[k])
+                self.ia.append(np.arange(offset, offset + NU))
+                offset += NU
+                parts.append(SL[k])
+                self.isl.append(np.arange(offset, offset + NS))
+                offset += NS
         w = ca.vertcat(*parts)
         self.nw = offset
         self.ia_all = np.concatenate(self.ia)
@@ -197,20 +205,23 @@ class OCP:
         P = ca.vertcat(z_init, ca.vec(SP), p, current)
         self.np_ = P.numel()
         # ---- constraints: initial value, dynamics, rates, coupling
-        g, lbg, ubg = [Z[0] - z_init], [np.zeros(NZ)], [np.zeros(NZ)]
+        gs, lbg, ubg = [Z[0] - z_init], [np.zeros(NZ)], [np.zeros(NZ)]
         rates = s.rates
         for k in range(N):
             s_next = step(Z[k][:NX], A[k], p, current)
-            g.append(Z[k + 1] - ca.vertcat(s_next, A[k]))
-            lbg.append(np.zeros(NZ)); ubg.append(np.zeros(NZ))
-            g.append(A[k] - Z[k][NX:])
-            lbg.append(-rates); ubg.append(rates)
+            gs.append(Z[k + 1] - ca.vertcat(s_next, A[k]))
+            lbg.append(np.zeros(NZ))
+            ubg.append(np.zeros(NZ))
+            gs.append(A[k] - Z[k][NX:])
+            lbg.append(-rates)
+            ubg.append(rates)
             x_br, alpha = A[k][1], A[k][2]
             # Divided by C, so the slack and its multiplier are O(1) like the rest of the problem.
-            g.append(ca.vertcat((x_br * ca.sin(alpha) - c_limit * ca.cos(alpha)) / c_limit - SL[k][0],
+            gs.append(ca.vertcat((x_br * ca.sin(alpha) - c_limit * ca.cos(alpha)) / c_limit - SL[k][0],
                                 (-x_br * ca.sin(alpha) - c_limit * ca.cos(alpha)) / c_limit - SL[k][1]))
-            lbg.append(np.full(NS, -np.inf)); ubg.append(np.zeros(NS))
-        g = ca.vertcat(*g)
+            lbg.append(np.full(NS, -np.inf))
+            ubg.append(np.zeros(NS))
+        g = ca.vertcat(*gs)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         # ---- bounds on the inputs and slacks (states are free)
         self.lbx = np.full(self.nw, -np.inf)
@@ -237,8 +248,10 @@ class OCP:
         q = ca.mtimes(Jr.T, R) + s.w_slack * ca.jacobian(ca.sum1(slack), w).T
         Acon = ca.jacobian(ca.vertcat(g, w[sel.tolist()]), w)
         self.H_sp, self.A_sp = H.sparsity(), Acon.sparsity()
+        # casadi's stubs type SX.nonzeros() as SXElem, which vertcat's overloads omit; at run time it is fine.
         qp = ca.Function("kb_mpc_qp", [w, P],
-                         [ca.vertcat(*H.nonzeros()), ca.densify(q), ca.vertcat(*Acon.nonzeros()), ca.densify(g)],
+                         [ca.vertcat(*H.nonzeros()), ca.densify(q),  # type: ignore[call-overload]
+                          ca.vertcat(*Acon.nonzeros()), ca.densify(g)],  # type: ignore[call-overload]
                          ["w", "P"], ["Hx", "q", "Ax", "g"])
         self.qp_data = Native(qp)
         self.cost = ca.Function("kb_mpc_cost", [w, P], [J])
@@ -334,7 +347,7 @@ class RTISolver:
         self.lb_all = np.concatenate([ocp.lbg, ocp.lbx[ocp.bound_idx]])
         self.ub_all = np.concatenate([ocp.ubg, ocp.ubx[ocp.bound_idx]])
         self.n_g = len(ocp.lbg)
-        self.solver = None
+        self.solver: osqp.OSQP | None = None
         self._settings = dict(eps_abs=s.osqp_eps, eps_rel=s.osqp_eps, max_iter=s.osqp_max_iter, polishing=False,
                               verbose=False, warm_starting=True, adaptive_rho=True, check_termination=10)
         self._H = _csc(ocp.H_sp, n, n)
@@ -365,8 +378,10 @@ class RTISolver:
         lo, hi = self.lb_all - lin, self.ub_all - lin
         if self.solver is None:
             # Set up once, with the pattern's every entry nonzero so none is dropped.
-            H0 = self._H.copy(); H0.data = np.where(Hx == 0, 1e-30, Hx)
-            A0 = self._A.copy(); A0.data = np.where(Ax == 0, 1e-30, Ax)
+            H0 = self._H.copy()
+            H0.data = np.where(Hx == 0, 1e-30, Hx)
+            A0 = self._A.copy()
+            A0.data = np.where(Ax == 0, 1e-30, Ax)
             self.solver = osqp.OSQP()
             self.solver.setup(H0, q, A0, lo, hi, **self._settings)
         else:
@@ -387,8 +402,9 @@ class IpoptSolver:
     def __init__(self, ocp: OCP):
         self.ocp = ocp
         s = ocp.settings
-        opts = {"ipopt": {"print_level": 0, "tol": s.ipopt_tol, "max_iter": s.ipopt_max_iter, "sb": "yes",
-                          "mu_strategy": "adaptive"}, "print_time": False, "error_on_fail": False}
+        opts: dict[str, Any] = {"ipopt": {"print_level": 0, "tol": s.ipopt_tol, "max_iter": s.ipopt_max_iter,
+                                          "sb": "yes", "mu_strategy": "adaptive"},
+                                "print_time": False, "error_on_fail": False}
         self.nlpsol = ca.nlpsol("kb_mpc_ipopt", "ipopt", ocp.nlp, opts)
 
     def solve(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
@@ -450,10 +466,10 @@ class PathMPC:
         self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
         if self.rays is not None:
             self.a_prev[1] = self.rays[np.argmin(np.abs(self.rays - settings.x_br_nominal_m))]
-        self.w = None
+        self.w: np.ndarray | None = None
         self.logs: list[StepLog] = []
         self.failures = 0
-        self.stage = None
+        self.stage: np.ndarray | None = None
         self._fail_steps: set[int] = set()
         o = self.ocp
         self._xy_idx = np.array([iz[:2] for iz in o.iz])

@@ -11,12 +11,14 @@ import numpy as np
 from matplotlib.figure import Figure
 
 if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
+
     from kbctrl.sim.simulator import SimResult
 
 # kbctrl's look, applied inside each plotting call (rc_context), never globally on import:
 # importing kbctrl changes no matplotlib setting and picks no backend. Figures are
 # matplotlib.figure.Figure objects saved directly, so no pyplot and no GUI are involved.
-STYLE: dict[str, Any] = {"figure.dpi": 110, "axes.grid": True, "grid.alpha": 0.3, "legend.fontsize": 8}
+STYLE: dict[RcKeyType, Any] = {"figure.dpi": 110, "axes.grid": True, "grid.alpha": 0.3, "legend.fontsize": 8}
 
 F = TypeVar("F", bound=Callable[..., Any])
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -80,9 +81,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = ArgumentParser(prog="python -m kbctrl.sim", description=__doc__.splitlines()[0])
     ap.add_argument("--f", type=float, default=2.0, help="wave frequency in Hz (negative: reversed wave); default 2")
     ap.add_argument("--turn-at", type=float, default=10.0, help="time of the deflection in s; default 10")
-    ap.add_argument("--xbr-frac", type=float, default=0.133, help="trailing-segment length as a fraction of L_fin; default 0.133")
+    ap.add_argument("--xbr-frac", type=float, default=0.133,
+                    help="trailing-segment length as a fraction of L_fin; default 0.133")
     turn = ap.add_mutually_exclusive_group()
-    turn.add_argument("--theta-end", type=float, help="mean deflection of the last ray in deg (sign: + turns to starboard)")
+    turn.add_argument("--theta-end", type=float,
+                      help="mean deflection of the last ray in deg (sign: + turns to starboard)")
     turn.add_argument("--alpha-deg", type=float, help="trailing-segment angle alpha in deg, instead of --theta-end")
     ap.add_argument("--t-end", type=float, default=60.0, help="simulated time in s; default 60")
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
@@ -179,8 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     if turning:
         print(f"  turn from t = {args.turn_at:g} s: x_br = {x_br * 1000:.1f} mm ({100 * args.xbr_frac:.1f} % L_fin), "
               f"theta_end = {theta_end_deg:.1f} deg, alpha = {math.degrees(alpha):.1f} deg")
-    print(f"  at t = {args.t_end:g} s: u = {fin['u']:.4f} m/s, v = {fin['v']:.4f} m/s, r = {math.degrees(fin['r']):.2f} deg/s, "
-          f"heading {math.degrees(fin['psi']):.1f} deg, position N {fin['x']:.2f} m E {fin['y']:.2f} m")
+    print(f"  at t = {args.t_end:g} s: u = {fin['u']:.4f} m/s, v = {fin['v']:.4f} m/s, "
+          f"r = {math.degrees(fin['r']):.2f} deg/s, heading {math.degrees(fin['psi']):.1f} deg, "
+          f"position N {fin['x']:.2f} m E {fin['y']:.2f} m")
     if flowing:
         print(f"  through the water at t = {args.t_end:g} s: u = {water['u']:.4f} m/s, v = {water['v']:.4f} m/s, "
               f"position N {water['x']:.2f} m E {water['y']:.2f} m (ground minus c t)")
@@ -203,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def through_water(final: dict[str, float], current: tuple[float, float], t_s: float) -> dict[str, float]:
+def through_water(final: dict[str, float], current: Sequence[float], t_s: float) -> dict[str, float]:
     """A state over ground at time t as seen through a uniform current: position minus c t, velocity minus c."""
     psi = final["psi"]
     c_n, c_e = current

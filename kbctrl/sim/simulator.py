@@ -17,6 +17,7 @@ from typing import Protocol
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from kbctrl.io import write_csv, write_json
 from kbctrl.model.dynamics import (
@@ -85,7 +86,8 @@ class Schedule:
 
     @classmethod
     def constant(cls, a: Sequence[float]) -> Schedule:
-        return cls((0.0,), (tuple(float(x) for x in a),))
+        f, x_br, alpha = (float(x) for x in a)
+        return cls((0.0,), ((f, x_br, alpha),))
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """The input at each time in ``t`` (shape (len(t), 3))."""
@@ -164,7 +166,7 @@ class Simulator:
     """
 
     def __init__(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None,
-                 dt_s: float = DT_PAPER_S, current=(0.0, 0.0), input_lag_s: Sequence[float] | None = None):
+                 dt_s: float = DT_PAPER_S, current=(0.0, 0.0), input_lag_s: ArrayLike | None = None):
         from kbctrl.sim.disturbance import CurrentField
         if not dt_s > 0:
             raise ValueError(f"dt_s must be positive, got {dt_s}")
@@ -191,7 +193,7 @@ class Simulator:
     def current_at(self, north_m, east_m) -> np.ndarray:
         return self.field.at(north_m, east_m)
 
-    def advance(self, s: Sequence[float], a: np.ndarray, n_steps: int | None = None) -> np.ndarray:
+    def advance(self, s: ArrayLike, a: ArrayLike, n_steps: int | None = None) -> np.ndarray:
         """States after each of the steps (shape (n, 6)); ``a`` is (3,) held for n_steps, or (n, 3)."""
         a = np.asarray(a, dtype=float)
         if a.ndim == 1:
@@ -209,7 +211,7 @@ class Simulator:
         self.last_inputs = z[:, NX:]
         return z[:, :NX]
 
-    def reset(self, a_act: Sequence[float] | None = None) -> None:
+    def reset(self, a_act: ArrayLike | None = None) -> None:
         """Set the fin's actual input before a run with input lag (default: the first command)."""
         self.a_act = None if a_act is None else np.asarray(a_act, dtype=float).copy()
 
@@ -221,7 +223,7 @@ class Simulator:
             raise ValueError(f"x_br must lie in [0, L_fin = {self.params.l_fin_m} m], got "
                              f"[{x_br.min():.4g}, {x_br.max():.4g}]")
 
-    def run(self, s0: Sequence[float], inputs: Schedule | Controller, t_end_s: float,
+    def run(self, s0: ArrayLike, inputs: Schedule | Controller, t_end_s: float,
             stop: Callable[[float, np.ndarray], bool] | None = None) -> SimResult:
         """Simulate from ``s0`` to ``t_end_s`` (or until ``stop(t, s)`` is true at a controller sample)."""
         n = int(round(t_end_s / self.dt_s))
@@ -232,7 +234,9 @@ class Simulator:
         if isinstance(inputs, Schedule):
             a = inputs.sample(t)
             states = np.vstack([s0, self.advance(s0, a[:-1])])
-            a = np.vstack([self.last_inputs, self.last_inputs[-1:]])
+            applied = self.last_inputs
+            assert applied is not None  # set by advance
+            a = np.vstack([applied, applied[-1:]])
         else:
             states, a = self._closed_loop(s0, inputs, n, stop)
             t = t[: len(states)]
@@ -269,7 +273,7 @@ class Simulator:
         return SimResult(t, states, a, tau.T, f1.ravel(), f2.ravel(),
                          power, energy, self.model.fidelity, self.dt_s, integrator)
 
-    def run_cvodes(self, s0: Sequence[float], schedule: Schedule, t_end_s: float,
+    def run_cvodes(self, s0: ArrayLike, schedule: Schedule, t_end_s: float,
                    rtol: float = 1e-10, atol: float = 1e-10) -> SimResult:
         """The same run with CVODES (adaptive BDF), sampled on the RK4 grid: a reference to check RK4.
 

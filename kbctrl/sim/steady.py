@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from kbctrl.model.dynamics import NP, NU, NX, CoupledTerms, Model, model_for, param_vector
 from kbctrl.model.integrators import step_chain
@@ -89,7 +89,7 @@ def _newton(model: Model, surge_only: bool) -> ca.Function:
                          {"abstol": 1e-13, "max_iter": 60, "error_on_fail": False})
 
 
-def steady_state(params: VesselParams, a: Sequence[float], fidelity: str = "paper",
+def steady_state(params: VesselParams, a: ArrayLike, fidelity: str = "paper",
                  terms: CoupledTerms | None = None, tol: float = 1e-9) -> SteadyState:
     """Steady (u, v, r) for the constant input ``a = (f, x_br, alpha)``.
 
@@ -130,7 +130,7 @@ def steady_state(params: VesselParams, a: Sequence[float], fidelity: str = "pape
     if not residual <= tol:
         raise SteadyStateError(f"no steady state for f={f:g} Hz, x_br={x_br:g} m, alpha={alpha:g} rad "
                                f"(|nu_dot| = {residual:.3g} after settling and Newton)")
-    return SteadyState(float(nu[0]), float(nu[1]), float(nu[2]), tuple(float(x) for x in a), residual)
+    return SteadyState(float(nu[0]), float(nu[1]), float(nu[2]), (float(f), float(x_br), float(alpha)), residual)
 
 
 def _norm(res: ca.Function, nu, a, p) -> float:
