@@ -199,7 +199,7 @@ def test_cli_json_has_the_public_keys(tmp_path, capsys):
 def test_cli_pid_gains_written_and_read_back(tmp_path, capsys):
     gains_path, a, b = tmp_path / "gains.yaml", tmp_path / "a.json", tmp_path / "b.json"
     assert _cli(["--controller", "pid", "--json", str(a), "--write-gains", str(gains_path)], capsys)[0] == 0
-    assert _cli(["--controller", "pid", "--config", str(gains_path), "--json", str(b)], capsys)[0] == 0
+    assert _cli(["--controller", "pid", "--controller-config", str(gains_path), "--json", str(b)], capsys)[0] == 0
     da, db = json.loads(a.read_text()), json.loads(b.read_text())
     assert da["design"]["tuned"] and not db["design"]["tuned"]
     for loop, gains in da["design"]["gains"].items():
@@ -217,7 +217,7 @@ def _write(tmp_path, name, text):
     (["--controller", "lqr", "--xbr-frac", "0"], "x_br0"),
     (["--controller", "pid", "--f", "3.5"], "cruise envelope"),
     (["--controller", "lqr", "--f", "0.2"], "cruise envelope"),
-    (["--controller", "mpc"], "unknown controller"),
+    (["--controller", "mpc"], "invalid choice"),
     (["--controller", "lqr", "--f", "abc"], "invalid float"),
     (["--controller", "lqr", "--fidelity", "exact"], "invalid choice"),
     (["--controller", "pid", "--fidelity", "exact"], "invalid choice"),
@@ -237,7 +237,7 @@ def test_cli_non_positive_definite_weight(old, new, tmp_path, capsys):
     assert old in text
     cfg = _write(tmp_path, "lqr.yaml", text.replace(old, new, 1))
     out = tmp_path / "never.json"
-    code, cap = _cli(["--controller", "lqr", "--config", cfg, "--json", str(out)], capsys)
+    code, cap = _cli(["--controller", "lqr", "--controller-config", cfg, "--json", str(out)], capsys)
     assert code == 2 and "positive definite" in cap.err and len(cap.err.strip().splitlines()) == 1
     assert not out.exists()
 
@@ -433,18 +433,18 @@ def test_cli_gains_tuned_on_one_fidelity_are_refused_on_the_other(tmp_path, caps
     args = ["--controller", "pid", "--t-heading", "5", "--t-surge", "5"]
     assert _cli(args + ["--fidelity", "coupled", "--write-gains", str(gains)], capsys)[0] == 0
     out = tmp_path / "never.json"
-    code, cap = _cli(args + ["--config", str(gains), "--json", str(out)], capsys)
+    code, cap = _cli(args + ["--controller-config", str(gains), "--json", str(out)], capsys)
     assert code == 2 and "tuned on the coupled fidelity" in cap.err and len(cap.err.strip().splitlines()) == 1
     assert not out.exists()
-    code, cap = _cli(args + ["--fidelity", "coupled", "--config", str(gains), "--scheduled"], capsys)
+    code, cap = _cli(args + ["--fidelity", "coupled", "--controller-config", str(gains), "--scheduled"], capsys)
     assert code == 2 and "fixed gains" in cap.err
 
 
 def test_cli_bad_coupled_block_is_one_line(tmp_path, capsys):
     text = lqr.DEFAULT_LQR_CONFIG.read_text().replace("  damping:\n    method: none", "  damping:\n    method: exact")
     cfg = _write(tmp_path, "lqr.yaml", text)
-    code, cap = _cli(["--controller", "lqr", "--config", cfg], capsys)  # checked even for the paper fidelity
+    code, cap = _cli(["--controller", "lqr", "--controller-config", cfg], capsys)  # checked even for the paper fidelity
     assert code == 2 and "(coupled): damping: method" in cap.err and len(cap.err.strip().splitlines()) == 1
     cfg = _write(tmp_path, "lqr2.yaml", lqr.DEFAULT_LQR_CONFIG.read_text() + "  horizon: 3\n")
-    code, cap = _cli(["--controller", "lqr", "--config", cfg], capsys)
+    code, cap = _cli(["--controller", "lqr", "--controller-config", cfg], capsys)
     assert code == 2 and "coupled: unknown key 'horizon'" in cap.err

@@ -132,7 +132,7 @@ def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
 def test_cli_writes_log_summary_and_plots(tmp_path):
     out = tmp_path / "run"
     proc = run_module("kbctrl.mpc", "--waypoints", str(PATHS / "uturn.yaml"), "--out", str(out), "--plot",
-                      "--quiet", "--json", str(tmp_path / "summary.json"))
+                      "--json", str(tmp_path / "summary.json"))
     assert proc.returncode == 0, proc.stderr
     assert "finished" in proc.stdout
     data = json.loads((tmp_path / "summary.json").read_text())
@@ -187,7 +187,7 @@ def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, 
 def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
     out = tmp_path / "run"
     proc = run_module("kbctrl.mpc", "--waypoints", str(PATHS / "close.yaml"), "--fidelity", "coupled",
-                      "--out", str(out), "--quiet", "--json", str(tmp_path / "summary.json"))
+                      "--out", str(out), "--json", str(tmp_path / "summary.json"))
     assert proc.returncode == 0, proc.stderr
     assert "coupled fidelity" in proc.stdout
     data = json.loads((tmp_path / "summary.json").read_text())

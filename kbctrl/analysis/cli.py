@@ -24,20 +24,21 @@ from kbctrl.design import pid as pid_mod
 from kbctrl.design.linearize import check_operating_point
 from kbctrl.errors import ArgumentParser, UserError
 from kbctrl.io import write_json
-from kbctrl.model.dynamics import FIDELITIES
-from kbctrl.model.params import DEFAULT_CONFIG, VesselParams, load_params
+from kbctrl.model.config import read_yaml
+from kbctrl.model.params import VesselParams, load_params
+from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, plot_folder
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = ArgumentParser(prog="python -m kbctrl.analysis", description=__doc__.splitlines()[0])
-    ap.add_argument("--controller", required=True, help="lqr or pid")
-    ap.add_argument("--fidelity", choices=FIDELITIES, default="paper",
-                    help="model fidelity of the trim, the design and the nonlinear steps; default paper")
+    ap.add_argument("--controller", required=True, choices=CONTROLLERS, help="the design to analyse")
+    add_fidelity(ap, "model fidelity of the trim, the design and the nonlinear steps; default paper")
     ap.add_argument("--f", type=float, default=DEFAULT_F0_HZ, help="trim wave frequency f0 in Hz; default 2")
     ap.add_argument("--xbr-frac", type=float, default=DEFAULT_XBR_FRAC,
                     help="trim breaking point x_br0 as a fraction of L_fin; default 0.133")
-    ap.add_argument("--config", type=Path, help="controller config (default configs/lqr.yaml or configs/pid.yaml)")
-    ap.add_argument("--vessel", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
+    add_config(ap, "--vessel")
+    ap.add_argument("--controller-config", type=Path, metavar="PATH",
+                    help="controller config (default: the shipped lqr.yaml or pid.yaml)")
     ap.add_argument("--heading-step", type=float, default=30.0, help="heading step in deg; default 30")
     ap.add_argument("--surge-step", type=float, default=0.05, help="surge-speed step in m/s; default 0.05")
     ap.add_argument("--t-heading", type=float, help="heading-step run length in s; default 100 x max(1, 2 Hz / f0)")
@@ -45,16 +46,32 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--scheduled", action="store_true",
                     help="run the steps with the whole gain schedule (LQR and PID)")
     ap.add_argument("--no-anti-windup", action="store_true", help="switch the integrators' anti-windup off")
-    ap.add_argument("--json", type=Path, help="write the analysis JSON here")
-    ap.add_argument("--plot", type=Path, metavar="DIR", help="write bode.png, steps.png and envelope.png into DIR")
+    add_outputs(ap, plot_dir_alias=True)
     ap.add_argument("--write-gains", type=Path, metavar="PATH", help="PID: write the tuned gains as a YAML config")
     return ap.parse_args(argv)
 
 
+def _load_vessel(path: Path) -> VesselParams:
+    """The vessel config; a controller config passed as --config (its old meaning) is named as such."""
+    try:
+        return load_params(path)
+    except UserError:
+        try:
+            data = read_yaml(path)
+        except UserError:
+            data = {}
+        if {"q", "r"} <= set(data) or "loops" in data or "heading" in data or "schedule_f0_hz" in data:
+            raise UserError(f"--config {path}: this is a controller config; --config is the vessel file, "
+                            f"pass a controller config as --controller-config") from None
+        raise
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    if args.controller not in CONTROLLERS:
-        raise UserError(f"unknown controller {args.controller!r}: expected one of {', '.join(CONTROLLERS)}")
+    plot_dir = plot_folder(args, "analysis")
+    for path, option, folder in ((args.out, "--out", True), (plot_dir, "--plot", True), (args.json, "--json", False),
+                                 (args.write_gains, "--write-gains", False)):
+        check_writable(path, option, folder)
     for name in ("f", "xbr_frac", "heading_step", "surge_step"):
         if not math.isfinite(getattr(args, name)):
             raise UserError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(args, name)}")
@@ -71,16 +88,16 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError("--surge-step must be non-zero")
     if args.write_gains is not None and args.controller != "pid":
         raise UserError("--write-gains applies to --controller pid only")
-    params = load_params(args.vessel)
+    params = _load_vessel(args.config)
     x_br0 = args.xbr_frac * params.l_fin_m
     check_operating_point(params, args.f, x_br0)
     cfg: lqr_mod.LQRConfig | pid_mod.PIDConfig
     if args.controller == "lqr":
-        cfg_path = args.config or lqr_mod.DEFAULT_LQR_CONFIG
+        cfg_path = args.controller_config or lqr_mod.DEFAULT_LQR_CONFIG
         cfg = lqr_mod.load_lqr_config(cfg_path, args.fidelity)
         setup = setup_lqr(params, cfg, args.f, x_br0, scheduled=args.scheduled)
     else:
-        cfg_path = args.config or pid_mod.DEFAULT_PID_CONFIG
+        cfg_path = args.controller_config or pid_mod.DEFAULT_PID_CONFIG
         cfg = pid_mod.load_pid_config(cfg_path, args.fidelity)
         tuned_on = (cfg.tuned_at or {}).get("fidelity", args.fidelity)
         if tuned_on != args.fidelity:
@@ -94,18 +111,24 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--surge-step {args.surge_step:g} m/s would ask for u <= 0 from u0 = {trim_u:.3f} m/s")
     result = analyse(params, setup, math.radians(args.heading_step), args.surge_step, t_heading, t_surge,
                      anti_windup=not args.no_anti_windup, envelope_cfg=cfg)
-    result.meta = {"config": str(cfg_path), "vessel": str(args.vessel), "fidelity": args.fidelity, "f0_hz": args.f,
+    result.meta = {"config": str(cfg_path), "controller_config": str(cfg_path), "vessel": str(args.config),
+                   "fidelity": args.fidelity, "f0_hz": args.f,
                    "x_br0_m": x_br0, "xbr_frac": args.xbr_frac, "anti_windup": not args.no_anti_windup}
-    _print_summary(result, params)
+    if not args.quiet:
+        _print_summary(result, params)
+    if args.out:
+        write_json(args.out / "analysis.json", result.to_dict())
     if args.json:
         write_json(args.json, result.to_dict())
     if args.write_gains:
         assert isinstance(cfg, pid_mod.PIDConfig)  # --write-gains with LQR was refused above
         tuned = {"f0_hz": args.f, "x_br0_m": x_br0, "fidelity": args.fidelity}
         pid_mod.write_gains_yaml(args.write_gains, cfg, pid_mod.PIDGains(**_flat_gains(setup.design["gains"])), tuned)
-    if args.plot:
+    if plot_dir is not None:
         from kbctrl.plots.analysis import plot_analysis
-        plot_analysis(result, args.plot)
+        plot_analysis(result, plot_dir)
+        if not args.quiet:
+            print(f"  wrote the figures into {plot_dir}")
     return 0
 
 

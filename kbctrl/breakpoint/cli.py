@@ -7,9 +7,10 @@ from __future__ import annotations
 import math
 
 from kbctrl.breakpoint.optimise import OBJECTIVES, BreakpointResult, check_request, optimise_breakpoint
-from kbctrl.errors import UserError
+from kbctrl.errors import ArgumentParser, UserError
 from kbctrl.io import write_json
-from kbctrl.model.params import VesselParams
+from kbctrl.model.params import VesselParams, load_params
+from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, plot_folder
 
 
 def describe(res: BreakpointResult, params: VesselParams) -> str:
@@ -49,12 +50,6 @@ def describe(res: BreakpointResult, params: VesselParams) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pathlib import Path
-
-    from kbctrl.errors import ArgumentParser
-    from kbctrl.model.dynamics import FIDELITIES
-    from kbctrl.model.params import DEFAULT_CONFIG, load_params
-
     ap = ArgumentParser(prog="python -m kbctrl.breakpoint",
                 description="The breaking point x_br that maximises yaw authority for a fin deflection.")
     ap.add_argument("--theta-end", type=float, required=True, metavar="DEG",
@@ -66,14 +61,16 @@ def main(argv: list[str] | None = None) -> int:
     flow.add_argument("--surge", type=float, metavar="U", help="surge speed u in m/s for the yaw moment (v = 0)")
     flow.add_argument("--cruise", action="store_true",
                       help="take the yaw moment at the steady straight-swimming speed at f")
-    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
-    ap.add_argument("--fidelity", choices=FIDELITIES, default="paper")
-    ap.add_argument("--json", type=Path, metavar="PATH", help="write the answer as JSON here")
+    add_config(ap)
+    add_fidelity(ap)
+    add_outputs(ap)
     args = ap.parse_args(argv)
+    plot_dir = plot_folder(args, "breakpoint")
+    check_writable(args.out, "--out", folder=True)
+    check_writable(plot_dir, "--plot", folder=True)
+    check_writable(args.json, "--json")
 
     params = load_params(args.config)
-    if args.json is not None and args.json.is_dir():
-        raise UserError(f"--json {args.json} is a directory; give a file name")
     if args.surge is not None:
         if not math.isfinite(args.surge):
             raise UserError(f"--surge must be a finite number, got {args.surge}")
@@ -88,12 +85,21 @@ def main(argv: list[str] | None = None) -> int:
 
     res = optimise_breakpoint(params, theta, args.f, args.objective, flow_state, fidelity=args.fidelity)
     record = {**res.as_dict(), "config": str(args.config), "fidelity": args.fidelity}
-    print(f"kbctrl.breakpoint ({args.fidelity} fidelity): {describe(res, params)}")
+    if not args.quiet:
+        print(f"kbctrl.breakpoint ({args.fidelity} fidelity): {describe(res, params)}")
     if args.objective == "turn-radius":
         rate = optimise_breakpoint(params, theta, args.f, "yaw-rate", fidelity=args.fidelity)
-        print(f"Separately, the largest steady yaw rate: {describe(rate, params)}")
+        if not args.quiet:
+            print(f"Separately, the largest steady yaw rate: {describe(rate, params)}")
         record["yaw_rate_opt"] = {k: rate.as_dict()[k] for k in
                                   ("xbr_opt_m", "xbr_opt_frac", "value", "unit", "best_ray_frac", "best_ray_value")}
+    if args.out:
+        write_json(args.out / "breakpoint.json", record)
     if args.json:
         write_json(args.json, record)
+    if plot_dir is not None:
+        from kbctrl.plots.breakpoint import plot_breakpoint
+        plot_breakpoint(res, plot_dir / "breakpoint.png")
+        if not args.quiet:
+            print(f"  wrote {plot_dir / 'breakpoint.png'}")
     return 0

@@ -7,8 +7,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from kbctrl.campaign.runner import PERCENTILES, RESULTS_FILE, ResultsLog, load_spec, run_campaign, unique_records
+import yaml
+
+from kbctrl.campaign.runner import PERCENTILES, RESULTS_FILE, ResultsLog, run_campaign, spec_from_dict, unique_records
 from kbctrl.errors import ArgumentParser, UserError
+from kbctrl.io import write_json
+from kbctrl.model.config import read_yaml
+from kbctrl.model.dynamics import FIDELITIES
+from kbctrl.options import add_outputs, check_writable
 from kbctrl.resources import resolve
 
 
@@ -20,10 +26,15 @@ def parse_args(argv):
     engine = ap.add_mutually_exclusive_group()
     engine.add_argument("--dask", metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS (tcp://HOST:8786)")
     engine.add_argument("--dask-local", action="store_true", help="start a Dask LocalCluster on this machine")
-    ap.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/campaigns/)")
+    ap.add_argument("--config", type=Path, metavar="PATH",
+                    help="vessel config for every run, in place of the spec's vessel_config")
+    ap.add_argument("--fidelity", choices=FIDELITIES,
+                    help="the model for every run (the MPC's, and the plant's unless the spec names one), "
+                         "in place of the spec's fidelity")
+    add_outputs(ap)
     ap.add_argument("--resume", action="store_true", help="finish the campaign in --out without redoing a run")
-    ap.add_argument("--no-plots", action="store_true", help="skip the figures")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--no-plots", action="store_true",
+                    help="no figures (the default; kept so that older command lines still run)")
     return ap.parse_args(argv)
 
 
@@ -74,17 +85,29 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--workers must be at least 1, got {args.workers}")
     if args.resume and args.out is None:
         raise UserError("--resume needs --out, the folder of the campaign to finish")
+    if args.plot and args.no_plots:
+        raise UserError("--plot and --no-plots contradict each other")
+    check_writable(args.out, "--out", folder=True)
+    check_writable(args.json, "--json")
     args.spec = resolve(args.spec, "campaign")
-    spec = load_spec(args.spec)
+    data = read_yaml(args.spec)
+    overrides = {k: v for k, v in (("vessel_config", str(args.config) if args.config else None),
+                                   ("fidelity", args.fidelity)) if v is not None}
+    spec = spec_from_dict({**data, **overrides}, str(args.spec), default_name=args.spec.stem)
     spec_text = args.spec.read_text()
+    if overrides:
+        spec_text += "\n# command-line overrides\n" + yaml.safe_dump(overrides, sort_keys=True)
     workers = args.workers or (2 if args.dask_local else 1)
     out = args.out or _default_out(spec.name)
     summary = run_campaign(spec, out, spec_text, workers=workers, dask=args.dask, dask_local=args.dask_local,
                            resume=args.resume, progress=not args.quiet)
-    if not args.no_plots:
+    if args.plot:
         from kbctrl.plots.campaign import plot_campaign
         records = unique_records(ResultsLog(Path(out) / RESULTS_FILE).read(), spec)
         summary["plots"] = [p.name for p in plot_campaign(spec, records, Path(out))]
-    print(describe(summary))
-    print(f"  wrote {out}")
+    if args.json:
+        write_json(args.json, summary)
+    if not args.quiet:
+        print(describe(summary))
+        print(f"  wrote {out}")
     return 0

@@ -6,8 +6,7 @@ One way to build each controller: :func:`kbctrl.design.lqr.controller_from_confi
 """
 from kbctrl.design.linearize import Linearization, Trim, linearize, trim_straight, trim_turn
 from kbctrl.design.lqr import LQRConfig, LQRController, LQRDesign, design_lqr, load_lqr_config, schedule_lqr
-from kbctrl.design.pid import (PIDConfig, PIDController, PIDDesign, PIDGains, design_pid, load_pid_config,
-                               schedule_pid)
+from kbctrl.design.pid import PIDConfig, PIDController, PIDDesign, PIDGains, design_pid, load_pid_config, schedule_pid
 from kbctrl.design.servo import InputLimits, LinearLaw
 
 __all__ = ["Linearization", "Trim", "linearize", "trim_straight", "trim_turn", "LQRConfig", "LQRController",

@@ -157,6 +157,32 @@ def trim_turn(params: VesselParams, f0_hz: float, x_br0_m: float, alpha0_rad: fl
 
 
 @functools.cache
+def trim(params: VesselParams, f0_hz: float, x_br0_m: float, alpha0_rad: float = 0.0, fidelity: str = "paper",
+         terms: CoupledTerms | None = None) -> Trim:
+    """The operating point at (f0, x_br0, alpha0): straight swimming at alpha0 = 0, else a steady turn.
+
+    Parameters
+    ----------
+    params : VesselParams
+    f0_hz : float
+        Wave frequency in Hz, inside the cruise envelope.
+    x_br0_m : float
+        Breaking point in m, 0 < x_br0 <= L_fin.
+    alpha0_rad : float
+        Trailing-segment angle in rad; ``|alpha0| <= alpha_max(x_br0)``.
+    fidelity, terms :
+        The model, as in :func:`kbctrl.model.build_model`.
+
+    Returns
+    -------
+    Trim
+        The steady state s0 (heading 0 at the instant of linearisation) and the input a0.
+    """
+    if alpha0_rad == 0.0:
+        return trim_straight(params, f0_hz, x_br0_m, fidelity, terms)
+    return trim_turn(params, f0_hz, x_br0_m, alpha0_rad, fidelity, terms)
+
+
 def jacobian_function(model: Model) -> ca.Function:
     """(s, a, p, c) -> (A = d s_dot/d s (6x6), B = d s_dot/d a (6x3)), by algorithmic differentiation."""
     s = ca.SX.sym("s", NX)

@@ -9,16 +9,15 @@ and with --plot the figures. Every input file is checked before anything runs.
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 from kbctrl.errors import ArgumentParser, UserError
 from kbctrl.io import write_json
-from kbctrl.model.dynamics import FIDELITIES
-from kbctrl.model.params import DEFAULT_CONFIG, load_params
+from kbctrl.model.params import load_params
 from kbctrl.mpc.course import load_course
 from kbctrl.mpc.mission import default_t_max_s, run_mission
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
+from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, default_out
 from kbctrl.progress import ProgressBar
 from kbctrl.resources import resolve
 
@@ -27,17 +26,13 @@ def parse_args(argv):
     ap = ArgumentParser(prog="python -m kbctrl.mpc", description=__doc__.splitlines()[0])
     ap.add_argument("--waypoints", type=Path, required=True,
                     help="course file (YAML), or the name of a shipped course (square, zigzag, uturn, behind, close)")
-    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
+    add_config(ap)
     ap.add_argument("--mpc", type=Path, default=DEFAULT_MPC_CONFIG, help="MPC settings (YAML)")
-    ap.add_argument("--solver", help=f"one of {', '.join(SOLVERS)} (default: the MPC config's, rti)")
-    ap.add_argument("--fidelity", choices=FIDELITIES, default="paper",
-                    help="model fidelity of the plant and of the MPC's prediction (default: paper)")
+    ap.add_argument("--solver", choices=SOLVERS, help="the NMPC's solver (default: the MPC config's, rti)")
+    add_fidelity(ap, "model fidelity of the plant and of the MPC's prediction (default: paper)")
     ap.add_argument("--t-max", type=float, help="time limit in s (default: from the course's length)")
     ap.add_argument("--rays", action="store_true", help="keep x_br on the robot's ray positions k L_fin / 15")
-    ap.add_argument("--out", type=Path, help="output folder (default: a new folder under runs/)")
-    ap.add_argument("--json", type=Path, help="also write the summary JSON here")
-    ap.add_argument("--plot", action="store_true", help="write path, states, inputs and solve-time PNGs")
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_outputs(ap)
     return ap.parse_args(argv)
 
 
@@ -58,17 +53,10 @@ class Progress:
         self.bar.close()
 
 
-def _default_out(course_name: str) -> Path:
-    base = Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{course_name}"
-    out, k = base, 1
-    while out.exists():
-        k += 1
-        out = base.with_name(f"{base.name}-{k}")
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    check_writable(args.out, "--out", folder=True)
+    check_writable(args.json, "--json")
     params = load_params(args.config)
     settings = load_mpc_settings(args.mpc, params)
     course = load_course(resolve(args.waypoints, "course"))
@@ -78,9 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.t_max is not None and not (math.isfinite(args.t_max) and args.t_max > 0):
         raise UserError(f"--t-max must be a positive number of seconds, got {args.t_max:g}")
     t_max = args.t_max if args.t_max is not None else default_t_max_s(course, settings)
-    out = args.out or _default_out(course.name)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out}: exists and is not a folder")
+    out = args.out or default_out(course.name)
 
     progress = Progress(t_max, not args.quiet)
     res = run_mission(params, course, settings, solver=solver, t_max_s=t_max, rays=args.rays, on_step=progress,
@@ -95,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot:
         from kbctrl.plots.mpc import plot_mission
         plot_mission(res, out)
+    if args.quiet:
+        return 0
     s = summary
     state = "finished" if s["finished"] else f"NOT finished within {t_max:.0f} s"
     print(f"kbctrl.mpc [{solver}{', rays' if args.rays else ''}, {args.fidelity} fidelity] {course.name}: {state}: "

@@ -23,6 +23,7 @@ import numpy as np
 
 from kbctrl.errors import ConfigError
 from kbctrl.model.config import check_keys, number, read_yaml
+from kbctrl.resources import resolve
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,32 @@ class Course:
     start_psi_rad: float
     waypoints_m: np.ndarray   # (n, 2): north, east
     radii_m: np.ndarray       # (n,)
+
+    @classmethod
+    def from_waypoints(cls, waypoints, start=(0.0, 0.0), start_psi_deg: float = 0.0,
+                       acceptance_radius_m: float | list[float] = 0.5, name: str = "course") -> Course:
+        """A course from waypoints in code, checked as a course file is.
+
+        Parameters
+        ----------
+        waypoints : sequence of (north, east)
+            Waypoints in m, NED.
+        start : (north, east)
+            The start position in m.
+        start_psi_deg : float
+            The start heading in deg (0 = north, 90 = east).
+        acceptance_radius_m : float or list of float
+            Each waypoint's acceptance radius in m (one for all, or one each).
+        name : str
+        """
+        pts = [[float(v) for v in wp] for wp in waypoints]
+        radii = acceptance_radius_m if isinstance(acceptance_radius_m, list) else [acceptance_radius_m] * len(pts)
+        if len(radii) != len(pts):
+            raise ConfigError(f"{name}: {len(radii)} acceptance radii for {len(pts)} waypoints")
+        data = {"name": name, "start": {"x": float(start[0]), "y": float(start[1]), "psi_deg": float(start_psi_deg)},
+                "waypoints": [{"x": p[0], "y": p[1], "radius": float(r)} if len(p) == 2 else p
+                              for p, r in zip(pts, radii)]}
+        return course_from_dict(data, name, default_name=name)
 
     @property
     def n(self) -> int:
@@ -99,5 +126,6 @@ def course_from_dict(data: dict, where: str, default_name: str = "course") -> Co
 
 
 def load_course(path: str | Path) -> Course:
-    path = Path(path)
+    """A course file, or a shipped course by name (``square``, ``zigzag``, ``uturn``, ``behind``, ``close``)."""
+    path = resolve(path, "course")
     return course_from_dict(read_yaml(path), str(path), default_name=path.stem)

@@ -21,7 +21,7 @@ from kbctrl.model.dynamics import STATE_NAMES
 from kbctrl.model.fin import coupling_excess
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc.course import Course
-from kbctrl.mpc.nmpc import MPCSettings, PathMPC
+from kbctrl.mpc.nmpc import MPCSettings, PathMPC, load_mpc_settings
 from kbctrl.sim.simulator import SimResult, Simulator
 
 if TYPE_CHECKING:
@@ -136,7 +136,7 @@ def constraint_violations(inputs: np.ndarray, a0: np.ndarray, settings: MPCSetti
     }
 
 
-def run_mission(params: VesselParams, course: Course, settings: MPCSettings, solver: str | None = None,
+def run_mission(params: VesselParams, course: Course, settings: MPCSettings | None = None, solver: str | None = None,
                 t_max_s: float | None = None, rays: bool = False, plant: Simulator | None = None,
                 mpc: PathMPC | None = None, sensor=None,
                 on_step: Callable[[float, PathMPC], None] | None = None,
@@ -147,6 +147,10 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
     ----------
     params : VesselParams
         The controller's model and, unless ``plant`` is given, the plant.
+    course : Course
+        The waypoints (:func:`kbctrl.mpc.course.load_course`, :meth:`Course.from_waypoints`).
+    settings : MPCSettings, optional
+        The MPC's settings; default the shipped mpc.yaml, checked against ``params``.
     fidelity : {"paper", "coupled"}
         The model fidelity of the MPC and, unless ``plant`` is given, of the plant
         (coupled: all of :class:`kbctrl.model.CoupledTerms` on).
@@ -160,6 +164,8 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings, sol
     on_step : callable, optional
         Called after every MPC step with (t, mpc), e.g. for a progress bar.
     """
+    settings = settings if settings is not None else (mpc.settings if mpc is not None
+                                                      else load_mpc_settings(params=params))
     mpc = mpc or PathMPC(params, settings, course, solver=solver, rays=rays, fidelity=fidelity)
     plant = plant or Simulator(params, fidelity)
     t_max_s = default_t_max_s(course, settings) if t_max_s is None else t_max_s

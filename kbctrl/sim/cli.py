@@ -33,9 +33,10 @@ import numpy as np
 
 from kbctrl.errors import ArgumentParser, UserError
 from kbctrl.io import write_json
-from kbctrl.model.dynamics import FIDELITIES, STATE_NAMES
+from kbctrl.model.dynamics import STATE_NAMES
 from kbctrl.model.fin import alpha_from_theta_end, coupling_excess, theta_end_from_alpha
-from kbctrl.model.params import DEFAULT_CONFIG, load_params
+from kbctrl.model.params import load_params
+from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, plot_folder
 from kbctrl.sim.simulator import Schedule, Simulator
 from kbctrl.sim.steady import steady_state
 
@@ -88,16 +89,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                       help="mean deflection of the last ray in deg (sign: + turns to starboard)")
     turn.add_argument("--alpha-deg", type=float, help="trailing-segment angle alpha in deg, instead of --theta-end")
     ap.add_argument("--t-end", type=float, default=60.0, help="simulated time in s; default 60")
-    ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="vessel config (YAML)")
-    ap.add_argument("--fidelity", choices=FIDELITIES, default="paper")
+    add_config(ap)
+    add_fidelity(ap)
     ap.add_argument("--current", metavar="N,E", default="0,0",
                     help="uniform water current in m/s, north and east (NED); default 0,0")
     ap.add_argument("--init", metavar="x,y,psi,u,v,r", default="0,0,0,0,0,0",
                     help="initial state: position (m), heading (rad), body velocities over ground (m/s, m/s, "
                          "rad/s); default zeros (at rest)")
-    ap.add_argument("--json", type=Path, help="write the summary JSON here")
-    ap.add_argument("--csv", type=Path, help="write the time series CSV here")
-    ap.add_argument("--plot", type=Path, metavar="DIR", help="write timeseries.png and path.png into DIR")
+    add_outputs(ap, plot_dir_alias=True)
+    ap.add_argument("--csv", type=Path, metavar="PATH", help="also write the time series CSV here")
     return ap.parse_args(argv)
 
 
@@ -109,6 +109,11 @@ def _finite(name: str, value: float) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    plot_dir = plot_folder(args, "sim")
+    check_writable(args.out, "--out", folder=True)
+    check_writable(plot_dir, "--plot", folder=True)
+    check_writable(args.json, "--json")
+    check_writable(args.csv, "--csv")
     current = parse_vector("--current", args.current)
     init = parse_vector("--init", args.init)
     params = load_params(args.config)
@@ -172,6 +177,29 @@ def main(argv: list[str] | None = None) -> int:
         "steady": steady.as_dict(),
         "turn_radius_m": radius,
     }
+    if not args.quiet:
+        _print_summary(args, params, res, init, current, steady, water, radius, turning, x_br, alpha, theta_end_deg)
+    if args.out:
+        write_json(args.out / "summary.json", summary)
+        res.to_csv(args.out / "trajectory.csv")
+    if args.json:
+        write_json(args.json, summary)
+    if args.csv:
+        res.to_csv(args.csv)
+    if plot_dir is not None:
+        from kbctrl.plots.common import plot_paths, plot_timeseries
+        label = f"x_br {100 * args.xbr_frac:.1f} % L_fin, theta_end {theta_end_deg:.0f} deg" if turning else "straight"
+        plot_timeseries([res], [label], plot_dir / "timeseries.png", mark_t_s=args.turn_at if turning else None,
+                        title=f"Knifebot, f = {args.f:g} Hz ({args.fidelity})")
+        where = f", current N {current[0]:g} E {current[1]:g} m/s" if any(current) else ""
+        plot_paths([res], [label], plot_dir / "path.png", title=f"Path over ground (NED){where}")
+        if not args.quiet:
+            print(f"  wrote the figures into {plot_dir}")
+    return 0
+
+
+def _print_summary(args, params, res, init, current, steady, water, radius, turning, x_br, alpha,
+                   theta_end_deg) -> None:
     fin = res.final
     flowing = any(current)
     print(f"kbctrl.sim ({args.fidelity} fidelity): f = {args.f:g} Hz, V_wave = {args.f * params.wavelength_m:.3f} m/s")
@@ -193,18 +221,6 @@ def main(argv: list[str] | None = None) -> int:
           + (f", turning radius {radius:.3f} m ({radius / params.l_hull_m:.2f} L_hull)" if radius else "")
           + ("; over ground that circle drifts with the current" if flowing and radius else ""))
     print(f"  electrical energy {res.energy_j[-1]:.1f} J")
-    if args.json:
-        write_json(args.json, summary)
-    if args.csv:
-        res.to_csv(args.csv)
-    if args.plot:
-        from kbctrl.plots.common import plot_paths, plot_timeseries
-        label = f"x_br {100 * args.xbr_frac:.1f} % L_fin, theta_end {theta_end_deg:.0f} deg" if turning else "straight"
-        plot_timeseries([res], [label], args.plot / "timeseries.png", mark_t_s=args.turn_at if turning else None,
-                        title=f"Knifebot, f = {args.f:g} Hz ({args.fidelity})")
-        where = f", current N {current[0]:g} E {current[1]:g} m/s" if flowing else ""
-        plot_paths([res], [label], args.plot / "path.png", title=f"Path over ground (NED){where}")
-    return 0
 
 
 def through_water(final: dict[str, float], current: Sequence[float], t_s: float) -> dict[str, float]:

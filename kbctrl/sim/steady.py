@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
+from kbctrl.errors import UserError
 from kbctrl.model.dynamics import NP, NU, NX, CoupledTerms, Model, model_for, param_vector
 from kbctrl.model.integrators import step_chain
 from kbctrl.model.params import VesselParams
@@ -32,8 +33,12 @@ SETTLE_TIME_S = 400.0   # pseudo-transient run that gives Newton its start
 SETTLE_DT_S = 0.1
 
 
-class SteadyStateError(RuntimeError):
-    """No steady state was found for the input."""
+class SteadyStateError(UserError):
+    """No steady state was found for the input.
+
+    A user's error as far as the command line goes: with physical coefficients the vessel
+    settles, so its message names the vessel config, one line and exit 2.
+    """
 
 
 @dataclass(frozen=True)
@@ -122,13 +127,18 @@ def steady_state(params: VesselParams, a: ArrayLike, fidelity: str = "paper",
             u = float(_newton(model, True)(0.5 * v_wave, np.r_[a, p]))
             nu = np.array([u, 0.0, 0.0])
     else:
-        nu = _settle(model, a, p)
+        try:
+            nu = _settle(model, a, p)
+        except SteadyStateError as exc:
+            coefficients = f"c_t = {params.c_t:g}, c_d_surge = {params.c_d_surge:g}, mass = {params.m_kg:g} kg"
+            raise SteadyStateError(f"{params.source}: {exc}; check the config's coefficients ({coefficients})"
+                                   ) from None
         polished = np.asarray(_newton(model, False)(nu, np.r_[a, p])).ravel()
         if np.all(np.isfinite(polished)) and _norm(res, polished, a, p) <= _norm(res, nu, a, p):
             nu = polished
     residual = _norm(res, nu, a, p)
     if not residual <= tol:
-        raise SteadyStateError(f"no steady state for f={f:g} Hz, x_br={x_br:g} m, alpha={alpha:g} rad "
+        raise SteadyStateError(f"{params.source}: no steady state for f={f:g} Hz, x_br={x_br:g} m, alpha={alpha:g} rad "
                                f"(|nu_dot| = {residual:.3g} after settling and Newton)")
     return SteadyState(float(nu[0]), float(nu[1]), float(nu[2]), (float(f), float(x_br), float(alpha)), residual)
 
