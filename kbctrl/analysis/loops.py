@@ -153,8 +153,9 @@ def setup_lqr(params: VesselParams, cfg: lqr_mod.LQRConfig, f0_hz: float, x_br0_
     designs = lqr_mod.schedule_lqr(params, cfg, x_br0_m, fidelity=fidelity) if scheduled else [d]
     limits = InputLimits.at(params, x_br0_m, cfg.f_min_hz)
 
-    def make(u_ref, psi_ref, anti_windup=True):
-        return lqr_mod.LQRController(designs, limits, u_ref, psi_ref, cfg.dt_s, anti_windup)
+    def make(u_ref, psi_ref, anti_windup=True):  # the one way to build the controller
+        return lqr_mod.controller_from_config(params, cfg, f0_hz, x_br0_m, u_ref, psi_ref, scheduled, anti_windup,
+                                              fidelity)
 
     design = {"states": list(d.states), "inputs": list(PLANT_INPUTS), "K": d.K,
               "Q": np.diag(d.Q), "R": np.diag(d.R), "design_eig": [[e.real, e.imag] for e in d.eig],
@@ -172,8 +173,8 @@ def setup_pid(params: VesselParams, cfg: pid_mod.PIDConfig, f0_hz: float, x_br0_
     gains = d.gains
     limits = InputLimits.at(params, x_br0_m, cfg.f_min_hz)
 
-    def make(u_ref, psi_ref, anti_windup=True):
-        return pid_mod.PIDController(gains, f0_hz, limits, u_ref, psi_ref, cfg.dt_s, anti_windup, schedule)
+    def make(u_ref, psi_ref, anti_windup=True):  # the one way to build the controller
+        return pid_mod.controller_from_config(d.lin, cfg, params, u_ref, psi_ref, anti_windup, scheduled)[0]
 
     surge, heading = cfg.specs_at(f0_hz)
     design = {"gains": gains.as_dict(), "tuned": cfg.gains is None,

@@ -23,6 +23,7 @@ import numpy as np
 
 from kbctrl.errors import ConfigError
 from kbctrl.model.config import check_keys, number, read_yaml
+from kbctrl.model.geometry import cross_track
 from kbctrl.resources import resolve
 
 
@@ -85,7 +86,7 @@ class Course:
         """Signed distance of points from the line of the segment leading to waypoint i (+ to its right)."""
         p0, t, _ = self.segment(i)
         xy = np.atleast_2d(xy)
-        return -(xy[:, 0] - p0[0]) * t[1] + (xy[:, 1] - p0[1]) * t[0]
+        return cross_track(p0[0], p0[1], t[0], t[1], xy[:, 0], xy[:, 1])
 
 
 def course_from_dict(data: dict, where: str, default_name: str = "course") -> Course:

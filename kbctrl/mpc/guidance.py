@@ -39,13 +39,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kbctrl.model.geometry import ssa
+from kbctrl.model.geometry import cross_track, ssa
 from kbctrl.mpc.course import Course
 
 # Layout of one stage's parameter vector.
 P0X, P0Y, TX, TY, WX, WY, M_LOS, M_PUR, M_FIX, HX, HY, W_CTE, U_SCALE = range(13)
 N_STAGE_PARAMS = 13
 TURN_ROUND_DEG = 100.0
+
+
+def los_direction(p0_n, p0_e, t_n, t_e, north, east, lookahead_m):
+    """Fossen's lookahead-based line of sight: the direction ``lookahead t - e n`` and the cross-track error e.
+
+    ``n = (-t_e, t_n)`` is the segment's left normal, so a vessel to the right of the path
+    (e > 0) is steered back to its left. The direction is not normalised. Plain arithmetic:
+    the numpy guidance and the MPC's CasADi cost call this one law.
+    """
+    e = cross_track(p0_n, p0_e, t_n, t_e, north, east)
+    return lookahead_m * t_n + e * t_e, lookahead_m * t_e - e * t_n, e
 
 
 @dataclass
@@ -131,14 +142,12 @@ class Guidance:
         if mode == 1:
             return self.course.waypoints_m[i] - xy
         p0, t = c["p0"][i], c["t"][i]
-        e = -(xy[0] - p0[0]) * t[1] + (xy[1] - p0[1]) * t[0]
-        return self.lookahead_m * t - e * np.array([-t[1], t[0]])
+        d_n, d_e, _ = los_direction(p0[0], p0[1], t[0], t[1], xy[0], xy[1], self.lookahead_m)
+        return np.array([d_n, d_e])
 
     def _turn_round(self, xy0: np.ndarray, psi0: float, i: int, c: dict) -> float | None:
         """+1 (starboard) or -1 (port) if the LOS reference lies more than TURN_ROUND_DEG off the heading."""
-        p0, t = c["p0"][i], c["t"][i]
-        e = -(xy0[0] - p0[0]) * t[1] + (xy0[1] - p0[1]) * t[0]
-        ref = self.lookahead_m * t - e * np.array([-t[1], t[0]])
+        ref = self._reference(i, 0, xy0, c)
         h = np.array([np.cos(psi0), np.sin(psi0)])
         if np.dot(ref, h) >= np.cos(np.radians(TURN_ROUND_DEG)) * np.linalg.norm(ref):
             return None

@@ -279,10 +279,8 @@ class OCP:
         c = ca.SX.sym("c", NC)
         x, y, psi, u = z[0], z[1], z[2], z[3]
         a_prev = z[NX:]
-        t = ca.vertcat(sp_[G.TX], sp_[G.TY])
-        e = -(x - sp_[G.P0X]) * t[1] + (y - sp_[G.P0Y]) * t[0]
-        normal = ca.vertcat(-t[1], t[0])
-        los = s.lookahead_m * t - e * normal
+        los_n, los_e, e = G.los_direction(sp_[G.P0X], sp_[G.P0Y], sp_[G.TX], sp_[G.TY], x, y, s.lookahead_m)
+        los = ca.vertcat(los_n, los_e)
         los = los / ca.sqrt(ca.sumsqr(los))
         to_wp = ca.vertcat(sp_[G.WX] - x, sp_[G.WY] - y)
         # Pursuit direction, its length tapered inside 0.1 m so it is smooth at the waypoint itself.
