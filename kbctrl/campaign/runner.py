@@ -306,7 +306,19 @@ def spec_from_dict(data: dict, where: str = "spec", default_name: str = "campaig
 
 
 def load_spec(path: str | Path) -> CampaignSpec:
-    path = Path(path)
+    """Read and check a campaign spec.
+
+    Parameters
+    ----------
+    path : path
+        A spec file (``kind: scenarios`` or ``kind: breakpoint``), or a shipped spec by name.
+
+    Returns
+    -------
+    CampaignSpec
+        The runs, each drawn from ``(seed, run)`` only.
+    """
+    path = _resolve(str(path))
     return spec_from_dict(read_yaml(path), str(path), default_name=path.stem)
 
 

@@ -57,7 +57,11 @@ START_OFFSET_KEYS = ("x_m", "y_m", "psi_deg")
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything one run needs. Paths are relative to the repository unless absolute."""
+    """Everything one run needs: plain data (JSON-able, picklable) for a local process or a Dask worker.
+
+    Paths are taken as written from the current folder, else as the shipped file they name
+    (``configs/paths/square.yaml``); each field below says what it switches on.
+    """
 
     course: str
     seed: int = 0
@@ -218,7 +222,19 @@ def setup_run(sc, params, settings, course) -> RunSetup:
 
 
 def run_scenario(scenario: Scenario | dict[str, Any]) -> dict:
-    """Run one scenario; returns the mission summary plus estimator figures and a 1 Hz path."""
+    """Run one scenario: its plant, MPC and observer over its course.
+
+    Parameters
+    ----------
+    scenario : Scenario or dict
+        The run (a dict is checked as :meth:`Scenario.from_dict` does).
+
+    Returns
+    -------
+    dict
+        The mission summary (``finished``, ``cte_max_m``, ...), the scenario, the
+        estimator's figures and the path at 1 Hz; JSON-able.
+    """
 
     sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
     params = load_params(sc.resolved(sc.vessel_config))

@@ -395,7 +395,21 @@ class PIDDesign:
 
 
 def design_pid(lin: Linearization, cfg: PIDConfig) -> PIDDesign:
-    """The PID at ``lin``'s trim: the config's fixed gains if it has them, else tuned to its spec."""
+    """The PI (surge) and PID (heading) pair at ``lin``'s trim.
+
+    Parameters
+    ----------
+    lin : Linearization
+        The plant at the trim (:func:`kbctrl.design.linearize.linearize`).
+    cfg : PIDConfig
+        The config: fixed gains, or a crossover and phase-margin spec per loop.
+
+    Returns
+    -------
+    PIDDesign
+        The config's fixed gains if it has them, else gains tuned to its spec at this trim,
+        and the surge feedforward in Hz per m/s.
+    """
     gains = cfg.gains if cfg.gains is not None else tune(lin, cfg)
     return PIDDesign(lin, gains, float(-lin.A_design[I_U, I_U] / lin.B[I_U, I_F]))
 

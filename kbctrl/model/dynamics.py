@@ -349,11 +349,26 @@ class Model:
 @functools.cache
 def build_model(fidelity: str = "paper", terms: CoupledTerms | None = None,
                 tables: Tables | None = None) -> Model:
-    """Build the model's Functions for ``fidelity`` ("paper" or "coupled").
+    """Build the model's CasADi Functions (cached: one build per structure).
 
-    ``terms`` selects the coupled fidelity's additions (all on by default) and
-    must be None for the paper fidelity. ``tables`` (from :func:`tables_of`)
-    replaces constant coefficients by measured tables.
+    Parameters
+    ----------
+    fidelity : {"paper", "coupled"}
+        The paper's decoupled equations, or Fossen's coupled form (docs/model.md).
+    terms : CoupledTerms, optional
+        The coupled fidelity's additions (all on by default); must be None for "paper".
+    tables : Tables, optional
+        Measured coefficient tables (from :func:`tables_of`); default the constants.
+
+    Returns
+    -------
+    Model
+        ``dynamics(s[6], a[3], p[NP], c[2]) -> s_dot``, ``forces`` and ``coefficients``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown fidelity, or terms given to the paper fidelity.
     """
     if fidelity not in FIDELITIES:
         raise ValueError(f"unknown fidelity {fidelity!r}: expected one of {', '.join(FIDELITIES)}")

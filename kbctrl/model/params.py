@@ -223,6 +223,22 @@ def params_from_dict(data: dict, where: str = "<config>") -> VesselParams:
 
 
 def load_params(path: str | Path | None = None) -> VesselParams:
-    """Load and check a vessel config (default ``configs/knifebot.yaml``)."""
+    """Load and check a vessel config.
+
+    Parameters
+    ----------
+    path : path, optional
+        A YAML file of ``key: {value, unit, source}`` entries; default the shipped knifebot.yaml.
+
+    Returns
+    -------
+    VesselParams
+        Frozen, SI units in the field names (angles in radians).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file, the entry, the value and what was expected.
+    """
     path = Path(path) if path is not None else DEFAULT_CONFIG
     return params_from_dict(read_yaml(path), where=str(path))

@@ -127,6 +127,17 @@ def course_from_dict(data: dict, where: str, default_name: str = "course") -> Co
 
 
 def load_course(path: str | Path) -> Course:
-    """A course file, or a shipped course by name (``square``, ``zigzag``, ``uturn``, ``behind``, ``close``)."""
+    """Read and check a course.
+
+    Parameters
+    ----------
+    path : path
+        A course file (``start: {x, y, psi_deg}``, ``acceptance_radius``, ``waypoints``), or a
+        shipped course by name (``square``, ``zigzag``, ``uturn``, ``behind``, ``close``).
+
+    Returns
+    -------
+    Course
+    """
     path = resolve(path, "course")
     return course_from_dict(read_yaml(path), str(path), default_name=path.stem)

@@ -122,7 +122,24 @@ _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_"
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None) -> MPCSettings:
-    """Read and check an MPC config; with ``params``, also check it against the vessel."""
+    """Read and check an MPC config.
+
+    Parameters
+    ----------
+    path : path, optional
+        The settings file; default the shipped mpc.yaml.
+    params : VesselParams, optional
+        With a vessel, the settings are also checked against it (rates, x_br, f limits).
+
+    Returns
+    -------
+    MPCSettings
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the key and what was expected.
+    """
     path = Path(path) if path is not None else DEFAULT_MPC_CONFIG
     data = read_yaml(path)
     where = str(path)
@@ -444,7 +461,26 @@ class PathMPC:
 
     It keeps the plan (warm start), the guidance and a log of every step. A
     failed solve never ends the run: the shifted previous plan's input is used
-    (projected onto the constraints) and the failure is counted.
+    (projected onto the constraints) and the failure is counted. The waypoint
+    progress lives in its guidance, which :func:`kbctrl.mpc.mission.run_mission`
+    advances with the plant's positions.
+
+    Parameters
+    ----------
+    params : VesselParams
+        The model the MPC predicts with.
+    settings : MPCSettings
+        Horizon, weights, limits and solver options (:func:`load_mpc_settings`).
+    course : Course
+        The waypoints to follow.
+    solver : {"rti", "ipopt"}, optional
+        Default: the settings' solver.
+    rays : bool
+        Keep x_br on the robot's ray positions.
+    fidelity : {"paper", "coupled"}
+        The prediction model; the minimum turning circle of the guidance is that model's.
+    terms : CoupledTerms, optional
+        The coupled model's terms.
     """
 
     def __init__(self, params: VesselParams, settings: MPCSettings, course, solver: str | None = None,
