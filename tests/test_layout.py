@@ -75,8 +75,8 @@ def test_no_import_circles():
 def test_compute_layers_never_import_matplotlib():
     for name, path in MODULES.items():
         if not _is_command(name) and name.split(".")[1:2] != ["plots"]:
-            text = path.read_text()
-            assert "matplotlib" not in {d.split(".")[0] for d in _imports(path)} and "import matplotlib" not in text, name
+            roots = {d.split(".")[0] for d in _imports(path)}
+            assert "matplotlib" not in roots and "import matplotlib" not in path.read_text(), name
 
 
 def test_importing_kbctrl_configures_nothing():
