@@ -19,8 +19,8 @@ os.environ.setdefault("KBCTRL_CACHE", tempfile.mkdtemp(prefix="kbctrl-bench-"))
 
 import numpy as np  # noqa: E402
 
-from kbctrl import codegen  # noqa: E402
-from kbctrl.model.params import REPO_ROOT, load_params  # noqa: E402
+from kbctrl.model import codegen  # noqa: E402
+from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.mpc.course import load_course  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
 from kbctrl.mpc.nmpc import build_ocp, load_mpc_settings  # noqa: E402
@@ -47,7 +47,7 @@ print(head)
 print("-" * len(head))
 for fid in FIDELITIES:
     for name in args.courses:
-        course = load_course(REPO_ROOT / "configs" / "paths" / f"{name}.yaml")
+        course = load_course(name)  # a shipped course by name
         rows = {}
         for solver in ("rti", "ipopt"):
             res = run_mission(params, course, settings, solver=solver, fidelity=fid)

@@ -15,7 +15,7 @@ os.environ["KBCTRL_CACHE"] = tempfile.mkdtemp(prefix="kbctrl-bench-")
 
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from kbctrl import codegen  # noqa: E402
+from kbctrl.model import codegen  # noqa: E402
 from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.sim.simulator import Schedule, Simulator  # noqa: E402
 

@@ -1,5 +1,5 @@
 # LQR on surge speed u (commanding f) and heading psi (commanding alpha), with
-# integral action on both (kbctrl.lqr). Read with kbctrl.lqr.load_lqr_config.
+# integral action on both (kbctrl.design.lqr). Read with kbctrl.design.lqr.load_lqr_config.
 # Weights follow Bryson's rule, Q_ii = 1 / (largest acceptable value)^2 and
 # R_jj = 1 / (largest acceptable input change)^2; each comment gives that value.
 
@@ -13,7 +13,7 @@ dt_s: 0.05
 # vessel. 0.25 Hz is half the low end of the paper's tested range.
 f_min_hz: 0.25
 
-# Equivalent linear sway/yaw damping of the design model (kbctrl.linearize):
+# Equivalent linear sway/yaw damping of the design model (kbctrl.design.linearize):
 # the describing function of the quadratic drag for a sinusoid whose amplitude is
 # amplitude_frac x the steady turn at full deflection (same f0 and x_br0). Half the
 # full-deflection turn rate is about the peak yaw rate of the design manoeuvre, a 30 deg

@@ -1,4 +1,4 @@
-# Nonlinear MPC defaults (kbctrl.nmpc). Units in the keys; the reason for each value beside it.
+# Nonlinear MPC defaults (kbctrl.mpc.nmpc). Units in the keys; the reason for each value beside it.
 
 # Sampling and horizon
 dt_s: 0.4           # MPC sample time: the yaw dynamics' time constants are 3-10 s, so 2.5 Hz resolves them; so are
@@ -18,7 +18,7 @@ rate_x_br_m_s: 0.10 # breaking-point slew: the whole fin in 3 s, two rays (40 mm
 rate_alpha_deg_s: 60.0  # trailing-segment slew: the ray motors move the mean angle well faster; 60 deg/s keeps
                         # the fin's mean shape quasi-steady, as the force model assumes
 
-# Guidance (line of sight on the active segment, see kbctrl/guidance.py)
+# Guidance (line of sight on the active segment, see kbctrl/mpc/guidance.py)
 u_ref_m_s: 0.14     # cruise surge speed: steady at f = 1.7 Hz, leaving the wave up to 3 Hz as margin to steer and recover
 lookahead_m: 2.5    # LOS lookahead: about twice the minimum turning radius (1.32 m paper, 0.87 m coupled fidelity), so the
                     # heading loop converges without overshoot

@@ -1,6 +1,6 @@
 # PI on surge speed u (commanding f) and PID on heading psi (commanding alpha),
-# tuned by kbctrl.pid to a gain-crossover frequency and a phase margin on the
-# linear design model at the trim. Read with kbctrl.pid.load_pid_config.
+# tuned by kbctrl.design.pid to a gain-crossover frequency and a phase margin on the
+# linear design model at the trim. Read with kbctrl.design.pid.load_pid_config.
 # Add a `gains:` block (as written by `python -m kbctrl.analysis --write-gains`)
 # to use fixed gains instead of tuning (then there is no gain schedule).
 
@@ -12,7 +12,7 @@ dt_s: 0.05
 # alpha's yaw moment vanishes or reverses (see configs/lqr.yaml).
 f_min_hz: 0.25
 
-# Equivalent sway/yaw damping of the design model (kbctrl.linearize): describing
+# Equivalent sway/yaw damping of the design model (kbctrl.design.linearize): describing
 # function at half the full-deflection turn rate. With the heading loop below, that
 # is the peak yaw rate of the design manoeuvre, a 30 deg heading change, on the
 # nonlinear vessel at 2 Hz (1.01 of it), so the design model has the damping the

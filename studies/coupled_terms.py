@@ -19,7 +19,7 @@ it: two codings of one physics); each term added alone to the paper equations;
 all terms; and all terms minus each one. For every row, four measurements:
 
 (a) the open-loop poles at straight cruise, f = 1, 2, 3 Hz: the eigenvalues of the
-    exact Jacobian (kbctrl.linearize, CasADi's derivatives, no added damping) in
+    exact Jacobian (kbctrl.design.linearize, CasADi's derivatives, no added damping) in
     sway and yaw. Surge decouples there (v = r = 0); heading adds a pole at 0.
 (b) the fin held straight after a 0.01 rad/s yaw-rate nudge from straight cruise at
     2 Hz, simulated for 300 s: does the vessel return to a straight line, or settle

@@ -26,7 +26,7 @@ RAD = math.radians
 
 
 def model_yaw_moment(params, x_br, theta_deg, f, u=0.0, v=0.0, fidelity="paper", terms=None):
-    """M_yaw straight from the model's forces Function (numeric alpha from kbctrl.fin), vectorised."""
+    """M_yaw straight from the model's forces Function (numeric alpha from kbctrl.model.fin), vectorised."""
     x_br = np.atleast_1d(np.asarray(x_br, dtype=float))
     n = x_br.size
     alpha = alpha_from_theta_end(RAD(theta_deg), x_br, params)

@@ -21,7 +21,7 @@ chosen):
   drop;
 * steps of the linear closed loop (``control.step_response``,
   ``control.step_info``) and the same steps on the nonlinear vessel through
-  :class:`kbctrl.simulate.Simulator` (a 30 deg heading change and a 0.05 m/s
+  :class:`kbctrl.sim.simulator.Simulator` (a 30 deg heading change and a 0.05 m/s
   surge change by default), from the trim, references stepped at t = 0;
 * margins over the cruise envelope: at each f0 of the config's schedule the
   design retuned there (LQR and PID alike), and under ``held`` the design of
@@ -356,7 +356,7 @@ def closed_loop_poles(lin: Linearization, law: LinearLaw) -> np.ndarray:
 
 def closed_loop_poles_exact(lin: Linearization, law: LinearLaw) -> np.ndarray:
     """The same loop closed on the exact Jacobian (no added damping), without an isolated sway pole
-    (kbctrl.servo.feedback_poles): what the controller meets near the trim."""
+    (kbctrl.design.servo.feedback_poles): what the controller meets near the trim."""
     return feedback_poles(plant(lin, design=False), law)
 
 

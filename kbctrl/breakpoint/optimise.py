@@ -268,7 +268,7 @@ def _continuation(params: VesselParams, fidelity: str, terms, n: int):
 def _steady_grid(params, x_grid, theta_end_rad, f_hz, fidelity, terms) -> np.ndarray:
     """Steady (u, v, r) at each x_br of the grid (shape (n, 3); NaN where none is found).
 
-    The vessel is settled from rest (:func:`kbctrl.steady.steady_state`) at an
+    The vessel is settled from rest (:func:`kbctrl.sim.steady.steady_state`) at an
     anchor point, the grid point of the largest hovering yaw moment of the
     model, then Newton continues from it towards both ends, each point starting
     from its neighbour's solution, in one chained call per direction. Where

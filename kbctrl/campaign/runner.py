@@ -7,8 +7,8 @@ A *spec* (YAML) says what to run; every run is independent, so the runs can go t
 any engine in any order:
 
 ``kind: scenarios`` (the default)
-    ``runs`` closed-loop MPC runs of a course (:func:`kbctrl.scenario.run_scenario`).
-    Every key of :class:`kbctrl.scenario.Scenario` may be given (course, current,
+    ``runs`` closed-loop MPC runs of a course (:func:`kbctrl.campaign.scenario.run_scenario`).
+    Every key of :class:`kbctrl.campaign.scenario.Scenario` may be given (course, current,
     noise, plant_scale, input_lag_s, estimator, solver, t_max_s, fidelity,
     plant_fidelity, plant_terms, start_offset, ...), and any value in them, at any
     depth, may be a distribution instead of a constant::

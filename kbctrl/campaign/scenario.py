@@ -8,7 +8,7 @@ same result.
 What a scenario can switch on (all off by default):
 
 * ``current``: a water current in the world frame, uniform or a shear layer
-  (see :class:`kbctrl.disturbance.CurrentField`); every fidelity takes it
+  (see :class:`kbctrl.sim.disturbance.CurrentField`); every fidelity takes it
   through the velocity relative to the water.
 * ``fidelity``: the MPC's model, ``"paper"`` (default) or ``"coupled"``;
   ``plant_fidelity``: the plant's (default: the MPC's), so a paper-model MPC
@@ -194,7 +194,7 @@ class RunSetup:
 
 
 def setup_run(sc, params, settings, course) -> RunSetup:
-    """The plant, the MPC and the observer for a scenario (kbctrl.scenario.Scenario).
+    """The plant, the MPC and the observer for a scenario (kbctrl.campaign.scenario.Scenario).
 
     The MPC predicts with ``sc.fidelity``; the plant runs ``sc.plant_fidelity``
     (by default the same) with ``sc.plant_terms`` when it is coupled. Every

@@ -2,7 +2,7 @@
 
 A trim is an operating point of the model: the steady straight swim at wave
 frequency ``f0`` with the trailing segment of length ``x_br0 > 0`` at
-``alpha = 0`` (v = r = 0, found by :func:`kbctrl.steady.steady_state`), or,
+``alpha = 0`` (v = r = 0, found by :func:`kbctrl.sim.steady.steady_state`), or,
 as an option, a steady turn at ``alpha0 != 0`` (there only the velocities
 (u, v, r) are steady; the heading grows at r0). :func:`linearize` takes the
 exact Jacobians of ``model.dynamics`` of either fidelity with CasADi's
@@ -16,7 +16,7 @@ output names (kbctrl.model), continuous or sampled (zero-order hold).
 Every rate of the linearisation scales with the wave speed: all forces are
 quadratic in velocity and u0 is proportional to f0, so A(f0) = (f0 / f1) A(f1)
 up to the kinematic rows and the loops at f0 are the loops at f1 in a time
-scaled by f1 / f0 (kbctrl.pid uses this to schedule its crossovers).
+scaled by f1 / f0 (kbctrl.design.pid uses this to schedule its crossovers).
 
 The paper fidelity's missing damping (docs/model.md): quadratic drag
 ``Y_vv |v| v`` and ``N_rr |r| r`` has zero slope at v = r = 0, and so does the

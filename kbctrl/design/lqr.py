@@ -1,6 +1,6 @@
 """LQR on surge speed and heading, with integral action on both, gain-scheduled over the cruise envelope.
 
-Design (per trim, on the design model of :mod:`kbctrl.linearize`): the
+Design (per trim, on the design model of :mod:`kbctrl.design.linearize`): the
 state ``x = (u - u_ref, ssa(psi - psi_ref), r[, v], z_u, z_psi)`` with the
 integrators ``z_u' = u - u_ref`` and ``z_psi' = ssa(psi - psi_ref)``, inputs
 ``(f - f0, alpha)``, and ``K`` from ``control.lqr`` with diagonal weights Q, R
@@ -13,7 +13,7 @@ As a Simulator controller (:class:`LQRController`) it commands
 
     f = f_ff(u_ref) - K_f x,   x_br = x_br0,   alpha = -K_alpha x,
 
-saturated to :class:`kbctrl.servo.InputLimits`. ``f_ff(u_ref)`` is the trim
+saturated to :class:`kbctrl.design.servo.InputLimits`. ``f_ff(u_ref)`` is the trim
 frequency of the commanded speed (interpolated in the table of trims), a
 feedforward that lets the integrator handle only the model error. With more
 than one design, K is interpolated element-wise in the measured surge speed u
@@ -188,7 +188,7 @@ class LQRDesign:
         return self.lin.trim.u0_m_s
 
     def law(self) -> LinearLaw:
-        """The unsaturated controller in trim deviations (kbctrl.servo.LinearLaw), for analysis."""
+        """The unsaturated controller in trim deviations (kbctrl.design.servo.LinearLaw), for analysis."""
         n_meas = len(PLANT_STATES)
         nx = len(self.states) - 2
         Sy = np.zeros((nx, n_meas))

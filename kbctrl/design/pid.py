@@ -2,7 +2,7 @@
 
 Specification (configs/pid.yaml): for each loop a gain-crossover frequency
 ``omega_c`` (rad/s) and a phase margin (deg) on the design model of
-:mod:`kbctrl.linearize` (exact A plus the stated equivalent damping). Each loop
+:mod:`kbctrl.design.linearize` (exact A plus the stated equivalent damping). Each loop
 is tuned on its diagonal plant, G_u = u / f and G_psi = psi / alpha (both
 fidelities decouple them at a straight trim; the analysis then reads the
 margins with the other loop closed):
@@ -37,14 +37,14 @@ integrals by forward Euler, the derivative filter by backward
 Euler on the wrapped heading increment; the derivative acts on the measured
 heading only, so a reference step gives no derivative kick (it does not change
 the loop transfer function). Commands f = f_ff + PI, alpha = PID, x_br = x_br0,
-saturated to :class:`kbctrl.servo.InputLimits`; f_ff is the trim f0 of a single
+saturated to :class:`kbctrl.design.servo.InputLimits`; f_ff is the trim f0 of a single
 design or, scheduled, the trim frequency of the commanded speed (the LQR's
 feedforward). Anti-windup (switchable): back-calculation, each integral is
 driven by (a_saturated - a_unsaturated) / Tt with the tracking time
 Tt = sqrt(Ti Td) for the PID and Ti / 2 for the PI (Astrom and Hagglund's rules
 of thumb: between Td and Ti).
 
-Fidelity: as in :mod:`kbctrl.lqr`, the top level of the config is the paper
+Fidelity: as in :mod:`kbctrl.design.lqr`, the top level of the config is the paper
 fidelity's and an optional ``coupled:`` block holds what differs on the coupled
 fidelity.
 """
@@ -111,7 +111,7 @@ class PIDGains:
                             "derivative": self.derivative}}
 
     def law(self, ff_hz_per_m_s: float = 0.0) -> LinearLaw:
-        """The unsaturated controller in trim deviations (kbctrl.servo.LinearLaw).
+        """The unsaturated controller in trim deviations (kbctrl.design.servo.LinearLaw).
 
         Controller states (I_u, I_psi[, x_d]): the two integrals and, for the
         filtered derivative, its state x_d' = -(N / Td) x_d + psi with
@@ -303,8 +303,8 @@ def write_gains_yaml(path: str | Path, cfg: PIDConfig, gains: PIDGains, tuned_at
     }
     if cfg.spec_f0_hz is not None:
         data["spec_f0_hz"] = cfg.spec_f0_hz
-    text = ("# PID gains tuned by kbctrl.pid from the specification below (crossover, phase margin)\n"
-            "# on the linear design model at tuned_at. Loaded as-is by kbctrl.pid.load_pid_config.\n")
+    text = ("# PID gains tuned by kbctrl.design.pid from the specification below (crossover, phase margin)\n"
+            "# on the linear design model at tuned_at. Loaded as-is by kbctrl.design.pid.load_pid_config.\n")
     return atomic_write_text(path, text + yaml.safe_dump(data, sort_keys=False))
 
 

@@ -7,7 +7,7 @@ psi with the trailing-segment angle alpha, around a straight trim
     f_min <= f <= f_max,     |alpha| <= alpha_max(x_br0) = atan(h_ref sin(theta_end,max) / x_br0),
 
 the second being the fin's coupling x_br |tan alpha| <= h_ref
-sin(theta_end,max) (docs/model.md, kbctrl.fin) at the held x_br0. There are no rate limits: the model has
+sin(theta_end,max) (docs/model.md, kbctrl.model.fin) at the held x_br0. There are no rate limits: the model has
 no actuator dynamics (the fin's rays re-shape the wave within a wave period,
 0.3 to 2 s, while the heading loop's time scales are tens of seconds).
 
@@ -19,7 +19,7 @@ the state-space form of the unsaturated controller in deviations from the trim:
 with references dr = (u_ref - u0, psi_ref - psi0), measurements
 dy = (psi, u, v, r) - trim (the :data:`PLANT_STATES`) and commands
 da = (f - f0, alpha - alpha0). The plant for analysis is the design model of
-:class:`kbctrl.linearize.Linearization` cut to those states and inputs:
+:class:`kbctrl.design.linearize.Linearization` cut to those states and inputs:
 x and y do not enter any derivative in still water, and x_br is held.
 """
 from __future__ import annotations
@@ -56,7 +56,7 @@ class InputLimits:
 
     @classmethod
     def at(cls, params: VesselParams, x_br0_m: float, f_min_hz: float) -> InputLimits:
-        """f in [f_min, params.f_max], |alpha| <= alpha_max(x_br0) from kbctrl.fin."""
+        """f in [f_min, params.f_max], |alpha| <= alpha_max(x_br0) from kbctrl.model.fin."""
         if not 0 <= f_min_hz < params.f_max_hz:
             raise UserError(f"f_min = {f_min_hz:g} Hz must lie in [0, f_max = {params.f_max_hz:g}) Hz")
         return cls(f_min_hz, params.f_max_hz, float(alpha_max(x_br0_m, params)), x_br0_m)

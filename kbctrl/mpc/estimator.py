@@ -7,7 +7,7 @@ applied; its Jacobian comes from CasADi, not from finite differences. With
 east) as a random walk: the offset-free formulation, in which any steady
 disagreement between the predicted and the measured motion is explained as a
 current, and the MPC predicts with that estimate. Measurements are the
-position fix, the heading and the yaw rate (kbctrl.disturbance.Sensor); the
+position fix, the heading and the yaw rate (kbctrl.sim.disturbance.Sensor); the
 heading innovation is wrapped with ``ssa``.
 """
 from __future__ import annotations

@@ -159,7 +159,7 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
     mpc : PathMPC, optional
         A prepared controller (e.g. with a forced failure for testing); its own fidelity counts.
     sensor : observer, optional
-        What the MPC sees (kbctrl.estimator.EKFObserver): without one it reads the true state.
+        What the MPC sees (kbctrl.mpc.estimator.EKFObserver): without one it reads the true state.
         With an observer that estimates the current, the MPC predicts with its estimate.
     on_step : callable, optional
         Called after every MPC step with (t, mpc), e.g. for a progress bar.

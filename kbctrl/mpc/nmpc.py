@@ -18,7 +18,7 @@ The optimal control problem, in the order of its maths:
   input regularisation and input rates), so Gauss-Newton gives the Hessian.
 
 Path following: the references are line-of-sight on the predicted positions
-(kbctrl.guidance), chosen over a contouring formulation with a progress
+(kbctrl.mpc.guidance), chosen over a contouring formulation with a progress
 variable because LOS needs no extra state, has one tuning length (the
 lookahead), and keeps every stage's cost a function of that stage alone.
 

@@ -1,4 +1,4 @@
-"""Figures of a course run (kbctrl.mission.MissionResult)."""
+"""Figures of a course run (kbctrl.mpc.mission.MissionResult)."""
 from __future__ import annotations
 
 import math

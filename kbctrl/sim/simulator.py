@@ -159,7 +159,7 @@ class Simulator:
         Integration step in s.
     current : (2,) array_like or CurrentField
         Water current in m/s, world frame: (north, east), or a field that varies in space
-        (kbctrl.disturbance.CurrentField). Every fidelity feels it through the velocity relative to the water.
+        (kbctrl.sim.disturbance.CurrentField). Every fidelity feels it through the velocity relative to the water.
     input_lag_s : (3,) array_like, optional
         Time constants (s) of a first-order lag on f, x_br and alpha; 0 means none.
         The actual inputs are what ``last_inputs`` and the results record.
