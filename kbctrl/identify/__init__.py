@@ -1,0 +1,1 @@
+"""System identification: the model's coefficients fitted to logged runs, towing and thrust-stand data."""
