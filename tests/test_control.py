@@ -203,7 +203,11 @@ def test_cli_pid_gains_written_and_read_back(tmp_path, capsys):
     da, db = json.loads(a.read_text()), json.loads(b.read_text())
     assert da["design"]["tuned"] and not db["design"]["tuned"]
     for loop, gains in da["design"]["gains"].items():
-        assert db["design"]["gains"][loop] == pytest.approx(gains, rel=1e-12)
+        got = db["design"]["gains"][loop]
+        assert set(got) == set(gains)
+        for key, value in gains.items():
+            # Gains are numbers; a loop's derivative mode is a word ("filtered"), compared as it is.
+            assert got[key] == (pytest.approx(value, rel=1e-12) if isinstance(value, float) else value), key
     assert db["loops"]["heading"]["pm_deg"] == pytest.approx(PID_CFG.heading.phase_margin_deg, abs=0.1)
 
 
