@@ -98,9 +98,12 @@ def test_offset_free_mpc_beats_the_mpc_without_the_estimate(current_runs):
     for seed in (0, 1):
         with_estimate = current_runs[("ekf-current", seed)]
         without = current_runs[("ekf", seed)]
+        # Judged on the true path: the MPC that predicts with the estimated current finishes and
+        # tracks tighter; the one without it is carried off its line (it may believe it reached a
+        # waypoint that its true path missed).
         assert with_estimate["finished"]
         assert with_estimate["cte_rms_m"] < without["cte_rms_m"]
-        assert with_estimate["time_s"] <= without["time_s"]
+        assert with_estimate["cte_max_m"] < without["cte_max_m"]
 
 
 def test_scenario_is_deterministic_and_plain_data():

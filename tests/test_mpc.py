@@ -46,7 +46,7 @@ def test_course_finished(runs, name, cte_max):
     assert np.all(np.diff(res.reached_at_s) > 0)
     traj = res.trajectory
     for (x, y), r, t in zip(res.course.waypoints_m, res.course.radii_m, res.reached_at_s):
-        k = int(round(t / traj.dt_s))
+        k = int(math.ceil(t / traj.dt_s - 1e-9))  # the entry is interpolated within a 0.01 s step
         assert math.hypot(traj.states[k, 0] - x, traj.states[k, 1] - y) <= r + 1e-9
 
 
@@ -69,7 +69,12 @@ def check_logged_inputs(res, settings, params):
 def test_constraints_hold_in_every_logged_step(runs, settings, params, name):
     res = runs(name)
     check_logged_inputs(res, settings, params)
-    assert res.summary()["max_constraint_violation"] <= TOL
+    s = res.summary()
+    # The applied inputs meet every constraint exactly (projection); the solver's own first
+    # input, before projection, meets the hard bounds and rate limits to the QP's tolerance.
+    assert s["applied_constraint_violation"] <= TOL
+    assert s["max_constraint_violation"] <= 1e-4
+    assert s["solver_inaccurate"] == 0
     # the controller does use all three inputs
     assert np.ptp(res.log_inputs[:, 0]) > 0.5 and np.ptp(res.log_inputs[:, 1]) > 0.01
     assert np.max(np.abs(res.log_inputs[:, 2])) > math.radians(20)
@@ -212,3 +217,42 @@ def test_bad_mpc_settings_are_refused(tmp_path, text, fragment):
     with pytest.raises(ConfigError, match=fragment) as err:
         load_mpc_settings(path)
     assert str(path) in str(err.value)
+
+
+def test_path_mpc_is_a_plain_simulator_controller(params, settings, runs):
+    # The MPC carries its own waypoint progress: in Simulator.run, with nothing but a stop rule,
+    # it finishes the course and reaches the waypoints when run_mission's controller did.
+    from kbctrl.sim.simulator import Simulator
+    course = load_course(PATHS / "uturn.yaml")
+    mpc = PathMPC(params, settings, course)
+    s0 = [*course.start_xy_m, course.start_psi_rad, 0.0, 0.0, 0.0]
+    res = Simulator(params).run(s0, mpc, 400.0, stop=lambda t, s: mpc.finished)
+    assert mpc.finished and len(mpc.reached_at_s) == course.n
+    assert res.t_s[-1] < 400.0
+    mission = runs("uturn")
+    np.testing.assert_allclose(mpc.reached_at_s, mission.controller_reached_at_s, atol=1e-9)
+    # ... and what it believed holds on the true path: each waypoint's circle was entered
+    for (x, y), r in zip(course.waypoints_m, course.radii_m):
+        assert np.min(np.hypot(res.states[:, 0] - x, res.states[:, 1] - y)) <= r
+
+
+def test_gate_rule_counts_a_crossing_within_the_radius():
+    from kbctrl.mpc.progress import WaypointProgress
+    wp = np.array([[5.0, 0.0], [5.0, 5.0]])
+    gate = WaypointProgress(wp, np.array([0.3, 0.3]), "gate", start_m=np.zeros(2))
+    circle = WaypointProgress(wp, np.array([0.3, 0.3]), "circle", start_m=np.zeros(2))
+    # 0.1 m abeam: inside the circle from (5 - sqrt(0.08), 0.1) on, level with the gate at x = 5
+    for prog in (gate, circle):
+        prog.update(0.0, [4.0, 0.1], 1.0, [4.8, 0.1])
+    assert gate.active == 0 and circle.active == 1
+    assert circle.reached_at_s[0] == pytest.approx((1.0 - np.sqrt(0.08)) / 0.8)
+    gate.update(1.0, [4.8, 0.1], 2.0, [5.2, 0.1])
+    assert gate.active == 1 and gate.reached_at_s[0] == pytest.approx(1.5)
+    # 0.35 m abeam of the second: a miss by both rules
+    for prog in (gate, circle):
+        prog.update(2.0, [4.65, 4.0], 3.0, [4.65, 6.0])
+    assert gate.active == 1 and circle.active == 1
+    # a stretch that steps over a circle between samples still counts (entry interpolated)
+    c = WaypointProgress(np.array([[1.0, 0.0]]), np.array([0.1]), "circle", start_m=np.zeros(2))
+    c.update(0.0, [0.0, 0.05], 1.0, [2.0, 0.05])
+    assert c.finished and c.reached_at_s[0] == pytest.approx((1.0 - np.sqrt(0.1 ** 2 - 0.05 ** 2)) / 2.0)

@@ -44,9 +44,9 @@ class Progress:
         self.bar = ProgressBar(enabled)
 
     def __call__(self, t: float, mpc) -> None:
-        g = mpc.guidance
-        self.bar.show(max(len(g.reached_at_s) / g.course.n, t / self.t_max_s),
-                      f"t = {t:6.1f} s  waypoint {min(g.active + 1, g.course.n)}/{g.course.n}  "
+        n = mpc.course.n
+        self.bar.show(max(len(mpc.reached_at_s) / n, t / self.t_max_s),
+                      f"t = {t:6.1f} s  waypoint {min(mpc.active + 1, n)}/{n}  "
                       f"failures {mpc.failures}")
 
     def close(self) -> None:

@@ -41,10 +41,14 @@ import numpy as np
 
 from kbctrl.model.geometry import cross_track, ssa
 from kbctrl.mpc.course import Course
+from kbctrl.mpc.progress import WaypointProgress
 
-# Layout of one stage's parameter vector.
-P0X, P0Y, TX, TY, WX, WY, M_LOS, M_PUR, M_FIX, HX, HY, W_CTE, U_SCALE = range(13)
-N_STAGE_PARAMS = 13
+# Layout of one stage's parameter vector: the tangent line (P0, T) whose LOS gives the course, the
+# waypoint pursued (W), the mode weights (LOS, pursuit, fixed heading H), the cross-track weight,
+# the speed through the water as a multiple of u_ref (negative when reversing) and the direction
+# the vessel points relative to its course over ground (+1 forwards, -1 reversing).
+P0X, P0Y, TX, TY, WX, WY, M_LOS, M_PUR, M_FIX, HX, HY, W_CTE, U_SCALE, DIR = range(14)
+N_STAGE_PARAMS = 14
 TURN_ROUND_DEG = 100.0
 
 
@@ -61,28 +65,33 @@ def los_direction(p0_n, p0_e, t_n, t_e, north, east, lookahead_m):
 
 @dataclass
 class Guidance:
-    """The course's progress: the active waypoint and when each was reached."""
+    """Line of sight on the straight legs between waypoints, with turn-round and escape rules.
+
+    Its waypoint progress (``progress``) is advanced by the controller that owns it.
+    """
 
     course: Course
     lookahead_m: float
     r_turn_m: float
     """Minimum steady turning radius times the margin (m)."""
-    active: int = 0
-    reached_at_s: list[float] = field(default_factory=list)
+    progress: WaypointProgress = field(init=False)
+    rule: str = "circle"
+
+    def __post_init__(self) -> None:
+        self.progress = WaypointProgress(self.course.waypoints_m, self.course.radii_m, self.rule,
+                                         start_m=np.asarray(self.course.start_xy_m))
+
+    @property
+    def active(self) -> int:
+        return self.progress.active
 
     @property
     def finished(self) -> bool:
-        return self.active >= self.course.n
+        return self.progress.finished
 
-    def update(self, t_s: np.ndarray, xy: np.ndarray) -> bool:
-        """Mark waypoints reached by the plant's positions ``xy`` (k, 2) at times ``t_s``; True when finished."""
-        for t, p in zip(t_s, xy):
-            if self.finished:
-                break
-            if np.hypot(*(p - self.course.waypoints_m[self.active])) <= self.course.radii_m[self.active]:
-                self.reached_at_s.append(float(t))
-                self.active += 1
-        return self.finished
+    @property
+    def reached_at_s(self) -> list[float]:
+        return self.progress.reached_at_s
 
     def inside_turning_circle(self, xy: np.ndarray, psi: float, target: np.ndarray) -> bool:
         starboard = np.array([-np.sin(psi), np.cos(psi)])
@@ -101,6 +110,7 @@ class Guidance:
         psi_pred = np.full(n, psi0) if psi_pred is None else np.asarray(psi_pred, dtype=float)
         out = np.zeros((n, N_STAGE_PARAMS))
         out[:, U_SCALE] = 1.0
+        out[:, DIR] = 1.0
         last = self.course.n - 1
         i = min(self.active, last)
         escape = self.inside_turning_circle(xy0, psi0, self.course.waypoints_m[i])

@@ -1,9 +1,15 @@
 """A course run: the MPC in closed loop with the simulated vessel, and what came of it.
 
-The MPC runs at its sample time; between samples the plant is integrated by
-the simulator at 0.01 s with the input held. Waypoints count as reached when a
-plant position (every 0.01 s) enters the acceptance circle. The run ends at the
-last waypoint or at the time limit (then it is reported as not finished).
+The MPC runs at its sample time as a plain controller that carries its own
+waypoint progress; between samples the plant is integrated by the simulator at
+0.01 s with the input held. The run ends when the controller has passed its
+last waypoint, or at the time limit.
+
+What the summary reports is judged on the plant's true path, not on what the
+controller believed: a waypoint counts as reached when the true path (every
+0.01 s) meets it by the settings' rule (circle or gate), and the run is
+finished only if the true path met every waypoint in order. With sensor noise
+the two can differ; ``controller_reached_at_s`` is the controller's own view.
 """
 from __future__ import annotations
 
@@ -18,10 +24,10 @@ import numpy as np
 
 from kbctrl.io import atomic_write_text, write_json
 from kbctrl.model.dynamics import STATE_NAMES
-from kbctrl.model.fin import coupling_excess
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc.course import Course
-from kbctrl.mpc.nmpc import MPCSettings, PathMPC, load_mpc_settings
+from kbctrl.mpc.nmpc import HARD_CONSTRAINTS, MPCSettings, PathMPC, input_violations, load_mpc_settings
+from kbctrl.mpc.progress import WaypointProgress
 from kbctrl.sim.simulator import SimResult, Simulator
 
 if TYPE_CHECKING:
@@ -55,6 +61,13 @@ class MissionResult:
     trajectory: SimResult
     t_max_s: float
     violations: dict = field(default_factory=dict)
+    """Each constraint's largest violation by the solver's own first inputs, before projection."""
+    applied_violations: dict = field(default_factory=dict)
+    """The same for the inputs applied to the plant, after projection."""
+    controller_reached_at_s: list[float] = field(default_factory=list)
+    log_inaccurate: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    cost_gaps: list = field(default_factory=list)
+    """(t, cost of the RTI plan's inputs, converged NLP's cost) at sampled steps."""
     observer: EKFObserver | None = None
     fidelity: str = "paper"
     """The MPC's model."""
@@ -94,9 +107,31 @@ class MissionResult:
             "horizon": self.settings.horizon,
             "horizon_s": self.settings.horizon * self.settings.dt_s,
             "dt_s": self.settings.dt_s,
-            "max_constraint_violation": max(self.violations.values()),
+            "max_constraint_violation": max(self.violations[k] for k in HARD_CONSTRAINTS),
             "constraint_violation": self.violations,
+            "applied_constraint_violation": max(self.applied_violations[k] for k in HARD_CONSTRAINTS),
+            "applied_constraint_violations": self.applied_violations,
+            "solver_inaccurate": int(np.sum(self.log_inaccurate)),
+            "rti_cost_gap": self.cost_gap_summary(),
+            "controller_reached_at_s": self.controller_reached_at_s,
+            "waypoint_rule": self.settings.waypoint_rule,
         }
+
+    def cost_gap_summary(self) -> dict | None:
+        """The RTI plan's open-loop cost against the converged NLP's at the same states: relative gap, median and p95.
+
+        Both costs are of trajectories that meet the dynamics (the RTI plan's inputs
+        are rolled out through the model), at the same state and references; a
+        negative gap means the one-iteration plan found a better local optimum
+        than IPOPT from that warm start. None for the IPOPT solver or when unsampled.
+        """
+        if not self.cost_gaps:
+            return None
+        rti = np.array([g[1] for g in self.cost_gaps])
+        nlp = np.array([g[2] for g in self.cost_gaps])
+        rel = (rti - nlp) / np.maximum(np.abs(nlp), 1e-9)
+        return {"median": float(np.median(rel)), "p95": float(np.percentile(rel, 95)), "max": float(np.max(rel)),
+                "samples": int(len(rel)), "every_steps": self.settings.cost_gap_every}
 
     def log_columns(self) -> dict[str, np.ndarray]:
         cols = {"t_s": self.log_t_s}
@@ -119,21 +154,6 @@ class MissionResult:
                  "trajectory": self.trajectory.to_csv(out / "trajectory.csv"),
                  "summary": write_json(out / "summary.json", self.summary())}
         return paths
-
-
-def constraint_violations(inputs: np.ndarray, a0: np.ndarray, settings: MPCSettings, params: VesselParams) -> dict:
-    """Largest violation of each input constraint over the applied inputs (0 when all hold)."""
-    a = np.vstack([a0, inputs])
-    d = np.abs(np.diff(a, axis=0))
-    f, x_br, alpha = inputs.T
-    return {
-        "f_bounds_hz": float(max(0.0, np.max(f - settings.f_max_hz), np.max(settings.f_min_hz - f))),
-        "x_br_bounds_m": float(max(0.0, np.max(x_br - params.l_fin_m), np.max(-x_br))),
-        "coupling_m": float(max(0.0, np.max(coupling_excess(x_br, alpha, params)))),
-        "rate_f_hz": float(max(0.0, np.max(d[:, 0] - settings.rates[0]))),
-        "rate_x_br_m": float(max(0.0, np.max(d[:, 1] - settings.rates[1]))),
-        "rate_alpha_rad": float(max(0.0, np.max(d[:, 2] - settings.rates[2]))),
-    }
 
 
 def run_mission(params: VesselParams, course: Course, settings: MPCSettings | None = None, solver: str | None = None,
@@ -178,9 +198,8 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
     inputs: list[np.ndarray] = []
     log: dict[str, list] = {"t": [], "s": [], "a": [], "cte": [], "active": [], "cost": []}
     k = 0
-    while k < n_max and not mpc.guidance.finished:
+    while k < n_max and not mpc.finished:
         t = k * settings.dt_s
-        active = mpc.guidance.active
         a_before = mpc.a_prev.copy()
         if sensor is None:
             a = mpc(t, s)
@@ -190,6 +209,9 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
                 mpc.current = c_hat
             a = mpc(t, s_hat)
             sensor.applied(a)
+        if mpc.finished:
+            break   # the controller's last waypoint was passed on the way to this sample
+        active = mpc.active
         log["t"].append(t)
         log["s"].append(s)
         log["a"].append(a)
@@ -198,7 +220,6 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         assert mpc.stage is not None  # set by the call above
         log["cost"].append(mpc.ocp.stage_cost(np.r_[s, a_before], a, mpc.stage[0], mpc.current))
         traj = plant.advance(s, a, n_sub)
-        mpc.guidance.update(t + plant.dt_s * np.arange(1, n_sub + 1), traj[:, :2])
         states.append(traj)
         applied = plant.last_inputs
         assert applied is not None  # set by advance
@@ -208,16 +229,31 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         if on_step is not None:
             on_step(t + settings.dt_s, mpc)
     all_states = np.vstack(states)
-    all_inputs = np.vstack(inputs + [inputs[-1][-1:]])
+    all_inputs = np.vstack(inputs + [inputs[-1][-1:]]) if inputs else np.tile(a0, (1, 1))
     t_plant = np.arange(len(all_states)) * plant.dt_s
     trajectory = plant.result(t_plant, all_states, all_inputs)
-    log_inputs = np.array(log["a"])
+    # The judge: the same rule on the plant's true path, every 0.01 s.
+    judge = WaypointProgress(course.waypoints_m, course.radii_m, settings.waypoint_rule,
+                             gate_directions=mpc.progress.gate_directions.copy()
+                             if mpc.progress.gate_directions is not None else None,
+                             start_m=np.asarray(course.start_xy_m))
+    judge.update(0.0, all_states[0, :2], 0.0, all_states[0, :2])
+    judge.update_path(t_plant, all_states[:, :2])
+    log_inputs = np.array(log["a"]).reshape(-1, 3)
+    steps = mpc.logs[:len(log["t"])] if len(mpc.logs) > len(log["t"]) else mpc.logs
+    solved = [lg for lg in steps if lg.ok]
+    a_solver = np.array([lg.a_solver for lg in solved]).reshape(-1, 3)
+    a_prev = np.array([lg.a_prev for lg in solved]).reshape(-1, 3)
+    applied_prev = np.vstack([a0, log_inputs[:-1]]) if len(log_inputs) else log_inputs
     return MissionResult(
-        course=course, settings=settings, params=mpc.params, solver=mpc.solver.name, finished=mpc.guidance.finished,
-        reached_at_s=list(mpc.guidance.reached_at_s), log_t_s=np.array(log["t"]), log_states=np.array(log["s"]),
+        course=course, settings=settings, params=mpc.params, solver=mpc.solver.name, finished=judge.finished,
+        reached_at_s=list(judge.reached_at_s), log_t_s=np.array(log["t"]), log_states=np.array(log["s"]),
         log_inputs=log_inputs, log_cte_m=np.array(log["cte"]), log_active=np.array(log["active"], dtype=float),
-        log_solve_s=np.array([lg.solve_s for lg in mpc.logs]), log_status=[lg.status for lg in mpc.logs],
-        log_ok=np.array([lg.ok for lg in mpc.logs]), log_stage_cost=np.array(log["cost"]), trajectory=trajectory,
-        t_max_s=t_max_s, violations=constraint_violations(log_inputs, a0, settings, mpc.params), observer=sensor,
+        log_solve_s=np.array([lg.solve_s for lg in steps]), log_status=[lg.status for lg in steps],
+        log_ok=np.array([lg.ok for lg in steps]), log_stage_cost=np.array(log["cost"]), trajectory=trajectory,
+        t_max_s=t_max_s, violations=input_violations(a_solver, a_prev, settings, mpc.params),
+        applied_violations=input_violations(log_inputs, applied_prev, settings, mpc.params),
+        controller_reached_at_s=list(mpc.reached_at_s), log_inaccurate=np.array([lg.inaccurate for lg in steps]),
+        cost_gaps=list(mpc.cost_gaps), observer=sensor,
         fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,
         plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms))

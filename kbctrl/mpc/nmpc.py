@@ -56,14 +56,16 @@ from kbctrl.errors import ConfigError, UserError
 from kbctrl.model.codegen import Native
 from kbctrl.model.config import check_keys, number, read_yaml
 from kbctrl.model.dynamics import NC, NP, NU, NX, CoupledTerms, model_for, param_vector
-from kbctrl.model.fin import ray_positions
+from kbctrl.model.fin import coupling_excess, ray_positions
 from kbctrl.model.integrators import rk4_step
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc import guidance as G
+from kbctrl.mpc.progress import RULES
 from kbctrl.resources import shipped
 from kbctrl.sim.steady import min_turn_radius, steady_state
 
 DEFAULT_MPC_CONFIG = shipped("mpc.yaml")
+OSQP_SOLVED, OSQP_SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 SOLVERS = ("rti", "ipopt")
 NZ = NX + NU          # augmented state: s and the previous input
 NS = 2                # coupling slacks per stage
@@ -104,6 +106,8 @@ class MPCSettings:
     sqp_step_tol: float = 0.0
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
+    waypoint_rule: str = "circle"
+    cost_gap_every: int = 10
 
     @property
     def rates(self) -> np.ndarray:
@@ -116,6 +120,8 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations"}
+_NONNEG_INT_FIELDS = {"cost_gap_every"}
+_CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES}
 _SIGNED_FIELDS = {"f_min_hz"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping"})
@@ -148,10 +154,12 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
     values = {}
     for name, raw in data.items():
         at = f"{where}: '{name}'"
-        if name == "solver":
-            if raw not in SOLVERS:
-                raise ConfigError(f"{at}: expected one of {', '.join(SOLVERS)}, got {raw!r}")
+        if name in _CHOICES:
+            if raw not in _CHOICES[name]:
+                raise ConfigError(f"{at}: expected one of {', '.join(_CHOICES[name])}, got {raw!r}")
             values[name] = raw
+        elif name in _NONNEG_INT_FIELDS:
+            values[name] = int(number(raw, at, integer=True, nonneg=True))
         elif name in _INT_FIELDS:
             values[name] = int(number(raw, at, integer=True, positive=True))
         elif name in _SIGNED_FIELDS:
@@ -306,8 +314,9 @@ class OCP:
         # The guidance gives a course over ground; in a current c the vessel must head along
         # u_ref * course - c (the crab angle) for its track over ground to follow it. With no
         # current h_ref is the course itself. (Assumes a current slower than u_ref.)
-        water = s.u_ref_m_s * course - c
-        h_ref = ca.norm_2(course) * water / ca.norm_2(water)
+        # Reversing (DIR = -1), the vessel points against its course: its stern leads.
+        water = s.u_ref_m_s * ca.fabs(sp_[G.U_SCALE]) * course - c
+        h_ref = sp_[G.DIR] * ca.norm_2(course) * water / ca.norm_2(water)
         h = ca.vertcat(ca.cos(psi), ca.sin(psi))
         r = ca.vertcat(
             math.sqrt(s.w_cross_track) * sp_[G.W_CTE] * e,
@@ -346,8 +355,11 @@ def build_ocp(settings: MPCSettings, params: VesselParams, fidelity: str = "pape
 @dataclass
 class SolveInfo:
     ok: bool
+    """A solution was returned (solved, or solved inaccurately)."""
     status: str
     iterations: int
+    inaccurate: bool = False
+    """Returned, but not to the requested tolerance (OSQP's "solved inaccurate", IPOPT's acceptable level)."""
 
 
 class RTISolver:
@@ -373,9 +385,11 @@ class RTISolver:
         w, iters = w_bar, 0
         s = self.ocp.settings
         ia = self.ocp.ia_all
+        inaccurate = False
         for _ in range(s.sqp_iterations):
             w_new, info = self._iterate(w, P)
             iters += info.iterations
+            inaccurate |= info.inaccurate
             if not info.ok:
                 return w_bar, SolveInfo(False, info.status, iters)
             # Another iteration only while the plan's inputs still move by more than the tolerance
@@ -384,7 +398,7 @@ class RTISolver:
             w = w_new
             if step < s.sqp_step_tol:
                 break
-        return w, SolveInfo(True, info.status, iters)
+        return w, SolveInfo(True, info.status, iters, inaccurate)
 
     def _iterate(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
         Hx, q, Ax, g = self.ocp.qp_data(w_bar, P)
@@ -403,10 +417,11 @@ class RTISolver:
             self.solver.update(Px=Hx, Ax=Ax, q=q, l=lo, u=hi)
         res = self.solver.solve(raise_error=False)
         status = str(res.info.status)
-        ok = res.info.status_val in (1, 2) and np.all(np.isfinite(res.x))  # solved, solved inaccurate
+        ok = res.info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and bool(np.all(np.isfinite(res.x)))
         if not ok:
             return w_bar, SolveInfo(False, status, int(res.info.iter))
-        return w_bar + res.x, SolveInfo(True, status, int(res.info.iter))
+        return w_bar + res.x, SolveInfo(True, status, int(res.info.iter),
+                                        inaccurate=res.info.status_val == OSQP_SOLVED_INACCURATE)
 
 
 class IpoptSolver:
@@ -428,7 +443,8 @@ class IpoptSolver:
         st = self.nlpsol.stats()
         ok = bool(st["success"])
         w = np.asarray(sol["x"]).ravel()
-        return (w if ok else w_bar), SolveInfo(ok, st["return_status"], int(st.get("iter_count", 0)))
+        return (w if ok else w_bar), SolveInfo(ok, st["return_status"], int(st.get("iter_count", 0)),
+                                               inaccurate=st["return_status"] == "Solved_To_Acceptable_Level")
 
 
 def _csc(sp_: ca.Sparsity, nrow: int, ncol: int) -> sp.csc_matrix:
@@ -449,21 +465,59 @@ def make_solver(name: str, ocp: OCP):
 @dataclass
 class StepLog:
     solve_s: float
+    """The MPC step's wall time: guidance references, QP (or NLP) and projection; planning not included."""
     status: str
     ok: bool
     iterations: int
-    violation: float
-    """Largest violation of bounds, rates or coupling by the QP/NLP's first input, before projection."""
+    a_solver: np.ndarray
+    """The solver's own first input, before any projection (the fallback's on a failure)."""
+    a_prev: np.ndarray
+    """The input applied before this step: the reference of the rate limits."""
+    inaccurate: bool = False
+
+
+def input_violations(a: np.ndarray, a_prev: np.ndarray, settings: MPCSettings, params: VesselParams) -> dict:
+    """Largest violation of each input constraint by the inputs ``a`` (k, 3) after ``a_prev`` (k, 3); 0 when all hold.
+
+    The hard constraints are the bounds and the rate limits; ``coupling_m`` (the
+    x_br-alpha coupling, which the OCP softens with an exact penalty) is reported
+    beside them.
+    """
+    a, a_prev = np.atleast_2d(a), np.atleast_2d(a_prev)
+    if len(a) == 0:
+        return dict.fromkeys(("f_bounds_hz", "x_br_bounds_m", "alpha_bounds_rad", "rate_f_hz", "rate_x_br_m",
+                              "rate_alpha_rad", "coupling_m"), 0.0)
+    d = np.abs(a - a_prev)
+    f, x_br, alpha = a.T
+    a_max = math.radians(settings.alpha_max_deg)
+
+    def worst(x: np.ndarray) -> float:
+        return float(max(0.0, np.max(x)))
+
+    return {
+        "f_bounds_hz": worst(np.maximum(f - settings.f_max_hz, settings.f_min_hz - f)),
+        "x_br_bounds_m": worst(np.maximum(x_br - params.l_fin_m, -x_br)),
+        "alpha_bounds_rad": worst(np.abs(alpha) - a_max),
+        "rate_f_hz": worst(d[:, 0] - settings.rates[0]),
+        "rate_x_br_m": worst(d[:, 1] - settings.rates[1]),
+        "rate_alpha_rad": worst(d[:, 2] - settings.rates[2]),
+        "coupling_m": worst(coupling_excess(x_br, alpha, params)),
+    }
+
+
+HARD_CONSTRAINTS = ("f_bounds_hz", "x_br_bounds_m", "alpha_bounds_rad", "rate_f_hz", "rate_x_br_m", "rate_alpha_rad")
 
 
 class PathMPC:
-    """The MPC as a controller: ``mpc(t, s) -> a`` with sample time ``dt_s``.
+    """The MPC as a controller: ``mpc(t, s) -> a`` with sample time ``dt_s``, carrying its own course progress.
 
-    It keeps the plan (warm start), the guidance and a log of every step. A
-    failed solve never ends the run: the shifted previous plan's input is used
-    (projected onto the constraints) and the failure is counted. The waypoint
-    progress lives in its guidance, which :func:`kbctrl.mpc.mission.run_mission`
-    advances with the plant's positions.
+    It keeps the plan (warm start), the guidance, the waypoint progress and a
+    log of every step, so it runs as a plain :class:`kbctrl.sim.Simulator`
+    controller: each call advances the progress over the straight stretch from
+    the position of the previous call, by the settings' ``waypoint_rule``, and
+    ``finished`` turns true at the last waypoint. A failed solve never ends the
+    run: the shifted previous plan's input is used (projected onto the
+    constraints) and the failure is counted.
 
     Parameters
     ----------
@@ -488,6 +542,7 @@ class PathMPC:
         check_against_vessel(settings, params)
         self.params = params
         self.settings = settings
+        self.course = course
         self.fidelity, self.terms = fidelity, terms
         self.dt_s = settings.dt_s
         self.ocp = build_ocp(settings, params, fidelity, terms)
@@ -496,7 +551,8 @@ class PathMPC:
         self.solver = make_solver(solver or settings.solver, self.ocp)
         self.rays = ray_positions(params) if rays else None
         r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)
-        self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin)
+        self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin,
+                                   rule=settings.waypoint_rule)
         self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
         if self.rays is not None:
             self.a_prev[1] = self.rays[np.argmin(np.abs(self.rays - settings.x_br_nominal_m))]
@@ -504,6 +560,10 @@ class PathMPC:
         self.logs: list[StepLog] = []
         self.failures = 0
         self.stage: np.ndarray | None = None
+        self.cost_gaps: list[tuple[float, float, float]] = []
+        """(t, RTI plan's cost, converged NLP's cost) at every ``cost_gap_every``-th step."""
+        self._reference: IpoptSolver | None = None
+        self._last: tuple[float, np.ndarray] | None = None
         self._fail_steps: set[int] = set()
         o = self.ocp
         self._xy_idx = np.array([iz[:2] for iz in o.iz])
@@ -512,6 +572,25 @@ class PathMPC:
         src = [o.iz[k + 1] for k in range(o.N)] + [o.ia[k + 1] for k in range(o.N - 1)] + \
             [o.isl[k + 1] for k in range(o.N - 1)]
         self._shift_dst, self._shift_src = np.concatenate(dst), np.concatenate(src)
+
+    # ---- the course's progress, as the controller sees it
+    @property
+    def progress(self):
+        """The waypoint progress (:class:`kbctrl.mpc.progress.WaypointProgress`)."""
+        return self.guidance.progress
+
+    @property
+    def finished(self) -> bool:
+        return self.progress.finished
+
+    @property
+    def active(self) -> int:
+        """The waypoint being steered for (``course.n`` once finished)."""
+        return self.progress.active
+
+    @property
+    def reached_at_s(self) -> list[float]:
+        return self.progress.reached_at_s
 
     def force_failure_at(self, steps) -> None:
         """Testing hook: make the solver report failure at these step numbers."""
@@ -535,9 +614,13 @@ class PathMPC:
         return out
 
     def __call__(self, t: float, s: np.ndarray) -> np.ndarray:
+        s = np.asarray(s, dtype=float)
+        # The progress first: over the stretch swum since the last call (at the first, the start itself).
+        t_last, xy_last = self._last if self._last is not None else (t, s[:2])
+        self.progress.update(t_last, xy_last, t, s[:2])
+        self._last = (t, s[:2].copy())
         t0 = time.perf_counter()
         o = self.ocp
-        s = np.asarray(s, dtype=float)
         z_init = np.r_[s, self.a_prev]
         if self.w is None:
             self.w = self._initial_plan(s)
@@ -553,13 +636,48 @@ class PathMPC:
             w_new, info = self.solver.solve(w_bar, P)
         if not info.ok:
             self.failures += 1
-        a_plan = w_new[o.ia[0]]
+        a_plan = w_new[o.ia[0]].copy()
         a = self.project(a_plan)
-        violation = float(np.max(np.abs(a - a_plan)))
+        solve_s = time.perf_counter() - t0
+        self.logs.append(StepLog(solve_s, info.status, info.ok, info.iterations, a_plan, self.a_prev.copy(),
+                                 info.inaccurate))
+        gap_every = self.settings.cost_gap_every
+        if gap_every and info.ok and self.solver.name == "rti" and (len(self.logs) - 1) % gap_every == 0:
+            self._sample_cost_gap(t, z_init, w_new, P)
         self.a_prev = a
         self.w = self._shift(w_new)
-        self.logs.append(StepLog(time.perf_counter() - t0, info.status, info.ok, info.iterations, violation))
         return a
+
+    # ---- how far the real-time iteration is from the converged NLP
+    def rollout(self, z_init: np.ndarray, w: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """The plan ``w``'s inputs applied from ``z_init`` through the model: a point that meets the dynamics.
+
+        Its slacks are the coupling's actual excess, so :attr:`OCP.cost` of it is the
+        true cost of the input sequence the plan proposes.
+        """
+        o = self.ocp
+        out = w.copy()
+        z = z_init.copy()
+        pv, c = o.p_vessel, P[-NC:]
+        c_lim = self.params.coupling_limit_m
+        for k in range(o.N):
+            out[o.iz[k]] = z
+            a = w[o.ia[k]]
+            x_br, alpha = a[1], a[2]
+            out[o.isl[k]] = np.maximum(0.0, [(x_br * math.sin(alpha) - c_lim * math.cos(alpha)) / c_lim,
+                                             (-x_br * math.sin(alpha) - c_lim * math.cos(alpha)) / c_lim])
+            z = np.r_[np.asarray(o.step(z[:NX], a, pv, c)).ravel(), a]
+        out[o.iz[o.N]] = z
+        return out
+
+    def _sample_cost_gap(self, t: float, z_init: np.ndarray, w_rti: np.ndarray, P: np.ndarray) -> None:
+        if self._reference is None:
+            self._reference = IpoptSolver(self.ocp)
+        w_roll = self.rollout(z_init, w_rti, P)
+        j_rti = float(self.ocp.cost(w_roll, P))
+        w_opt, info = self._reference.solve(w_roll, P)
+        if info.ok and not info.inaccurate:
+            self.cost_gaps.append((t, j_rti, float(self.ocp.cost(w_opt, P))))
 
     def project(self, a: np.ndarray) -> np.ndarray:
         """The nearest input that meets the bounds, the rate limits and the coupling exactly."""
