@@ -1,0 +1,245 @@
+"""The course planner: the fastest feasible path through every waypoint in turn.
+
+The heading at each waypoint is free, and the best heading at one waypoint depends on the
+whole course, so the planner chooses all of them together by dynamic programming (Viterbi)
+over a discrete set of headings per waypoint. The cost of a leg between two poses is the
+time of its fastest path: Dubins forwards only (``reverse=False``), or the Dubins and
+Reeds-Shepp candidates of :func:`kbctrl.plan.reeds_shepp.leg_candidates` with the reversed
+wave. The total is the minimum over the heading sets exactly (the brute force over all
+heading combinations gives the same); the heading grid is the approximation.
+
+Each waypoint's set holds ``headings`` evenly spaced headings and, always, the directions of
+the straight lines from the previous point and to the next waypoint and their bisector
+(with reversing also those plus pi, the headings of backing along them), so that collinear
+waypoints are passed straight and a corner can be cut symmetrically. The last heading is
+free: its waypoint's set is searched like the others. Where a lane is narrower than the
+turning circle the words themselves give the bulb (a forward CCC loop) or the cusps.
+
+Replanning is planning again from the vessel's pose through the waypoints that remain
+(:meth:`CoursePlan.replan`); one plan of a 6-waypoint course takes some tens of ms.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from kbctrl.errors import UserError
+from kbctrl.io import write_json
+from kbctrl.model.geometry import ssa
+from kbctrl.plan.path import Path
+from kbctrl.plan.reeds_shepp import fastest_legs
+from kbctrl.plan.turning import TurnLimits
+
+DEFAULT_HEADINGS = 36
+SAME_HEADING_RAD = 1e-9
+
+
+@dataclass(frozen=True)
+class CoursePlan:
+    """A planned course: one path from the start through every waypoint.
+
+    Attributes
+    ----------
+    path : Path
+        The whole course; its samples (:meth:`Path.sample`) are what a tracker follows.
+    start : tuple of float
+        The pose planned from (x_m, y_m, psi_rad).
+    waypoints_m : (n, 2) ndarray
+        The waypoints (north, east) in m.
+    headings_rad : (n,) ndarray
+        The vessel's heading chosen at each waypoint, in [-pi, pi).
+    waypoint_s_m : (n,) ndarray
+        Distance travelled along the path where it passes each waypoint (m).
+    waypoint_t_s : (n,) ndarray
+        Planned time at each waypoint (s).
+    plan_s : float
+        Wall time the planning took (s).
+    n_headings : int
+        The evenly spaced headings per waypoint it searched (besides the line headings).
+    reverse : bool
+        Whether reversing was allowed.
+    """
+
+    path: Path
+    start: tuple[float, float, float]
+    waypoints_m: np.ndarray
+    headings_rad: np.ndarray
+    waypoint_s_m: np.ndarray
+    waypoint_t_s: np.ndarray
+    plan_s: float
+    n_headings: int
+    reverse: bool
+
+    @property
+    def limits(self) -> TurnLimits:
+        return self.path.limits
+
+    @property
+    def time_s(self) -> float:
+        """Planned time of the whole course (s): the ``planned_time_s`` of a run."""
+        return self.path.time_s
+
+    @property
+    def length_m(self) -> float:
+        """Distance travelled, forwards and backwards (m)."""
+        return self.path.length_m
+
+    @property
+    def reverse_length_m(self) -> float:
+        """Distance travelled backwards (m)."""
+        return self.path.reverse_length_m
+
+    def replan(self, pose: ArrayLike, from_waypoint: int) -> CoursePlan:
+        """Plan again from ``pose`` through waypoints ``from_waypoint`` onwards, with the same settings.
+
+        Raises
+        ------
+        UserError
+            If no waypoint remains.
+        """
+        if not 0 <= from_waypoint < len(self.waypoints_m):
+            raise UserError(f"replan: waypoint {from_waypoint} is not one of the course's "
+                            f"{len(self.waypoints_m)}")
+        return plan_course(pose, self.waypoints_m[from_waypoint:], self.limits, headings=self.n_headings,
+                           reverse=self.reverse)
+
+    def to_json(self, path: str | FilePath | None = None) -> dict:
+        """The plan's numbers as a small dict; with a path, also written there as JSON."""
+        data = {"planned_time_s": self.time_s, "length_m": self.length_m,
+                "reverse_length_m": self.reverse_length_m, "n_cusps": self.path.n_cusps,
+                "word": self.path.word, "plan_s": self.plan_s, "n_headings": self.n_headings,
+                "reverse": self.reverse, "start": list(self.start),
+                "waypoints_m": self.waypoints_m.tolist(),
+                "headings_deg": np.degrees(self.headings_rad).tolist(),
+                "waypoint_s_m": self.waypoint_s_m.tolist(), "waypoint_t_s": self.waypoint_t_s.tolist(),
+                "limits": self.limits.to_json()}
+        if path is not None:
+            write_json(path, data)
+        return data
+
+
+def _direction(a: np.ndarray, b: np.ndarray) -> float | None:
+    d = b - a
+    return math.atan2(d[1], d[0]) if math.hypot(d[0], d[1]) > 1e-9 else None
+
+
+def heading_sets(start_xy: ArrayLike, waypoints_m: ArrayLike, n_headings: int,
+                 reverse: bool) -> list[np.ndarray]:
+    """The headings searched at each waypoint (rad, in [-pi, pi), without repeats).
+
+    Parameters
+    ----------
+    start_xy : (2,) array_like
+        Where the course starts (m).
+    waypoints_m : (n, 2) array_like
+    n_headings : int
+        Evenly spaced headings, from north.
+    reverse : bool
+        Also the line headings plus pi.
+
+    Returns
+    -------
+    list of ndarray
+        One array per waypoint: the even headings, the directions of the lines from the
+        previous point and to the next waypoint, and their bisector.
+    """
+    pts = np.vstack([np.asarray(start_xy, dtype=float).reshape(1, 2), np.asarray(waypoints_m, dtype=float)])
+    even = ssa(np.arange(n_headings) * (2.0 * math.pi / n_headings))
+    sets = []
+    for i in range(1, len(pts)):
+        lines = [h for h in (_direction(pts[i - 1], pts[i]),
+                             _direction(pts[i], pts[i + 1]) if i + 1 < len(pts) else None) if h is not None]
+        if len(lines) == 2:
+            lines.append(lines[0] + 0.5 * float(ssa(lines[1] - lines[0])))
+        if reverse:
+            lines += [h + math.pi for h in lines]
+        cand = np.concatenate([even, ssa(np.asarray(lines, dtype=float))]) if lines else even
+        cand = np.sort(cand)
+        gaps = np.abs(ssa(np.diff(np.r_[cand, cand[0]])))
+        sets.append(cand[gaps > SAME_HEADING_RAD] if len(cand) > 1 else cand)
+    return sets
+
+
+def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, *,
+                headings: int = DEFAULT_HEADINGS, reverse: bool = True) -> CoursePlan:
+    """The fastest path from a pose through every waypoint in turn.
+
+    Parameters
+    ----------
+    start_pose : (3,) array_like
+        (x_m, y_m, psi_rad): the course's start, or the vessel's pose when replanning.
+    waypoints : (n, 2) array_like
+        North, east (m), n >= 1.
+    limits : TurnLimits
+        Radii and speeds (:func:`kbctrl.plan.turning.turn_limits`, optionally
+        :func:`kbctrl.plan.turning.with_current`).
+    headings : int
+        Evenly spaced headings per waypoint (>= 4); the line headings are always added.
+        36 (10 deg) plans within about 0.5 % of the optimum over a far finer grid.
+    reverse : bool
+        Allow the reversed wave (with limits that allow it): Reeds-Shepp legs.
+
+    Returns
+    -------
+    CoursePlan
+
+    Raises
+    ------
+    UserError
+        For a malformed start pose or waypoints, or fewer than 4 headings.
+    """
+    t0 = time.perf_counter()
+    start = np.asarray(start_pose, dtype=float).ravel()
+    wps = np.asarray(waypoints, dtype=float)
+    if start.shape != (3,) or not np.all(np.isfinite(start)):
+        raise UserError(f"plan: the start pose must be three finite numbers (x, y, psi), got {start_pose!r}")
+    if wps.ndim != 2 or wps.shape[1] != 2 or len(wps) == 0 or not np.all(np.isfinite(wps)):
+        raise UserError(f"plan: waypoints must be an (n, 2) array of finite numbers, n >= 1, got shape {wps.shape}")
+    if int(headings) != headings or headings < 4:
+        raise UserError(f"plan: at least 4 headings per waypoint, got {headings!r}")
+    reverse = bool(reverse and limits.can_reverse)
+    sets = heading_sets(start[:2], wps, int(headings), reverse)
+
+    # Every leg's pose pairs in one batch: start -> waypoint 0, then all heading pairs of each leg.
+    starts, goals, shapes = [start[None, :]], [np.c_[np.tile(wps[0], (len(sets[0]), 1)), sets[0]]], [(1, len(sets[0]))]
+    for i in range(1, len(wps)):
+        a, b = sets[i - 1], sets[i]
+        starts.append(np.c_[np.tile(wps[i - 1], (len(a) * len(b), 1)), np.repeat(a, len(b))])
+        goals.append(np.c_[np.tile(wps[i], (len(a) * len(b), 1)), np.tile(b, len(a))])
+        shapes.append((len(a), len(b)))
+    starts[0] = np.repeat(starts[0], len(sets[0]), axis=0)
+    pair_start = np.concatenate(starts)
+    best = fastest_legs(pair_start, np.concatenate(goals), limits, reverse)
+    offsets = np.cumsum([0] + [r * c for r, c in shapes])
+    cost = [best.time_s[o:o + r * c].reshape(r, c) for o, (r, c) in zip(offsets, shapes)]
+
+    # Viterbi: value[j] = fastest time to waypoint i arriving with heading j.
+    value = cost[0][0]
+    back = []
+    for c in cost[1:]:
+        total = value[:, None] + c
+        back.append(np.argmin(total, axis=0))
+        value = total[back[-1], np.arange(c.shape[1])]
+    if not np.isfinite(value.min()):
+        raise UserError("plan: no feasible path through the waypoints (with these limits)")
+    chosen = [int(np.argmin(value))]
+    for bk in reversed(back):
+        chosen.append(int(bk[chosen[-1]]))
+    chosen.reverse()
+
+    legs = []
+    for i, j in enumerate(chosen):
+        k = offsets[i] + (j if i == 0 else chosen[i - 1] * shapes[i][1] + j)
+        legs.append(Path.from_word(pair_start[k], str(best.word[k]), best.lengths_m[k],
+                                   float(best.radius_m[k]), limits))
+    path = Path.concat(legs)
+    return CoursePlan(path=path, start=(float(start[0]), float(start[1]), float(start[2])), waypoints_m=wps.copy(),
+                      headings_rad=np.array([sets[i][j] for i, j in enumerate(chosen)]),
+                      waypoint_s_m=np.cumsum([leg.length_m for leg in legs]),
+                      waypoint_t_s=np.cumsum([leg.time_s for leg in legs]),
+                      plan_s=time.perf_counter() - t0, n_headings=int(headings), reverse=reverse)
