@@ -17,7 +17,7 @@ from kbctrl.plan.path import Path, Segment
 from kbctrl.plan.planner import heading_sets, plan_course
 from kbctrl.plan.reeds_shepp import fastest_legs, reeds_shepp_candidates, reeds_shepp_path, shortest_reeds_shepp_m
 from kbctrl.plan.turning import TurnLimits, current_radius_m, turn_limits, with_current
-from kbctrl.plan.words import KAPPA
+from kbctrl.plan.words import KAPPA, WordSet, fastest
 from kbctrl.sim.steady import steady_state
 
 R = 1.3
@@ -338,6 +338,40 @@ def test_dynamic_programming_equals_brute_force():
         best = np.argmin(total)
         assert np.allclose(plan.headings_rad, [h0[best], h1[best], h2[best]]) or \
             np.isclose(np.sort(total)[1], total[best], rtol=1e-12)
+
+
+def test_dynamic_programming_with_a_cusp_charge_equals_brute_force():
+    # The charge makes the direction of arrival part of the state: brute force over every
+    # heading combination and every (first, last) direction class of every leg.
+    start, wps, cusp = (0.0, 0.0, 0.3), np.array([(0.6, 0.9), (-0.5, 0.4), (0.4, -0.8)]), 6.0
+    plan = plan_course(start, wps, KNIFEBOT, headings=4, cusp_s=cusp)
+    sets = heading_sets(start[:2], wps, 4, True)
+    poses = [np.array([start])] + [np.c_[np.tile(w, (len(h), 1)), h] for w, h in zip(wps, sets)]
+    legs = []  # legs[i][class, a, b]
+    for a, b in zip(poses, poses[1:]):
+        s_, g_ = np.repeat(a, len(b), axis=0), np.tile(b, (len(a), 1))
+        legs.append(fastest_legs(s_, g_, KNIFEBOT, cusp_s=cusp, by_ends=True).time_s.reshape(4, len(a), len(b)))
+    best = math.inf
+    for c0, c1, c2 in np.ndindex(4, 4, 4):
+        junctions = (c0 % 2 != c1 // 2) + (c1 % 2 != c2 // 2)
+        t = (legs[0][c0, 0][:, None, None] + legs[1][c1][:, :, None] + legs[2][c2][None, :, :]).min()
+        best = min(best, t + cusp * junctions)
+    assert plan.cost_s == pytest.approx(best, rel=1e-12)
+    assert plan.cost_s == pytest.approx(plan.time_s + cusp * plan.path.n_cusps, rel=1e-12)
+    free = plan_course(start, wps, KNIFEBOT, headings=4)
+    assert free.time_s <= plan.time_s and plan.path.n_cusps <= free.path.n_cusps
+    assert plan.cost_s <= free.time_s + cusp * free.path.n_cusps + 1e-9
+
+
+def test_a_candidate_that_misses_its_goal_is_never_chosen():
+    goal = np.array([(2.0, 0.0, 0.0)])
+    good = dubins_candidates(np.array([ORIGIN]), goal, R)
+    bogus = WordSet(("S",), np.array([[[1.0, 0.0, 0.0, 0.0, 0.0]]]), np.array([R]))  # short, and wrong
+    best = fastest(np.array([ORIGIN]), goal, bogus + good, 1.0, 0.0)
+    assert best.word[0] in good.words and best.time_s[0] == pytest.approx(2.0)
+    assert np.abs(best.lengths_m[0]).sum() == pytest.approx(2.0)
+    alone = fastest(np.array([ORIGIN]), goal, bogus, 1.0, 0.0)
+    assert alone.time_s[0] == math.inf
 
 
 def test_plan_passes_every_waypoint_with_its_heading():

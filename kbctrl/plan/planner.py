@@ -15,8 +15,16 @@ waypoints are passed straight and a corner can be cut symmetrically. The last he
 free: its waypoint's set is searched like the others. Where a lane is narrower than the
 turning circle the words themselves give the bulb (a forward CCC loop) or the cusps.
 
+Cusps. With ``cusp_s > 0`` each change of direction, within a leg or at a waypoint, is
+charged that time in the objective (the state of the dynamic programme is then the heading
+and the direction of arrival), so that the plan does not buy a second with a cusp of a few
+centimetres. Stopping from 0.14 m/s and reaching the reverse speed costs the model about
+3 s more than an instantaneous reversal. The plan's ``time_s`` stays the path's time at the
+limits' speeds either way.
+
 Replanning is planning again from the vessel's pose through the waypoints that remain
-(:meth:`CoursePlan.replan`); one plan of a 6-waypoint course takes some tens of ms.
+(:meth:`CoursePlan.replan`). With 36 headings a 6-waypoint course plans in about 0.1-0.2 s
+with reversing and 10-30 ms forwards only (2 shared cores).
 """
 from __future__ import annotations
 
@@ -63,6 +71,8 @@ class CoursePlan:
         The evenly spaced headings per waypoint it searched (besides the line headings).
     reverse : bool
         Whether reversing was allowed.
+    cusp_s : float
+        The time charged per cusp in the objective (s).
     """
 
     path: Path
@@ -74,6 +84,7 @@ class CoursePlan:
     plan_s: float
     n_headings: int
     reverse: bool
+    cusp_s: float = 0.0
 
     @property
     def limits(self) -> TurnLimits:
@@ -94,6 +105,11 @@ class CoursePlan:
         """Distance travelled backwards (m)."""
         return self.path.reverse_length_m
 
+    @property
+    def cost_s(self) -> float:
+        """The objective the plan minimised (s): its time plus ``cusp_s`` per cusp."""
+        return self.time_s + self.cusp_s * self.path.n_cusps
+
     def replan(self, pose: ArrayLike, from_waypoint: int) -> CoursePlan:
         """Plan again from ``pose`` through waypoints ``from_waypoint`` onwards, with the same settings.
 
@@ -106,14 +122,15 @@ class CoursePlan:
             raise UserError(f"replan: waypoint {from_waypoint} is not one of the course's "
                             f"{len(self.waypoints_m)}")
         return plan_course(pose, self.waypoints_m[from_waypoint:], self.limits, headings=self.n_headings,
-                           reverse=self.reverse)
+                           reverse=self.reverse, cusp_s=self.cusp_s)
 
     def to_json(self, path: str | FilePath | None = None) -> dict:
         """The plan's numbers as a small dict; with a path, also written there as JSON."""
         data = {"planned_time_s": self.time_s, "length_m": self.length_m,
                 "reverse_length_m": self.reverse_length_m, "n_cusps": self.path.n_cusps,
                 "word": self.path.word, "plan_s": self.plan_s, "n_headings": self.n_headings,
-                "reverse": self.reverse, "start": list(self.start),
+                "reverse": self.reverse, "cusp_s": self.cusp_s,
+                "cost_s": self.cost_s, "start": list(self.start),
                 "waypoints_m": self.waypoints_m.tolist(),
                 "headings_deg": np.degrees(self.headings_rad).tolist(),
                 "waypoint_s_m": self.waypoint_s_m.tolist(), "waypoint_t_s": self.waypoint_t_s.tolist(),
@@ -166,7 +183,7 @@ def heading_sets(start_xy: ArrayLike, waypoints_m: ArrayLike, n_headings: int,
 
 
 def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, *,
-                headings: int = DEFAULT_HEADINGS, reverse: bool = True) -> CoursePlan:
+                headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0) -> CoursePlan:
     """The fastest path from a pose through every waypoint in turn.
 
     Parameters
@@ -180,9 +197,15 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         :func:`kbctrl.plan.turning.with_current`).
     headings : int
         Evenly spaced headings per waypoint (>= 4); the line headings are always added.
-        36 (10 deg) plans within about 0.5 % of the optimum over a far finer grid.
+        On the test-tank courses 36 (10 deg) plans within 0.2-0.7 % on average (2 % at
+        most) of the time with 144, in a twentieth of the wall time.
     reverse : bool
         Allow the reversed wave (with limits that allow it): Reeds-Shepp legs.
+    cusp_s : float
+        Time charged for each cusp (s, >= 0) in the plan's objective, within a leg or at a
+        waypoint: what stopping and reversing the wave costs beyond the path's time. 0 plans
+        the fastest path at the limits' speeds (the reference time); a few seconds keeps the
+        plan from buying a second with a cusp of a few centimetres.
 
     Returns
     -------
@@ -191,7 +214,7 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     Raises
     ------
     UserError
-        For a malformed start pose or waypoints, or fewer than 4 headings.
+        For a malformed start pose or waypoints, fewer than 4 headings or a negative cusp charge.
     """
     t0 = time.perf_counter()
     start = np.asarray(start_pose, dtype=float).ravel()
@@ -202,6 +225,8 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         raise UserError(f"plan: waypoints must be an (n, 2) array of finite numbers, n >= 1, got shape {wps.shape}")
     if int(headings) != headings or headings < 4:
         raise UserError(f"plan: at least 4 headings per waypoint, got {headings!r}")
+    if not cusp_s >= 0.0:
+        raise UserError(f"plan: the cusp charge must not be negative, got {cusp_s!r} s")
     reverse = bool(reverse and limits.can_reverse)
     sets = heading_sets(start[:2], wps, int(headings), reverse)
 
@@ -214,32 +239,52 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         shapes.append((len(a), len(b)))
     starts[0] = np.repeat(starts[0], len(sets[0]), axis=0)
     pair_start = np.concatenate(starts)
-    best = fastest_legs(pair_start, np.concatenate(goals), limits, reverse)
+    best = fastest_legs(pair_start, np.concatenate(goals), limits, reverse, cusp_s=cusp_s, by_ends=True)
     offsets = np.cumsum([0] + [r * c for r, c in shapes])
-    cost = [best.time_s[o:o + r * c].reshape(r, c) for o, (r, c) in zip(offsets, shapes)]
+    # cost[i][f, l, a, b]: leg i from heading a to heading b, leaving in direction f and
+    # arriving in direction l (0 forwards, 1 backwards).
+    cost = [best.time_s[:, o:o + r * c].reshape(2, 2, r, c) for o, (r, c) in zip(offsets, shapes)]
 
-    # Viterbi: value[j] = fastest time to waypoint i arriving with heading j.
-    value = cost[0][0]
+    # Viterbi over (arrival direction, heading): value[l, b] = fastest time to waypoint i
+    # arriving with heading b in direction l, a cusp at the waypoint charged cusp_s.
+    value = cost[0][:, :, 0, :].min(axis=0)
+    first_dir = cost[0][:, :, 0, :].argmin(axis=0)
+    charge = cusp_s * (1.0 - np.eye(2))  # [arrival direction, departure direction]
     back = []
-    for c in cost[1:]:
-        total = value[:, None] + c
-        back.append(np.argmin(total, axis=0))
-        value = total[back[-1], np.arange(c.shape[1])]
+    for leg in cost[1:]:
+        via = value[:, None, :] + charge[:, :, None]                  # [d, f, a]
+        leave, came = via.min(axis=0), via.argmin(axis=0)             # [f, a]
+        total = leave[:, None, :, None] + leg                         # [f, l, a, b]
+        n_a, n_b = leg.shape[2], leg.shape[3]
+        flat = total.transpose(1, 3, 0, 2).reshape(2, n_b, 2 * n_a)   # [l, b, (f, a)]
+        arg = flat.argmin(axis=-1)
+        f, a_ = arg // n_a, arg % n_a
+        back.append((f, a_, came[f, a_]))
+        value = np.take_along_axis(flat, arg[..., None], axis=-1)[..., 0]
     if not np.isfinite(value.min()):
         raise UserError("plan: no feasible path through the waypoints (with these limits)")
-    chosen = [int(np.argmin(value))]
-    for bk in reversed(back):
-        chosen.append(int(bk[chosen[-1]]))
-    chosen.reverse()
+    arrive, head = np.unravel_index(int(np.argmin(value)), value.shape)
+    states = [(int(arrive), int(head))]     # (arrival direction, heading) at each waypoint, last first
+    leaves = []                             # departure direction of each leg, last first
+    for f, a_, d in reversed(back):
+        arr, b_ = states[-1]
+        leaves.append(int(f[arr, b_]))
+        states.append((int(d[arr, b_]), int(a_[arr, b_])))
+    leaves.append(int(first_dir[states[-1]]))
+    states.reverse()
+    leaves.reverse()
 
     legs = []
-    for i, j in enumerate(chosen):
-        k = offsets[i] + (j if i == 0 else chosen[i - 1] * shapes[i][1] + j)
-        legs.append(Path.from_word(pair_start[k], str(best.word[k]), best.lengths_m[k],
-                                   float(best.radius_m[k]), limits))
+    for i, ((arr, j), f0) in enumerate(zip(states, leaves)):
+        k = offsets[i] + (j if i == 0 else states[i - 1][1] * shapes[i][1] + j)
+        cls = 2 * f0 + arr
+        legs.append(Path.from_word(pair_start[k], str(best.word[cls, k]), best.lengths_m[cls, k],
+                                   float(best.radius_m[cls, k]), limits))
+    chosen = [j for _, j in states]
     path = Path.concat(legs)
     return CoursePlan(path=path, start=(float(start[0]), float(start[1]), float(start[2])), waypoints_m=wps.copy(),
                       headings_rad=np.array([sets[i][j] for i, j in enumerate(chosen)]),
                       waypoint_s_m=np.cumsum([leg.length_m for leg in legs]),
                       waypoint_t_s=np.cumsum([leg.time_s for leg in legs]),
-                      plan_s=time.perf_counter() - t0, n_headings=int(headings), reverse=reverse)
+                      plan_s=time.perf_counter() - t0, n_headings=int(headings), reverse=reverse,
+                      cusp_s=float(cusp_s))

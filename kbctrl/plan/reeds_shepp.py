@@ -206,11 +206,15 @@ def leg_candidates(start: ArrayLike, goal: ArrayLike, limits: TurnLimits, revers
     return words
 
 
-def fastest_legs(start: ArrayLike, goal: ArrayLike, limits: TurnLimits, reverse: bool = True) -> Fastest:
-    """The fastest candidate (:func:`leg_candidates`) for each pose pair, each checked to end on its goal."""
+def fastest_legs(start: ArrayLike, goal: ArrayLike, limits: TurnLimits, reverse: bool = True, *,
+                 cusp_s: float = 0.0, by_ends: bool = False) -> Fastest:
+    """The fastest candidate (:func:`leg_candidates`) for each pose pair, each checked to end on its goal.
+
+    ``cusp_s`` and ``by_ends`` as in :func:`kbctrl.plan.words.fastest`.
+    """
     s, g = np.broadcast_arrays(as_poses(start), as_poses(goal))
     rev = limits.v_reverse_m_s if reverse else 0.0
-    return fastest(s, g, leg_candidates(s, g, limits, reverse), limits.v_forward_m_s, rev)
+    return fastest(s, g, leg_candidates(s, g, limits, reverse), limits.v_forward_m_s, rev, cusp_s, by_ends)
 
 
 def reeds_shepp_path(start: ArrayLike, goal: ArrayLike, limits: TurnLimits) -> Path:

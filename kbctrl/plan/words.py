@@ -11,8 +11,8 @@ the pose by
 so a starboard arc forwards increases psi, and an arc's centre always lies on the side its
 letter names, forwards or backwards (backwards on an R arc psi decreases). The Dubins and
 Reeds-Shepp modules produce :class:`WordSet` candidates for N pose pairs at once;
-:func:`fastest` integrates every candidate to its end pose in closed form, rejects any that
-misses the goal, and keeps the fastest.
+:func:`fastest` keeps the fastest candidate that, integrated to its end pose in closed form,
+ends on the goal.
 """
 from __future__ import annotations
 
@@ -103,15 +103,21 @@ def advance(x, y, psi, kappa, length_m, radius_m):
     return x + chord * np.cos(mid), y + chord * np.sin(mid), psi1
 
 
-def end_poses(start: np.ndarray, candidates: WordSet) -> np.ndarray:
-    """(W, N, 3) end pose of every candidate from the (N, 3) starts, integrated segment by segment."""
-    L = np.nan_to_num(candidates.lengths_m)
-    k = candidates.kappa[:, None, :]
-    r = candidates.radius_m[:, None]
-    x, y, psi = (np.broadcast_to(start[None, :, i], L.shape[:2]) for i in range(3))
+def integrate_words(start: np.ndarray, kappa: np.ndarray, lengths_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """End poses (..., 3) of words from their starts (..., 3), segment by segment in closed form.
+
+    ``kappa`` and ``lengths_m`` are (..., MAX_SEGMENTS), ``radius_m`` (...); all broadcast together.
+    """
+    x, y, psi = start[..., 0], start[..., 1], start[..., 2]
     for j in range(MAX_SEGMENTS):
-        x, y, psi = advance(x, y, psi, k[..., j], L[..., j], r)
-    return np.stack([x, y, psi], axis=-1)
+        x, y, psi = advance(x, y, psi, kappa[..., j], lengths_m[..., j], radius_m)
+    return np.stack(np.broadcast_arrays(x, y, psi), axis=-1)
+
+
+def end_poses(start: np.ndarray, candidates: WordSet) -> np.ndarray:
+    """(W, N, 3) end pose of every candidate from the (N, 3) starts."""
+    return integrate_words(start[None], candidates.kappa[:, None, :], np.nan_to_num(candidates.lengths_m),
+                           candidates.radius_m[:, None])
 
 
 def word_time_s(lengths_m: np.ndarray, v_forward_m_s: float, v_reverse_m_s: float) -> np.ndarray:
@@ -119,11 +125,11 @@ def word_time_s(lengths_m: np.ndarray, v_forward_m_s: float, v_reverse_m_s: floa
 
     Without reversing (``v_reverse_m_s == 0``) a word with a backward segment takes forever.
     """
-    fwd = np.sum(np.clip(lengths_m, 0.0, None), axis=-1)
-    rev = np.sum(np.clip(-lengths_m, 0.0, None), axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_rev = np.where(rev > ZERO_LENGTH_M, rev / v_reverse_m_s if v_reverse_m_s > 0 else np.inf, 0.0)
-    return fwd / v_forward_m_s + t_rev
+    fwd = np.sum(np.maximum(lengths_m, 0.0), axis=-1)
+    rev = np.sum(np.maximum(-lengths_m, 0.0), axis=-1)
+    if v_reverse_m_s > 0.0:
+        return fwd / v_forward_m_s + rev / v_reverse_m_s
+    return np.where(rev > ZERO_LENGTH_M, np.inf, fwd / v_forward_m_s)
 
 
 @dataclass(frozen=True)
@@ -138,6 +144,8 @@ class Fastest:
     lengths_m : (N, MAX_SEGMENTS) ndarray
         Signed segment lengths (m).
     radius_m : (N,) ndarray
+
+    By direction class (:func:`fastest` with ``by_ends``) each has a leading axis of 4.
     """
 
     time_s: np.ndarray
@@ -146,8 +154,47 @@ class Fastest:
     radius_m: np.ndarray
 
 
+def directions(lengths_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First and last direction (+1 / -1) of words and their cusps, ignoring segments of zero length.
+
+    ``lengths_m`` is (..., MAX_SEGMENTS); a word of no length counts as forwards.
+    """
+    moving = np.abs(lengths_m) > ZERO_LENGTH_M
+    sign = np.where(lengths_m < 0.0, -1, 1)
+    first = np.zeros(lengths_m.shape[:-1], dtype=int)
+    last = np.zeros_like(first)
+    cusps = np.zeros_like(first)
+    for j in range(lengths_m.shape[-1]):
+        m, sj = moving[..., j], sign[..., j]
+        cusps += m & (last != 0) & (sj != last)
+        first = np.where(m & (first == 0), sj, first)
+        last = np.where(m, sj, last)
+    first[first == 0] = 1
+    last[last == 0] = 1
+    return first, last, cusps
+
+
+def _verified_best(start: np.ndarray, goal: np.ndarray, candidates: WordSet, L: np.ndarray,
+                   t: np.ndarray) -> np.ndarray:
+    """Index of the fastest candidate per pair that ends on its goal; rejected ones become inf in ``t``."""
+    cols = np.arange(L.shape[1])
+    kappa = candidates.kappa
+    todo = cols
+    best = np.argmin(t, axis=0)
+    while len(todo):
+        b = best[todo]
+        end = integrate_words(start[todo], kappa[b], L[b, todo], candidates.radius_m[b])
+        miss = np.maximum(np.hypot(end[:, 0] - goal[todo, 0], end[:, 1] - goal[todo, 1]),
+                          np.abs(ssa(end[:, 2] - goal[todo, 2])))
+        bad = ~(miss <= END_TOL) & np.isfinite(t[b, todo])
+        t[b[bad], todo[bad]] = np.inf
+        todo = todo[bad]
+        best[todo] = np.argmin(t[:, todo], axis=0)
+    return best
+
+
 def fastest(start: np.ndarray, goal: np.ndarray, candidates: WordSet, v_forward_m_s: float,
-            v_reverse_m_s: float) -> Fastest:
+            v_reverse_m_s: float, cusp_s: float = 0.0, by_ends: bool = False) -> Fastest:
     """The fastest candidate that ends on the goal, for each pose pair.
 
     Parameters
@@ -157,23 +204,42 @@ def fastest(start: np.ndarray, goal: np.ndarray, candidates: WordSet, v_forward_
     candidates : WordSet
     v_forward_m_s, v_reverse_m_s : float
         Speeds; ``v_reverse_m_s = 0`` rules out backward segments.
+    cusp_s : float
+        Time charged for each cusp within a word (s).
+    by_ends : bool
+        Give the fastest of each of the four classes of (first, last) direction instead:
+        class ``2 (first < 0) + (last < 0)``, so (+, +), (+, -), (-, +), (-, -).
 
     Returns
     -------
     Fastest
-        Every candidate is integrated to its end, and one missing the goal by more than
-        :data:`END_TOL` (in position, m, or heading, rad) is rejected.
+        Arrays over the pairs, (N,), or (4, N) by class. ``time_s`` includes the cusp charge.
+        No candidate whose end misses the goal by more than :data:`END_TOL` (in position,
+        m, or heading, rad) is ever chosen. The check integrates the fastest candidate of
+        each pair and, where it misses, rejects it and takes the next fastest, until every
+        choice ends on its goal: the same answer as checking every candidate first, at the
+        cost of one integration per pair.
     """
     L = candidates.lengths_m
-    end = end_poses(start, candidates)
-    miss = np.maximum(np.hypot(end[..., 0] - goal[None, :, 0], end[..., 1] - goal[None, :, 1]),
-                      np.abs(ssa(end[..., 2] - goal[None, :, 2])))
-    t = word_time_s(np.nan_to_num(L), v_forward_m_s, v_reverse_m_s)
-    t = np.where(np.isnan(L).any(axis=-1) | ~(miss <= END_TOL), np.inf, t)
-    best = np.argmin(t, axis=0)
+    invalid = np.isnan(L).any(axis=-1)
+    L = np.where(np.isnan(L), 0.0, L)
+    t = word_time_s(L, v_forward_m_s, v_reverse_m_s)
+    first, last, cusps = directions(L)
+    if cusp_s:
+        t = t + cusp_s * cusps
+    t[invalid] = np.inf
     cols = np.arange(L.shape[1])
-    return Fastest(t[best, cols], np.asarray(candidates.words)[best], np.nan_to_num(L[best, cols]),
-                   candidates.radius_m[best])
+    words = np.asarray(candidates.words)
+    if not by_ends:
+        best = _verified_best(start, goal, candidates, L, t)
+        return Fastest(t[best, cols], words[best], L[best, cols], candidates.radius_m[best])
+    cls = 2 * (first < 0) + (last < 0)
+    picks = []
+    for c in range(4):
+        tc = np.where(cls == c, t, np.inf)
+        picks.append((tc, _verified_best(start, goal, candidates, L, tc)))
+    return Fastest(np.stack([tc[b, cols] for tc, b in picks]), np.stack([words[b] for _, b in picks]),
+                   np.stack([L[b, cols] for _, b in picks]), np.stack([candidates.radius_m[b] for _, b in picks]))
 
 
 def as_poses(poses) -> np.ndarray:
