@@ -6,8 +6,10 @@ For each fidelity (the plant's and the MPC's model alike), course and solver: th
 step time (setting the parameters, solving, reading the result) as median, p95, p99 and
 max over all steps after the first (warm-up), solver failures, and the closed-loop
 quality: cross-track RMS, time to finish and the closed-loop cost (the sum of the MPC's
-stage costs along the run). The line under each course compares the real-time cost with
-the reference's. Also prints the one-off code-generation and compile time of the MPC's
+stage costs along the run). The line under each course gives the suboptimality of the
+real-time iteration: the open-loop cost of its plan (rolled out through the model) against
+the converged NLP's at the same states, sampled along the run (``rti_cost_gap``).
+Also prints the one-off code-generation and compile time of the MPC's
 QP function for each fidelity (measured in a fresh cache folder).
 """
 import argparse
@@ -58,6 +60,9 @@ for fid in FIDELITIES:
                   f"{np.percentile(ms, 99):7.2f} {ms.max():7.2f} {s['solver_failures']:5d} {s['n_steps']:6d} "
                   f"{str(s['finished']):>5s} {s['time_s']:7.1f} {s['cte_rms_m']:8.3f} {s['closed_loop_cost']:8.2f}",
                   flush=True)
-        gap = 100 * (rows["rti"]["closed_loop_cost"] / rows["ipopt"]["closed_loop_cost"] - 1)
-        print(f"{'':17s} rti closed-loop cost {gap:+.1f} % against the IPOPT reference")
-print("\nstep times in ms; cost = sum of stage costs x dt along the closed loop")
+        gap = rows["rti"]["rti_cost_gap"]
+        if gap is not None:
+            print(f"{'':17s} rti open-loop cost against the converged NLP at the same states: median "
+                  f"{100 * gap['median']:+.1f} %, p95 {100 * gap['p95']:+.1f} % ({gap['samples']} samples)")
+print("\nstep times in ms; cost = sum of stage costs x dt along the closed loop (runs of different lengths:")
+print("not a measure of suboptimality, which the open-loop gap at the same states is)")

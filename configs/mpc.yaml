@@ -22,7 +22,34 @@ rate_alpha_deg_s: 60.0  # trailing-segment slew: the ray motors move the mean an
 u_ref_m_s: 0.14     # cruise surge speed: steady at f = 1.7 Hz, leaving the wave up to 3 Hz as margin to steer and recover
 lookahead_m: 2.5    # LOS lookahead: about twice the minimum turning radius (1.32 m paper, 0.87 m coupled fidelity), so the
                     # heading loop converges without overshoot
-turn_margin: 1.15   # a waypoint inside 1.15 x the minimum turning circle is treated as unreachable by turning
+turn_margin: 1.15   # los guidance: a waypoint inside 1.15 x the minimum turning circle is treated as unreachable by turning
+
+# Planned-path guidance (kbctrl/mpc/tracking.py, the planner in kbctrl/plan/)
+guidance: los       # los: line of sight on the straight legs between waypoints (default); plan: the MPC tracks a
+                    # Dubins / Reeds-Shepp path planned through all waypoints (dynamic programming over the
+                    # headings at the waypoints), replanning when off it. Measured on 11 courses (paper fidelity):
+                    # plan finished 9 and los 9 (different ones); plan was faster on the tank courses (lawnmower
+                    # 168 s against 309 s, slalom 133 s against unfinished, astern 48 s against 69 s) and slower on
+                    # the wide courses with 1 m circles, which los cuts (square 232 s against 196 s). With the
+                    # noise.yaml sensors, a 0.05 m/s cross-current and 0.25 m circles (tank_square campaign) plan
+                    # finished 6 of 62 runs, replanning 5-11 times a run: los stays the default until plan holds there
+plan_headings: 36   # headings searched at each waypoint (10 deg), besides the headings of the lines between waypoints
+plan_reverse: true  # allow the reversed wave on the plan (Reeds-Shepp legs) where backing is faster
+plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
+                        # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
+                        # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
+plan_reverse_speed: 1.0 # the planned backing speed as a fraction of the speed at f_min
+plan_lookahead_m: 0.8   # LOS lookahead on the planned path's tangent: well below the radius, so arcs are followed
+plan_sample_m: 0.05     # spacing of the path samples the predicted positions are projected onto
+plan_cusp_tolerance_m: 0.2  # a cusp counts as reached this far short of it (twice that once the vessel has stopped)
+plan_cusp_brake_m: 0.0  # taper the speed reference over this distance before a cusp (0: none; the horizon brakes)
+plan_replan_distance_m: 0.6  # replan when the vessel is this far off the path, or this far plus the acceptance
+                             # radius past a waypoint it missed (a planned re-approach)
+plan_current_m_s: 0.0   # current speed the plan always leaves margin for (radius R (1 + c/v)^2); an estimator's
+                        # estimate is used when larger
+waypoint_rule: circle   # circle: a waypoint counts when the path enters its acceptance circle; gate: when it crosses
+                        # the line through the waypoint perpendicular to the planned course, within the radius
+cost_gap_every: 10      # every this many steps, solve the NLP to convergence at the same state for rti_cost_gap (0: off)
 
 # Cost weights (each on a squared residual; scales: 1 m cross-track ~ 0.14 m/s speed error ~ 1 rad heading)
 w_cross_track: 2.0

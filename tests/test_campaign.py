@@ -43,7 +43,10 @@ def read_records(out):
 
 
 def strip_timing(rec):
-    return {k: v for k, v in rec.items() if k not in TIMING_KEYS}
+    out = {k: v for k, v in rec.items() if k not in TIMING_KEYS}
+    # the planner's wall time is a timing too
+    out["plan_events"] = [{k: v for k, v in e.items() if k != "plan_ms"} for e in rec.get("plan_events", [])]
+    return out
 
 
 def assert_same(a, b, where="record"):

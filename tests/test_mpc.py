@@ -114,7 +114,7 @@ def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
     # (rti_step_damping) slows the iterations down but leaves their fixed point where it is.
     assert settings.rti_step_damping > 0
     course = load_course(PATHS / "square.yaml")
-    mpc = PathMPC(params, settings.replace(osqp_eps=1e-6, osqp_max_iter=50000), course)
+    mpc = PathMPC(params, settings.replace(osqp_eps=1e-6, osqp_max_iter=50000, guidance="los"), course)
     s = np.array([5.0, 0.4, math.radians(-10), 0.14, 0.0, 0.0])
     mpc.a_prev = np.array([1.7, 0.04, 0.05])
     w = mpc._initial_plan(s)
@@ -162,9 +162,13 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
 @pytest.mark.parametrize("name", ["behind", "close"])
 def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, name):
     # The coupled plant is directionally unstable at cruise (with the fin straight it spirals);
-    # the coupled-model MPC must turn round (behind) or open the distance (close) and still finish.
+    # the coupled-model MPC must turn round (behind) or open the distance (close) and still finish,
+    # with the waypoint LOS guidance (its turn-round and escape rules) and with the planned path.
     from kbctrl.sim.simulator import Simulator
     course = load_course(PATHS / f"{name}.yaml")
+    plan = run_mission(params, course, settings.replace(guidance="plan"), fidelity="coupled")
+    assert plan.summary()["finished"] and plan.summary()["solver_failures"] == 0
+    settings = settings.replace(guidance="los")
     res = run_mission(params, course, settings, fidelity="coupled")
     s = res.summary()
     assert s["fidelity"] == s["plant_fidelity"] == "coupled" and all(s["plant_terms"].values())

@@ -11,12 +11,15 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+
 from kbctrl.errors import ArgumentParser, UserError
 from kbctrl.io import write_json
 from kbctrl.model.params import load_params
 from kbctrl.mpc.course import load_course
 from kbctrl.mpc.mission import default_t_max_s, run_mission
-from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
+from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, GUIDANCES, SOLVERS, PathMPC, load_mpc_settings
+from kbctrl.mpc.progress import RULES
 from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, default_out
 from kbctrl.progress import ProgressBar
 from kbctrl.resources import resolve
@@ -32,6 +35,12 @@ def parse_args(argv):
     add_fidelity(ap, "model fidelity of the plant and of the MPC's prediction (default: paper)")
     ap.add_argument("--t-max", type=float, help="time limit in s (default: from the course's length)")
     ap.add_argument("--rays", action="store_true", help="keep x_br on the robot's ray positions k L_fin / 15")
+    ap.add_argument("--guidance", choices=GUIDANCES,
+                    help="los: line of sight on the legs between waypoints; plan: track a planned Dubins / "
+                         "Reeds-Shepp path (default: the MPC config's, los)")
+    ap.add_argument("--waypoint-rule", choices=RULES,
+                    help="circle: a waypoint counts inside its acceptance circle; gate: on crossing its gate "
+                         "(default: the MPC config's, circle)")
     add_outputs(ap)
     return ap.parse_args(argv)
 
@@ -59,18 +68,24 @@ def main(argv: list[str] | None = None) -> int:
     check_writable(args.json, "--json")
     params = load_params(args.config)
     settings = load_mpc_settings(args.mpc, params)
+    if args.guidance:
+        settings = settings.replace(guidance=args.guidance)
+    if args.waypoint_rule:
+        settings = settings.replace(waypoint_rule=args.waypoint_rule)
     course = load_course(resolve(args.waypoints, "course"))
     solver = args.solver or settings.solver
     if solver not in SOLVERS:
         raise UserError(f"--solver {solver!r}: expected one of {', '.join(SOLVERS)}")
     if args.t_max is not None and not (math.isfinite(args.t_max) and args.t_max > 0):
         raise UserError(f"--t-max must be a positive number of seconds, got {args.t_max:g}")
-    t_max = args.t_max if args.t_max is not None else default_t_max_s(course, settings)
     out = args.out or default_out(course.name)
+    mpc = PathMPC(params, settings, course, solver=solver, rays=args.rays, fidelity=args.fidelity)
+    s0 = np.array([*course.start_xy_m, course.start_psi_rad, 0.0, 0.0, 0.0])
+    t_max = args.t_max if args.t_max is not None else default_t_max_s(course, settings, mpc.planned_time_s(s0))
 
     progress = Progress(t_max, not args.quiet)
     res = run_mission(params, course, settings, solver=solver, t_max_s=t_max, rays=args.rays, on_step=progress,
-                      fidelity=args.fidelity)
+                      fidelity=args.fidelity, mpc=mpc)
     progress.close()
     summary = res.summary()
     summary.update({"waypoints_file": str(args.waypoints), "rays": args.rays})
@@ -91,5 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  MPC step: median {s['solve_ms']['median']:.2f} ms, p95 {s['solve_ms']['p95']:.2f} ms, "
           f"p99 {s['solve_ms']['p99']:.2f} ms, max {s['solve_ms']['max']:.2f} ms over {s['n_steps']} steps; "
           f"{s['solver_failures']} solver failures; horizon {s['horizon']} x {s['dt_s']:g} s")
-    print(f"  largest constraint violation {s['max_constraint_violation']:.2e}; wrote {out}")
+    if s["planned_time_s"] is not None:
+        print(f"  planned {s['planned_time_s']:.1f} s; {s['replans']} replans, {s['missed_approaches']} missed "
+              f"approaches")
+    print(f"  solver's own input: largest bound/rate violation {s['max_constraint_violation']:.2e}, "
+          f"{s['solver_inaccurate']} inaccurate solves; wrote {out}")
     return 0

@@ -99,11 +99,12 @@ class Guidance:
                    for side in (1.0, -1.0))
 
     def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float,
-                     psi_pred: np.ndarray | None = None) -> np.ndarray:
+                     psi_pred: np.ndarray | None = None, t_s: float = 0.0) -> np.ndarray:
         """Parameters of each stage (len(xy_pred), 13) from the predicted positions of the previous plan.
 
         ``psi_pred`` are the previous plan's predicted headings (default: the
         present heading at every stage); a turn round uses them to end the turn.
+        ``t_s`` (the time) is not used: the planned-path guidance takes it.
         """
         c = self._segments()
         n = len(xy_pred)

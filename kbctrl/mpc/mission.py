@@ -34,9 +34,14 @@ if TYPE_CHECKING:
     from kbctrl.mpc.estimator import EKFObserver
 
 
-def default_t_max_s(course: Course, settings: MPCSettings) -> float:
-    """Time limit: two and a half times the course at cruise speed, plus a minute to start and turn."""
-    return 2.5 * course.length_m / settings.u_ref_m_s + 60.0
+def default_t_max_s(course: Course, settings: MPCSettings, planned_time_s: float | None = None) -> float:
+    """Time limit: two and a half times the course at cruise speed, plus a minute to start and turn.
+
+    With a plan, at least twice the planned time plus a minute: a tight course's feasible path
+    can be several times as long as its waypoints' polyline.
+    """
+    limit = 2.5 * course.length_m / settings.u_ref_m_s + 60.0
+    return limit if planned_time_s is None else max(limit, 2.0 * planned_time_s + 60.0)
 
 
 @dataclass
@@ -67,6 +72,11 @@ class MissionResult:
     controller_reached_at_s: list[float] = field(default_factory=list)
     log_inaccurate: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     cost_gaps: list = field(default_factory=list)
+    plan_events: list = field(default_factory=list)
+    """Every (re)plan (:class:`kbctrl.mpc.tracking.PlanEvent`); empty for the waypoint LOS guidance."""
+    missed_approaches: int = 0
+    plans: list = field(default_factory=list)
+    """The plans, first to last (:class:`kbctrl.plan.planner.CoursePlan`)."""
     """(t, cost of the RTI plan's inputs, converged NLP's cost) at sampled steps."""
     observer: EKFObserver | None = None
     fidelity: str = "paper"
@@ -115,6 +125,13 @@ class MissionResult:
             "rti_cost_gap": self.cost_gap_summary(),
             "controller_reached_at_s": self.controller_reached_at_s,
             "waypoint_rule": self.settings.waypoint_rule,
+            "guidance": self.settings.guidance,
+            "planned_time_s": self.plan_events[0].planned_time_s if self.plan_events else None,
+            "replans": max(0, len(self.plan_events) - 1),
+            "missed_approaches": self.missed_approaches,
+            "plan_events": [{"t_s": e.t_s, "reason": e.reason, "from_waypoint": e.from_waypoint,
+                             "plan_ms": 1e3 * e.plan_s, "planned_time_s": e.planned_time_s,
+                             "reverse_length_m": e.reverse_length_m} for e in self.plan_events],
         }
 
     def cost_gap_summary(self) -> dict | None:
@@ -188,7 +205,9 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
                                                       else load_mpc_settings(params=params))
     mpc = mpc or PathMPC(params, settings, course, solver=solver, rays=rays, fidelity=fidelity)
     plant = plant or Simulator(params, fidelity)
-    t_max_s = default_t_max_s(course, settings) if t_max_s is None else t_max_s
+    s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
+    if t_max_s is None:
+        t_max_s = default_t_max_s(course, settings, mpc.planned_time_s(s))
     n_sub = int(round(settings.dt_s / plant.dt_s))
     n_max = int(math.ceil(t_max_s / settings.dt_s))
     s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
@@ -254,6 +273,8 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         t_max_s=t_max_s, violations=input_violations(a_solver, a_prev, settings, mpc.params),
         applied_violations=input_violations(log_inputs, applied_prev, settings, mpc.params),
         controller_reached_at_s=list(mpc.reached_at_s), log_inaccurate=np.array([lg.inaccurate for lg in steps]),
-        cost_gaps=list(mpc.cost_gaps), observer=sensor,
+        cost_gaps=list(mpc.cost_gaps), plan_events=list(mpc.plan_events),
+        missed_approaches=getattr(mpc.guidance, "missed_approaches", 0),
+        plans=list(getattr(mpc.guidance, "plans", [])), observer=sensor,
         fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,
         plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms))

@@ -40,6 +40,7 @@ limit, after which alpha is re-projected onto the coupling at that ray.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -61,6 +62,8 @@ from kbctrl.model.integrators import rk4_step
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.progress import RULES
+from kbctrl.mpc.tracking import PlanGuidance
+from kbctrl.plan.turning import turn_limits
 from kbctrl.resources import shipped
 from kbctrl.sim.steady import min_turn_radius, steady_state
 
@@ -108,6 +111,25 @@ class MPCSettings:
     ipopt_max_iter: int = 300
     waypoint_rule: str = "circle"
     cost_gap_every: int = 10
+    guidance: str = "los"
+    plan_headings: int = 36
+    plan_reverse: bool = True
+    plan_lookahead_m: float = 0.8
+    plan_sample_m: float = 0.05
+    plan_cusp_tolerance_m: float = 0.2
+    plan_cusp_brake_m: float = 0.0
+    plan_replan_distance_m: float = 0.6
+    plan_current_m_s: float = 0.0
+    plan_turn_margin: float = 1.5
+    plan_reverse_speed: float = 1.0
+
+    def tracking(self):
+        """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`)."""
+        from kbctrl.mpc.tracking import TrackingSettings
+        return TrackingSettings(lookahead_m=self.plan_lookahead_m, sample_m=self.plan_sample_m,
+                                cusp_tolerance_m=self.plan_cusp_tolerance_m, cusp_brake_m=self.plan_cusp_brake_m,
+                                replan_distance_m=self.plan_replan_distance_m, headings=self.plan_headings,
+                                reverse=self.plan_reverse)
 
     @property
     def rates(self) -> np.ndarray:
@@ -119,12 +141,14 @@ class MPCSettings:
         return dataclasses.replace(self, **changes)
 
 
-_INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations"}
+_INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
+_BOOL_FIELDS = {"plan_reverse"}
+GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every"}
-_CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES}
+_CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES}
 _SIGNED_FIELDS = {"f_min_hz"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
-                  | {"x_br_nominal_m", "rti_step_damping"})
+                  | {"x_br_nominal_m", "rti_step_damping", "plan_current_m_s", "plan_cusp_brake_m"})
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None) -> MPCSettings:
@@ -157,6 +181,10 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
         if name in _CHOICES:
             if raw not in _CHOICES[name]:
                 raise ConfigError(f"{at}: expected one of {', '.join(_CHOICES[name])}, got {raw!r}")
+            values[name] = raw
+        elif name in _BOOL_FIELDS:
+            if not isinstance(raw, bool):
+                raise ConfigError(f"{at}: expected true or false, got {raw!r}")
             values[name] = raw
         elif name in _NONNEG_INT_FIELDS:
             values[name] = int(number(raw, at, integer=True, nonneg=True))
@@ -550,9 +578,19 @@ class PathMPC:
         """The current (north, east) the prediction assumes: an estimator's, or zero."""
         self.solver = make_solver(solver or settings.solver, self.ocp)
         self.rays = ray_positions(params) if rays else None
-        r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)
-        self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin,
-                                   rule=settings.waypoint_rule)
+        self.guidance: G.Guidance | PlanGuidance
+        if settings.guidance == "plan":
+            limits = turn_limits(params, u_ref_m_s=settings.u_ref_m_s, f_min_hz=settings.f_min_hz,
+                                 alpha_max_deg=settings.alpha_max_deg, fidelity=fidelity, terms=terms,
+                                 margin=settings.plan_turn_margin)
+            # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
+            limits = dataclasses.replace(limits, v_reverse_m_s=settings.plan_reverse_speed * limits.v_reverse_m_s)
+            self.guidance = PlanGuidance(course, limits, settings.u_ref_m_s, settings.tracking(),
+                                         settings.waypoint_rule, current_m_s=settings.plan_current_m_s)
+        else:
+            r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)
+            self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin,
+                                       rule=settings.waypoint_rule)
         self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
         if self.rays is not None:
             self.a_prev[1] = self.rays[np.argmin(np.abs(self.rays - settings.x_br_nominal_m))]
@@ -572,6 +610,19 @@ class PathMPC:
         src = [o.iz[k + 1] for k in range(o.N)] + [o.ia[k + 1] for k in range(o.N - 1)] + \
             [o.isl[k + 1] for k in range(o.N - 1)]
         self._shift_dst, self._shift_src = np.concatenate(dst), np.concatenate(src)
+
+    @property
+    def plan_events(self) -> list:
+        """Every (re)plan of the planned-path guidance (:class:`kbctrl.mpc.tracking.PlanEvent`); [] for LOS."""
+        return self.guidance.events if isinstance(self.guidance, PlanGuidance) else []
+
+    def planned_time_s(self, s: np.ndarray) -> float | None:
+        """The planner's time for the whole course from state ``s`` (planning it now if not yet planned)."""
+        if not isinstance(self.guidance, PlanGuidance):
+            return None
+        if self.guidance.plan is None:
+            self.guidance.replan(0.0, np.asarray(s, dtype=float)[:3], "start")
+        return self.guidance.planned_time_s
 
     # ---- the course's progress, as the controller sees it
     @property
@@ -628,7 +679,12 @@ class PathMPC:
         xy_pred = w_bar[self._xy_idx]
         psi_pred = w_bar[self._psi_idx]
         psi_pred[0] = s[2]
-        self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred)
+        plans = self.plan_events
+        n_plans = len(plans)
+        if isinstance(self.guidance, PlanGuidance):
+            self.guidance.current_m_s = max(self.settings.plan_current_m_s, float(np.hypot(*self.current)))
+        self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
+        planning_s = sum(e.plan_s for e in plans[n_plans:])
         P = o.parameters(z_init, self.stage, current=self.current)
         if len(self.logs) in self._fail_steps:
             w_new, info = w_bar, SolveInfo(False, "forced failure (test)", 0)
@@ -638,7 +694,7 @@ class PathMPC:
             self.failures += 1
         a_plan = w_new[o.ia[0]].copy()
         a = self.project(a_plan)
-        solve_s = time.perf_counter() - t0
+        solve_s = time.perf_counter() - t0 - planning_s
         self.logs.append(StepLog(solve_s, info.status, info.ok, info.iterations, a_plan, self.a_prev.copy(),
                                  info.inaccurate))
         gap_every = self.settings.cost_gap_every

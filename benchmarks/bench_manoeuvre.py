@@ -1,0 +1,74 @@
+"""Benchmark: precision manoeuvring on tank courses, against the reference planner.
+
+``python benchmarks/bench_manoeuvre.py [--fidelity paper|coupled|both] [--guidance plan|los|both] [COURSE ...]``
+
+For each course: finished or not, the time sailed, the reference time (the fastest Dubins or
+Reeds-Shepp path through the waypoints' centres at the model's minimum turning radii with no
+margin, 0.14 m/s forwards and the speed at f_min backwards, 72 headings per waypoint), their
+ratio (the target is at most 1.25), the MPC's own planned time, replans, missed approaches
+(re-approaches of a waypoint whose circle the vessel missed: a loop-back), the solver's own
+largest bound/rate violation before projection, inaccurate solves, the RTI's open-loop cost
+gap to the converged NLP (median, p95) and the MPC step time (median, p99).
+"""
+import argparse
+import os
+import tempfile
+
+os.environ.setdefault("KBCTRL_CACHE", tempfile.mkdtemp(prefix="kbctrl-bench-"))
+
+import numpy as np  # noqa: E402
+
+from kbctrl.model.params import load_params  # noqa: E402
+from kbctrl.mpc.course import load_course  # noqa: E402
+from kbctrl.mpc.mission import run_mission  # noqa: E402
+from kbctrl.mpc.nmpc import load_mpc_settings  # noqa: E402
+from kbctrl.plan.planner import plan_course  # noqa: E402
+from kbctrl.plan.turning import turn_limits  # noqa: E402
+
+TANK = ["tank_uturn", "inside", "lawnmower", "slalom", "astern", "tank_square"]
+WIDE = ["square", "zigzag", "uturn", "behind", "close"]
+
+ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+ap.add_argument("--fidelity", choices=("paper", "coupled", "both"), default="paper")
+ap.add_argument("--guidance", choices=("plan", "los", "both"), default="both")
+ap.add_argument("courses", nargs="*", default=TANK + WIDE)
+args = ap.parse_args()
+params = load_params()
+base = load_mpc_settings(params=params)
+fids = ("paper", "coupled") if args.fidelity == "both" else (args.fidelity,)
+guid = ("plan", "los") if args.guidance == "both" else (args.guidance,)
+
+
+def reference_time(course, fid) -> float:
+    lim = turn_limits(params, u_ref_m_s=base.u_ref_m_s, f_min_hz=base.f_min_hz, alpha_max_deg=base.alpha_max_deg,
+                      fidelity=fid)
+    start = (*course.start_xy_m, course.start_psi_rad)
+    return min(plan_course(start, course.waypoints_m, lim, headings=72, reverse=rev).time_s for rev in (False, True))
+
+
+head = (f"{'fidelity':8s} {'guidance':8s} {'course':11s} {'done':>5s} {'time s':>7s} {'ref s':>6s} {'ratio':>6s} "
+        f"{'plan s':>7s} {'replan':>6s} {'missed':>6s} {'viol':>8s} {'inacc':>5s} {'gap med':>8s} {'gap p95':>8s} "
+        f"{'ms med':>6s} {'ms p99':>6s}")
+print(head)
+print("-" * len(head))
+for fid in fids:
+    ratios: dict[str, list[float]] = {g: [] for g in guid}
+    for name in args.courses:
+        course = load_course(name)
+        ref = reference_time(course, fid)
+        for g in guid:
+            res = run_mission(params, course, base.replace(guidance=g), fidelity=fid)
+            s = res.summary()
+            ratio = s["time_s"] / ref
+            if s["finished"]:
+                ratios[g].append(ratio)
+            gap = s["rti_cost_gap"] or {"median": float("nan"), "p95": float("nan")}
+            plan = f"{s['planned_time_s']:7.1f}" if s["planned_time_s"] is not None else f"{'-':>7s}"
+            print(f"{fid:8s} {g:8s} {name:11s} {'yes' if s['finished'] else 'NO':>5s} {s['time_s']:7.1f} {ref:6.1f} "
+                  f"{ratio:6.2f} {plan} {s['replans']:6d} {s['missed_approaches']:6d} "
+                  f"{s['max_constraint_violation']:8.1e} {s['solver_inaccurate']:5d} {100 * gap['median']:7.1f}% "
+                  f"{100 * gap['p95']:7.1f}% {s['solve_ms']['median']:6.2f} {s['solve_ms']['p99']:6.2f}", flush=True)
+    for g in guid:
+        r = ratios[g]
+        print(f"{fid} {g}: finished {len(r)}/{len(args.courses)}; time / reference over the finished: "
+              f"median {np.median(r) if r else float('nan'):.2f}, max {max(r) if r else float('nan'):.2f}")

@@ -1,0 +1,22 @@
+# The tank benchmark: a 4 m square with 0.25 m acceptance circles, a 0.05 m/s cross-current from
+# the pumps (direction drawn within +-10 deg of east), the sensors of noise.yaml and the
+# offset-free MPC (the EKF estimates the current, the MPC predicts with it and the planner leaves
+# margin for it). Start poses drawn within +-0.1 m and +-10 deg. Success: finished, with no
+# missed approach (a loop back to a waypoint whose circle was missed).
+name: tank_square
+course: configs/paths/tank_square.yaml
+runs: 100
+seed: 42
+current:
+  kind: uniform
+  north: {dist: uniform, low: -0.0087, high: 0.0087}   # m/s: +-10 deg of a 0.05 m/s current
+  east: 0.05                                          # m/s, across the first leg
+noise: {position_m: 0.10, heading_deg: 1.0, yaw_rate_deg_s: 0.2}
+estimator: ekf-current
+start_offset:
+  x_m: {dist: uniform, low: -0.1, high: 0.1}
+  y_m: {dist: uniform, low: -0.1, high: 0.1}
+  psi_deg: {dist: uniform, low: -10.0, high: 10.0}
+solver: rti
+success:
+  missed_approaches: 0

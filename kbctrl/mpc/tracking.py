@@ -1,0 +1,253 @@
+"""Guidance on a planned path: the MPC tracks the planner's curve, forwards and backwards.
+
+The planner (:mod:`kbctrl.plan`) gives a feasible path through the waypoints:
+Dubins or Reeds-Shepp arcs at the vessel's turning radius, with cusps where the
+wave reverses. This module turns it into the MPC's stage references, in the
+same parameter layout as the waypoint LOS of :mod:`kbctrl.mpc.guidance`:
+
+* progress: every predicted position is projected onto the sampled path, the
+  projection moving only forwards along it and never across a cusp until the
+  prediction has come within ``cusp_tolerance_m`` of the cusp (or passed it), so
+  that a stage is on the leg it will really sail;
+* reference: line of sight on the path's tangent at the projection, with the
+  lookahead ``plan_lookahead_m`` (a fraction of the turning radius, so the
+  heading follows the arcs), the cross-track error measured from that tangent
+  (the distance to the path to second order), and the direction of the leg:
+  reversing, the vessel points against its course and the speed reference is
+  the plan's reverse speed;
+* before a cusp the speed reference tapers linearly over the last
+  ``cusp_brake_m``, so the plan stops at the cusp instead of sailing past it;
+* replanning: when the vessel is more than ``replan_distance_m`` off the path,
+  or has passed the active waypoint's place on the path without reaching it
+  (a missed acceptance circle: the plan then re-approaches it with a planned
+  manoeuvre), the planner is called again from the present pose through the
+  remaining waypoints.
+
+Line of sight on the planned curve was chosen over a contouring formulation
+with a progress state: it leaves the OCP (and its compiled QP) unchanged, keeps
+every stage's cost a function of that stage alone, and its one length scale
+(the lookahead) was enough to track arcs of the minimum radius (measured in
+benchmarks/bench_mpc.py); the horizon's projections make it see the curve ahead.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kbctrl.mpc import guidance as G
+from kbctrl.mpc.course import Course
+from kbctrl.mpc.progress import WaypointProgress
+from kbctrl.plan.path import PathSamples
+from kbctrl.plan.planner import CoursePlan, plan_course
+from kbctrl.plan.turning import TurnLimits, with_current
+
+
+@dataclass(frozen=True)
+class TrackingSettings:
+    """How the MPC follows a plan (the ``plan_*`` keys of mpc.yaml)."""
+
+    lookahead_m: float = 0.8
+    sample_m: float = 0.05
+    cusp_tolerance_m: float = 0.2
+    cusp_brake_m: float = 0.0
+    replan_distance_m: float = 0.6
+    headings: int = 36
+    reverse: bool = True
+    stall_s: float = 15.0
+    """Replan when the vessel has not moved along the path for this long (s)."""
+    window_m: float = 3.0
+    """How far ahead of the last projection a position may project (m): more than a stage's travel."""
+
+
+@dataclass
+class PlanEvent:
+    """One (re)plan: when, why, from which waypoint, and what it cost and promised."""
+
+    t_s: float
+    reason: str
+    from_waypoint: int
+    plan_s: float
+    planned_time_s: float
+    reverse_length_m: float
+
+
+@dataclass
+class PlanGuidance:
+    """Stage references from a planned path, with the course's waypoint progress and replanning.
+
+    Parameters
+    ----------
+    course : Course
+    base_limits : TurnLimits
+        The planner's radii and speeds in still water, with the MPC's margin.
+    u_ref_m_s : float
+        The MPC's cruise speed: the stage speed references are multiples of it.
+    settings : TrackingSettings
+    rule : {"circle", "gate"}
+        The waypoint rule; under the gate rule each gate faces the plan's course there.
+    """
+
+    course: Course
+    base_limits: TurnLimits
+    """The planner's radii and speeds in still water; each plan widens them for ``current_m_s``."""
+    u_ref_m_s: float
+    settings: TrackingSettings = field(default_factory=TrackingSettings)
+    rule: str = "circle"
+    progress: WaypointProgress = field(init=False)
+    plan: CoursePlan | None = field(init=False, default=None)
+    events: list[PlanEvent] = field(init=False, default_factory=list)
+    missed_approaches: int = field(init=False, default=0)
+    plans: list[CoursePlan] = field(init=False, default_factory=list)
+    current_m_s: float = 0.0
+    """The current's speed the next plan leaves margin for (an estimate, or the settings' assumption)."""
+
+    def __post_init__(self) -> None:
+        self.progress = WaypointProgress(self.course.waypoints_m, self.course.radii_m, self.rule,
+                                         start_m=np.asarray(self.course.start_xy_m))
+        self._first_wp = 0
+        self._j = 0
+        self._last_xy: np.ndarray | None = None
+        self._progress_t: float | None = None
+        self.limits = self.base_limits
+
+    # ---- the same face as the waypoint guidance
+    @property
+    def active(self) -> int:
+        return self.progress.active
+
+    @property
+    def finished(self) -> bool:
+        return self.progress.finished
+
+    @property
+    def reached_at_s(self) -> list[float]:
+        return self.progress.reached_at_s
+
+    @property
+    def planned_time_s(self) -> float | None:
+        """The first plan's time for the whole course (s)."""
+        return self.events[0].planned_time_s if self.events else None
+
+    # ---- planning
+    def replan(self, t_s: float, pose: np.ndarray, reason: str) -> None:
+        """Plan from ``pose`` (x, y, psi) through the waypoints not yet reached."""
+        i = min(self.active, self.course.n - 1)
+        t0 = time.perf_counter()
+        c = min(self.current_m_s, 0.9 * self.base_limits.v_forward_m_s)
+        self.limits = with_current(self.base_limits, c) if c > 0 else self.base_limits
+        self.plan = plan_course(pose, self.course.waypoints_m[i:], self.limits, headings=self.settings.headings,
+                                reverse=self.settings.reverse)
+        self.plans.append(self.plan)
+        self.samples: PathSamples = self.plan.path.sample(self.settings.sample_m)
+        sm = self.samples
+        self._xy = np.column_stack([sm.x_m, sm.y_m])
+        self._t = np.column_stack([np.cos(sm.course_rad), np.sin(sm.course_rad)])
+        legs = sm.leg
+        self._leg_end = np.array([np.flatnonzero(legs == g)[-1] for g in range(int(legs[-1]) + 1)])
+        self._is_cusp_end = np.arange(len(self._leg_end)) < len(self._leg_end) - 1
+        self._first_wp = i
+        self._j = 0
+        self._progress_t = t_s
+        # Each remaining waypoint's place on the path, and under the gate rule its gate's facing.
+        self._wp_j = np.searchsorted(sm.s_m, self.plan.waypoint_s_m - 1e-9)
+        self._wp_j = np.minimum(self._wp_j, len(sm.s_m) - 1)
+        for k, j in enumerate(self._wp_j):
+            self.progress.set_gate_direction(i + k, float(sm.course_rad[j]))
+        self.events.append(PlanEvent(t_s, reason, i, time.perf_counter() - t0, self.plan.time_s,
+                                     self.plan.reverse_length_m))
+
+    def _project(self, p: np.ndarray, j0: int, tol: float | None = None) -> tuple[int, bool]:
+        """Nearest sample to p from j0 on, within its leg and the window; and whether p has come to the leg's end.
+
+        p has come to a cusp when it is less than ``tol`` (default ``cusp_tolerance_m``) short of it
+        along the arriving leg, or past it.
+        """
+        leg = int(self.samples.leg[j0])
+        j_end = int(self._leg_end[leg])
+        span = int(math.ceil(self.settings.window_m / self.settings.sample_m))
+        j1 = min(j_end, j0 + span)
+        d = self._xy[j0:j1 + 1] - p
+        j = j0 + int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        at_end = False
+        tol = self.settings.cusp_tolerance_m if tol is None else tol
+        if self._is_cusp_end[leg] and self.samples.s_m[j_end] - self.samples.s_m[j] <= tol + self.settings.sample_m:
+            along = float((self._xy[j_end] - p) @ self._t[j_end])   # > 0: short of the cusp
+            if along < tol:
+                j, at_end = j_end, True
+        return j, at_end
+
+    def _step_vessel(self, t_s: float, xy0: np.ndarray, psi0: float) -> None:
+        """Move the vessel's projection; replan when it is off the path or has missed its waypoint."""
+        if self.plan is None:
+            self.replan(t_s, np.r_[xy0, psi0], "start")
+        j, at_end = self._project(xy0, self._j)
+        if not at_end and self._last_xy is not None:
+            # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there.
+            leg = int(self.samples.leg[j])
+            moved = float((xy0 - self._last_xy) @ self._t[self._leg_end[leg]])
+            if moved <= 0.0:
+                j, at_end = self._project(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
+        self._last_xy = xy0.copy()
+        if at_end:
+            j += 1   # over the cusp: the next leg starts with the same point, the other way
+        if j > self._j or self._progress_t is None:
+            self._progress_t = t_s
+        self._j = j
+        if t_s - self._progress_t > self.settings.stall_s:
+            self.replan(t_s, np.r_[xy0, psi0], f"no progress along the path for {self.settings.stall_s:g} s")
+            return
+        off = float(np.hypot(*(self._xy[j] - xy0)))
+        if off > self.settings.replan_distance_m:
+            self.replan(t_s, np.r_[xy0, psi0], f"off the path by {off:.2f} m")
+            return
+        k = self.active - self._first_wp
+        if 0 <= k < len(self._wp_j) and j > self._wp_j[k]:
+            s_past = float(self.samples.s_m[j] - self.samples.s_m[self._wp_j[k]])
+            if s_past > self.course.radii_m[self.active] + self.settings.replan_distance_m:
+                self.missed_approaches += 1
+                self.replan(t_s, np.r_[xy0, psi0], f"missed waypoint {self.active}")
+                return
+        if 0 < k <= len(self._wp_j):
+            s_short = float(self.samples.s_m[self._wp_j[k - 1]] - self.samples.s_m[j])
+            if s_short > self.course.radii_m[self.active - 1] + self.settings.replan_distance_m:
+                # A waypoint reached well before the path got there (a short cut): plan on from here.
+                self.replan(t_s, np.r_[xy0, psi0], f"waypoint {self.active - 1} reached early")
+
+    def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float,
+                     psi_pred: np.ndarray | None = None, t_s: float = 0.0) -> np.ndarray:
+        """Parameters of each stage (len(xy_pred), 14) from the predicted positions of the previous plan."""
+        self._step_vessel(t_s, np.asarray(xy0, dtype=float), float(psi0))
+        n = len(xy_pred)
+        js = np.empty(n, dtype=int)
+        j = self._j
+        for k in range(n):
+            if k == 0:
+                js[0] = j
+                continue
+            j, at_end = self._project(xy_pred[k], j)
+            js[k] = j
+            if at_end:
+                j += 1
+        sm = self.samples
+        out = np.zeros((n, G.N_STAGE_PARAMS))
+        out[:, [G.P0X, G.P0Y]] = self._xy[js]
+        out[:, [G.TX, G.TY]] = self._t[js]
+        wp = self.course.waypoints_m[min(self.active, self.course.n - 1)]
+        out[:, [G.WX, G.WY]] = wp
+        out[:, G.M_LOS] = 1.0
+        out[:, G.W_CTE] = 1.0
+        direction = sm.direction[js].astype(float)
+        out[:, G.DIR] = direction
+        speed = np.where(direction > 0, 1.0, self.limits.v_reverse_m_s / self.u_ref_m_s)
+        # Taper the speed before a cusp so the plan stops there.
+        legs = sm.leg[js]
+        ends = self._leg_end[legs]
+        cusp = self._is_cusp_end[legs]
+        to_end = sm.s_m[ends] - sm.s_m[js]
+        brake = self.settings.cusp_brake_m
+        taper = np.where(cusp, np.clip(to_end / brake, 0.5, 1.0), 1.0) if brake > 0 else np.ones(n)
+        out[:, G.U_SCALE] = direction * speed * taper
+        return out

@@ -1,0 +1,120 @@
+"""The MPC on a planned path: stage references by hand, cusps, missed waypoints re-approached, backing up."""
+import math
+
+import numpy as np
+import pytest
+
+from kbctrl.model.geometry import cross_track
+from kbctrl.mpc import guidance as G
+from kbctrl.mpc.course import Course, load_course
+from kbctrl.mpc.mission import run_mission
+from kbctrl.mpc.nmpc import PathMPC, load_mpc_settings
+from kbctrl.mpc.tracking import PlanGuidance, TrackingSettings
+from kbctrl.plan.turning import TurnLimits
+
+LIMITS = TurnLimits(r_forward_m=1.5, r_reverse_m=1.5, v_forward_m_s=0.14, v_reverse_m_s=0.084)
+
+
+def _guidance(waypoints, start=(0.0, 0.0), psi_deg=0.0, radius=0.3, **kw):
+    course = Course.from_waypoints(waypoints, start=start, start_psi_deg=psi_deg, acceptance_radius_m=radius)
+    return PlanGuidance(course, LIMITS, 0.14, TrackingSettings(**kw))
+
+
+def test_straight_ahead_references_by_hand():
+    g = _guidance([[5.0, 0.0]])
+    # predicted positions beside a straight plan north along y = 0
+    xy = np.array([[0.0, 0.0], [0.5, 0.2], [1.0, -0.3], [1.5, 0.1]])
+    st = g.stage_params(xy, xy[0], 0.0)
+    assert g.plan is not None and g.plan.path.reverse_length_m == 0.0
+    np.testing.assert_allclose(st[:, G.TX], 1.0, atol=1e-9)
+    np.testing.assert_allclose(st[:, G.TY], 0.0, atol=1e-9)
+    # each stage projects to the nearest path point (to the sample spacing), so its cross-track
+    # error is the lateral offset, + to the right (east)
+    np.testing.assert_allclose(st[:, G.P0X], xy[:, 0], atol=0.026)
+    e = cross_track(st[:, G.P0X], st[:, G.P0Y], st[:, G.TX], st[:, G.TY], xy[:, 0], xy[:, 1])
+    np.testing.assert_allclose(e, xy[:, 1], atol=1e-9)
+    assert np.all(st[:, G.DIR] == 1.0) and np.all(st[:, G.U_SCALE] == 1.0)
+    assert np.all(st[:, G.M_LOS] == 1.0) and np.all(st[:, G.W_CTE] == 1.0)
+
+
+def test_straight_astern_backs_up():
+    g = _guidance([[-2.0, 0.0], [-4.0, 0.0]])
+    xy = np.array([[0.0, 0.0], [-0.3, 0.0], [-0.6, 0.05]])
+    st = g.stage_params(xy, xy[0], 0.0)
+    assert g.plan is not None
+    assert g.plan.path.reverse_length_m == pytest.approx(4.0, abs=1e-6) and g.plan.path.n_cusps == 0
+    # reversing: the course over ground points south, the vessel north (DIR -1), at the reverse speed
+    np.testing.assert_allclose(st[:, G.TX], -1.0, atol=1e-9)
+    assert np.all(st[:, G.DIR] == -1.0)
+    np.testing.assert_allclose(st[:, G.U_SCALE], -0.084 / 0.14)
+
+
+def test_stages_cross_a_cusp_only_when_they_reach_it():
+    g = _guidance([[-2.0, 0.0], [-4.0, 0.0]])
+    g.stage_params(np.zeros((2, 2)), np.zeros(2), 0.0)
+    # replace the plan by one with a cusp: 1 m forwards, then back
+    from kbctrl.plan.path import Path, Segment
+    from kbctrl.plan.planner import CoursePlan
+    path = Path((0.0, 0.0, 0.0), (Segment("S", 1.0, 1), Segment("S", 3.0, -1)), LIMITS)
+    g.plan = CoursePlan(path, (0.0, 0.0, 0.0), np.array([[-2.0, 0.0]]), np.zeros(1), np.array([4.0]),
+                        np.array([path.time_s]), 0.0, 36, True)
+    sm = g.plan.path.sample(0.05)
+    g.samples = sm
+    g._xy = np.column_stack([sm.x_m, sm.y_m])
+    g._t = np.column_stack([np.cos(sm.course_rad), np.sin(sm.course_rad)])
+    g._leg_end = np.array([np.flatnonzero(sm.leg == k)[-1] for k in range(int(sm.leg[-1]) + 1)])
+    g._is_cusp_end = np.arange(len(g._leg_end)) < len(g._leg_end) - 1
+    g._wp_j = np.array([len(sm.s_m) - 1])
+    g._j = 0
+    tol = g.settings.cusp_tolerance_m
+    short = np.array([[0.0, 0.0], [0.5, 0.0], [1.0 - 2 * tol, 0.0]])
+    st = g.stage_params(short, short[0], 0.0)
+    assert np.all(st[:, G.DIR] == 1.0)
+    over = np.array([[0.0, 0.0], [0.5, 0.0], [1.0 - 0.5 * tol, 0.0], [0.9, 0.0], [0.5, 0.0]])
+    st = g.stage_params(over, over[0], 0.0)
+    assert list(st[:, G.DIR]) == [1.0, 1.0, 1.0, -1.0, -1.0]
+    # after the cusp the stages follow the backward leg: course south, vessel pointing north
+    np.testing.assert_allclose(st[3:, G.TX], -1.0, atol=1e-9)
+
+
+def test_a_missed_waypoint_is_re_approached_by_a_new_plan():
+    g = _guidance([[4.0, 0.0], [8.0, 0.0]], radius=0.3)
+    g.stage_params(np.zeros((1, 2)), np.zeros(2), 0.0)
+    # the vessel runs 0.45 m abeam of the plan: outside the first circle, not yet off the path
+    t = 0.0
+    for x in np.arange(0.0, 5.6, 0.1):
+        p = np.array([x, 0.45])
+        g.progress.update(t, p, t + 1.0, p)
+        g.stage_params(p[None, :], p, 0.0, t_s=t)
+        t += 1.0
+    assert g.progress.active == 0 and g.missed_approaches == 1
+    assert [e.reason for e in g.events] == ["start", "missed waypoint 0"]
+    assert g.events[1].from_waypoint == 0
+    # ... planned from where the vessel was once it was radius + replan distance (0.9 m) past it,
+    # through the missed waypoint again
+    assert g.plan is not None
+    np.testing.assert_allclose(g.plan.start[:2], [4.0 + 0.9, 0.45], atol=0.11)
+    np.testing.assert_allclose(g.plan.waypoints_m[0], [4.0, 0.0])
+
+
+def test_astern_course_backs_up_with_the_mpc(params):
+    settings = load_mpc_settings(params=params).replace(guidance="plan")
+    course = load_course("astern")
+    res = run_mission(params, course, settings)
+    s = res.summary()
+    assert s["finished"] and s["replans"] == 0
+    # it backed all the way (f < 0 once under way) and never turned round
+    f = res.log_inputs[:, 0]
+    assert np.mean(f[10:] < 0) > 0.95
+    assert np.max(np.abs(res.trajectory.states[:, 2])) < math.radians(15)
+    # the plan's own estimate and the sailed time agree to within the start-up
+    assert s["planned_time_s"] == pytest.approx(4.0 / 0.0839, rel=0.02)
+    assert s["time_s"] < 1.1 * s["planned_time_s"] + 5.0
+    assert s["max_constraint_violation"] <= 1e-4
+
+
+def test_los_guidance_is_the_default_and_plan_selectable(params):
+    settings = load_mpc_settings(params=params)
+    course = load_course("square")
+    assert isinstance(PathMPC(params, settings, course).guidance, G.Guidance)
+    assert isinstance(PathMPC(params, settings.replace(guidance="plan"), course).guidance, PlanGuidance)
