@@ -7,6 +7,7 @@ The layers, each a subpackage, data flowing one way::
     kbctrl.design    trims, exact linearisation, LQR and PID with gain schedules
     kbctrl.analysis  closed-loop margins, Bode and steps of those designs
     kbctrl.breakpoint  the breaking point that maximises yaw authority
+    kbctrl.identify  coefficients fitted to logged runs and bench data; the experiment designer
     kbctrl.mpc       courses, guidance, the NMPC and the closed loop
     kbctrl.campaign  disturbed scenarios, Monte Carlo and sweeps, local or on Dask
     kbctrl.plots     figures from results
@@ -40,6 +41,9 @@ _API: dict[str, str] = {
     # the MPC
     "load_course": "kbctrl.mpc.course", "Course": "kbctrl.mpc.course",
     "PathMPC": "kbctrl.mpc.nmpc", "load_mpc_settings": "kbctrl.mpc.nmpc", "run_mission": "kbctrl.mpc.mission",
+    # identification
+    "fit_logs": "kbctrl.identify.fit", "load_log": "kbctrl.identify.logs", "load_bench": "kbctrl.identify.logs",
+    "validate_prediction": "kbctrl.identify.validate", "design_experiment": "kbctrl.identify.design",
     # campaigns
     "Scenario": "kbctrl.campaign.scenario", "run_scenario": "kbctrl.campaign.scenario",
     "load_spec": "kbctrl.campaign.runner", "run_campaign": "kbctrl.campaign.runner",

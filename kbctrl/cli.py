@@ -16,6 +16,7 @@ COMMANDS: dict[str, str] = {
     "breakpoint": "the breaking point that maximises yaw authority",
     "analysis": "trim, linearisation, LQR/PID design and closed-loop analyses",
     "campaign": "Monte Carlo and sweep campaigns, local or on a Dask cluster",
+    "identify": "fit the model's coefficients to logged runs, with intervals; design the experiment",
 }
 
 

@@ -15,6 +15,9 @@ from kbctrl.analysis import cli as analysis_cli
 from kbctrl.breakpoint import cli as breakpoint_cli
 from kbctrl.campaign import cli as campaign_cli
 from kbctrl.errors import run_cli
+from kbctrl.identify import cli as identify_cli
+from kbctrl.identify import excitation_schedule, simulate_log
+from kbctrl.model.params import load_params
 from kbctrl.mpc import cli as mpc_cli
 from kbctrl.resources import shipped
 from kbctrl.sim import cli as sim_cli
@@ -22,11 +25,11 @@ from kbctrl.sim import cli as sim_cli
 from conftest import REPO, assert_user_error, run_module
 
 MAINS = {"sim": sim_cli.main, "mpc": mpc_cli.main, "breakpoint": breakpoint_cli.main,
-         "analysis": analysis_cli.main, "campaign": campaign_cli.main}
+         "analysis": analysis_cli.main, "campaign": campaign_cli.main, "identify": identify_cli.main}
 # The least each command needs to run (kept short where it computes).
 BASE = {"sim": ["--t-end", "2"], "mpc": ["--waypoints", "uturn", "--t-max", "2"],
         "breakpoint": ["--theta-end", "40"], "analysis": ["--controller", "lqr"],
-        "campaign": ["--spec", "breakpoint_sweep"]}
+        "campaign": ["--spec", "breakpoint_sweep"], "identify": ["--log", "{d}/good.csv", "--fit", "c_t"]}
 
 
 @pytest.fixture(scope="module")
@@ -39,6 +42,16 @@ def bad_files(tmp_path_factory):
     vessel["c_t"]["value"] = 5000.0              # valid-looking, but the steady state diverges
     (d / "diverging.yaml").write_text(yaml.safe_dump(vessel))
     (d / "a_file").write_text("not a folder\n")
+    # Logs for kbctrl.identify: one good, and one for each way a log can be unusable.
+    params = load_params()
+    good = simulate_log(params, excitation_schedule(params, 30.0), 30.0).to_csv(d / "good.csv")
+    lines = good.read_text().splitlines()
+    (d / "nocol.csv").write_text("\n".join(",".join(ln.split(",")[:-1]) for ln in lines) + "\n")
+    (d / "backwards.csv").write_text("\n".join(lines[:40] + [lines[12]] + lines[40:]) + "\n")
+    (d / "nan.csv").write_text("\n".join(lines[:30] + [lines[30].replace(lines[30].split(",")[1], "nan", 1)]
+                                         + lines[31:]) + "\n")
+    (d / "short.csv").write_text("\n".join(lines[:11]) + "\n")
+    (d / "tow.csv").write_text("speed_m_s\n0.1\n0.2\n")
     return d
 
 
@@ -52,7 +65,10 @@ def _cases():
         rows.append((cmd, [option, "{d}/absent.yaml"], ["absent.yaml"]))
         # an output that cannot be created
         rows.append((cmd, ["--json", "{d}/a_file/out.json"], ["--json", "a_file is a file"]))
-        rows.append((cmd, ["--out", "{d}/a_file"], ["--out", "is a file"]))
+        if cmd == "identify":                     # its --out is a file (the fitted config or the schedule)
+            rows.append((cmd, ["--out", "{d}/a_file/fitted.yaml"], ["--out", "a_file is a file"]))
+        else:
+            rows.append((cmd, ["--out", "{d}/a_file"], ["--out", "is a file"]))
         rows.append((cmd, ["--fidelity", "exact"], ["--fidelity", "invalid choice"]))
         rows.append((cmd, ["--no-such-flag"], ["unrecognized arguments"]))
     # values that make the steady-state solver diverge
@@ -63,6 +79,21 @@ def _cases():
     rows.append(("analysis", ["--controller", "mpc"], ["--controller", "invalid choice"]))
     rows.append(("breakpoint", ["--objective", "speed"], ["--objective", "invalid choice"]))
     rows.append(("sim", ["--current", "0.1"], ["--current"]))
+    # a log with a missing column, a time that goes back, a NaN, too few samples; bad options
+    rows.append(("identify", ["--log", "{d}/nocol.csv"], ["nocol.csv", "missing column 'alpha_rad'"]))
+    rows.append(("identify", ["--log", "{d}/backwards.csv"], ["backwards.csv", "time must strictly increase"]))
+    rows.append(("identify", ["--log", "{d}/nan.csv"], ["nan.csv", "line 31", "expected a finite number"]))
+    rows.append(("identify", ["--log", "{d}/short.csv"], ["short.csv", "too short"]))
+    rows.append(("identify", ["--log", "{d}/latin1.yaml"], ["latin1.yaml", "not UTF-8"]))
+    rows.append(("identify", ["--validate", "{d}/short.csv"], ["short.csv", "too short"]))
+    rows.append(("identify", ["--tow", "{d}/tow.csv"], ["tow.csv", "missing column 'force_n'"]))
+    rows.append(("identify", ["--fit", "c_q"], ["--fit", "'c_q' is not a fittable config key"]))
+    rows.append(("identify", ["--fit", "k_munk"], ["--fit", "coupled fidelity only"]))
+    rows.append(("identify", ["--columns", "t_s"], ["--columns", "NAME=COLUMN"]))
+    rows.append(("identify", ["--columns", "t_s=time"], ["good.csv", "missing column 't_s' (mapped to 'time')"]))
+    rows.append(("identify", ["--plot", "{d}/a_file"], ["--plot", "is a file, expected a folder"]))
+    rows.append(("identify", ["--horizon-s", "-1"], ["--horizon-s", "positive"]))
+    rows.append(("identify", ["--design", "--duration-s", "0"], ["--duration-s", "positive"]))
     return rows
 
 
@@ -70,7 +101,7 @@ def _cases():
                          ids=lambda x: x if isinstance(x, str) else "-".join(map(str, x))[:40].replace("{d}/", ""))
 def test_bad_input_is_one_line_and_exit_2(cmd, extra, fragments, bad_files, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)                   # a default output folder would land here
-    args = BASE[cmd] + [a.replace("{d}", str(bad_files)) for a in extra]
+    args = [a.replace("{d}", str(bad_files)) for a in BASE[cmd] + extra]
     with pytest.raises(SystemExit) as exc:
         run_cli(MAINS[cmd], args)
     err = capsys.readouterr().err
