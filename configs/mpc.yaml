@@ -39,6 +39,10 @@ plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
 plan_reverse_speed: 1.0 # the planned backing speed as a fraction of the speed at f_min
+plan_cross_track_scale: 2.0  # factor on the cross-track residual on the planned path (4 x w_cross_track as weight): the
+                             # horizon then starts each turn before its arc, as the yaw rate needs ~10 s to build up; at
+                             # 1.0 the narrow U-turn and the waypoints inside the turning circle failed, at 2.0 all 11
+                             # courses finish, at 4.0 too but slower (lawnmower 195 s against 171 s)
 plan_lookahead_m: 0.8   # LOS lookahead on the planned path's tangent: well below the radius, so arcs are followed
 plan_sample_m: 0.05     # spacing of the path samples the predicted positions are projected onto
 plan_cusp_tolerance_m: 0.2  # a cusp counts as reached this far short of it (twice that once the vessel has stopped)

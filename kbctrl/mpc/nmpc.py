@@ -122,6 +122,7 @@ class MPCSettings:
     plan_current_m_s: float = 0.0
     plan_turn_margin: float = 1.5
     plan_reverse_speed: float = 1.0
+    plan_cross_track_scale: float = 2.0
 
     def tracking(self):
         """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`)."""
@@ -129,7 +130,7 @@ class MPCSettings:
         return TrackingSettings(lookahead_m=self.plan_lookahead_m, sample_m=self.plan_sample_m,
                                 cusp_tolerance_m=self.plan_cusp_tolerance_m, cusp_brake_m=self.plan_cusp_brake_m,
                                 replan_distance_m=self.plan_replan_distance_m, headings=self.plan_headings,
-                                reverse=self.plan_reverse)
+                                reverse=self.plan_reverse, cross_track_scale=self.plan_cross_track_scale)
 
     @property
     def rates(self) -> np.ndarray:

@@ -56,6 +56,8 @@ class TrackingSettings:
     replan_distance_m: float = 0.6
     headings: int = 36
     reverse: bool = True
+    cross_track_scale: float = 2.0
+    """Factor on the cross-track residual (its weight goes with the square) on the planned path."""
     stall_s: float = 15.0
     """Replan when the vessel has not moved along the path for this long (s)."""
     window_m: float = 3.0
@@ -238,7 +240,7 @@ class PlanGuidance:
         wp = self.course.waypoints_m[min(self.active, self.course.n - 1)]
         out[:, [G.WX, G.WY]] = wp
         out[:, G.M_LOS] = 1.0
-        out[:, G.W_CTE] = 1.0
+        out[:, G.W_CTE] = self.settings.cross_track_scale
         direction = sm.direction[js].astype(float)
         out[:, G.DIR] = direction
         speed = np.where(direction > 0, 1.0, self.limits.v_reverse_m_s / self.u_ref_m_s)
