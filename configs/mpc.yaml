@@ -49,8 +49,6 @@ plan_cusp_tolerance_m: 0.2  # a cusp counts as reached this far short of it (twi
 plan_cusp_brake_m: 0.0  # taper the speed reference over this distance before a cusp (0: none; the horizon brakes)
 plan_replan_distance_m: 0.6  # replan when the vessel is this far off the path, or this far plus the acceptance
                              # radius past a waypoint it missed (a planned re-approach)
-plan_current_m_s: 0.0   # current speed the plan always leaves margin for (radius R (1 + c/v)^2); an estimator's
-                        # estimate is used when larger
 waypoint_rule: circle   # circle: a waypoint counts when the path enters its acceptance circle; gate: when it crosses
                         # the line through the waypoint perpendicular to the planned course, within the radius
 cost_gap_every: 10      # every this many steps, solve the NLP to convergence at the same state for rti_cost_gap (0: off)

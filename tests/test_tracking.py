@@ -34,7 +34,7 @@ def test_straight_ahead_references_by_hand():
     e = cross_track(st[:, G.P0X], st[:, G.P0Y], st[:, G.TX], st[:, G.TY], xy[:, 0], xy[:, 1])
     np.testing.assert_allclose(e, xy[:, 1], atol=1e-9)
     assert np.all(st[:, G.DIR] == 1.0) and np.all(st[:, G.U_SCALE] == 1.0)
-    assert np.all(st[:, G.M_LOS] == 1.0) and np.all(st[:, G.W_CTE] == 1.0)
+    assert np.all(st[:, G.M_LOS] == 1.0) and np.all(st[:, G.W_CTE] == g.settings.cross_track_scale)
 
 
 def test_straight_astern_backs_up():
@@ -118,3 +118,32 @@ def test_los_guidance_is_the_default_and_plan_selectable(params):
     course = load_course("square")
     assert isinstance(PathMPC(params, settings, course).guidance, G.Guidance)
     assert isinstance(PathMPC(params, settings.replace(guidance="plan"), course).guidance, PlanGuidance)
+
+
+def test_a_plan_in_a_current_meets_the_waypoints_over_ground():
+    from kbctrl.plan.planner import plan_course_in_current
+    # with the current along the line the time is the distance over the ground speed
+    ahead = plan_course_in_current((0.0, 0.0, 0.0), [[4.0, 0.0]], LIMITS, (0.05, 0.0))
+    assert ahead.time_s == pytest.approx(4.0 / (0.14 + 0.05), rel=2e-3)
+    # across a square, the ground path passes every waypoint where the water-frame plan meets it
+    wps = np.array([[4.0, 0.0], [4.0, 4.0], [0.0, 4.0], [0.0, 0.0]])
+    plan = plan_course_in_current((0.0, 0.0, 0.0), wps, LIMITS, (0.0, 0.05))
+    g = plan.ground_samples(0.01)
+    for s_wp, (x, y) in zip(plan.waypoint_s_m, wps):
+        j = np.searchsorted(g.s_m, s_wp - 1e-9)
+        assert math.hypot(g.x_m[j] - x, g.y_m[j] - y) < 0.02
+    # and the ground course is the direction of v d + c: swimming north at 0.14 in 0.05 east
+    j0 = 1
+    assert g.course_rad[j0] == pytest.approx(math.atan2(0.05, 0.14), abs=0.05)
+    # the water-frame path itself is the still-water planner's kind of path (radii kept)
+    assert plan.path.radius_m >= LIMITS.r_forward_m - 1e-9
+
+
+def test_progress_margin_shrinks_the_circle_for_a_controller_on_an_estimate():
+    from kbctrl.mpc.progress import WaypointProgress
+    prog = WaypointProgress(np.array([[5.0, 0.0]]), np.array([0.3]), "circle", start_m=np.zeros(2))
+    prog.margin_m = 0.1
+    prog.update(0.0, [4.0, 0.25], 1.0, [6.0, 0.25])   # 0.25 m abeam: inside 0.3, outside 0.2
+    assert not prog.finished
+    prog.update(1.0, [4.0, 0.15], 2.0, [6.0, 0.15])
+    assert prog.finished

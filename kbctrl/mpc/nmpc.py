@@ -119,7 +119,6 @@ class MPCSettings:
     plan_cusp_tolerance_m: float = 0.2
     plan_cusp_brake_m: float = 0.0
     plan_replan_distance_m: float = 0.6
-    plan_current_m_s: float = 0.0
     plan_turn_margin: float = 1.5
     plan_reverse_speed: float = 1.0
     plan_cross_track_scale: float = 2.0
@@ -149,7 +148,7 @@ _NONNEG_INT_FIELDS = {"cost_gap_every"}
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES}
 _SIGNED_FIELDS = {"f_min_hz"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
-                  | {"x_br_nominal_m", "rti_step_damping", "plan_current_m_s", "plan_cusp_brake_m"})
+                  | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m"})
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None) -> MPCSettings:
@@ -587,7 +586,7 @@ class PathMPC:
             # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
             limits = dataclasses.replace(limits, v_reverse_m_s=settings.plan_reverse_speed * limits.v_reverse_m_s)
             self.guidance = PlanGuidance(course, limits, settings.u_ref_m_s, settings.tracking(),
-                                         settings.waypoint_rule, current_m_s=settings.plan_current_m_s)
+                                         settings.waypoint_rule)
         else:
             r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)
             self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin,
@@ -622,6 +621,7 @@ class PathMPC:
         if not isinstance(self.guidance, PlanGuidance):
             return None
         if self.guidance.plan is None:
+            self.guidance.current_ne = (float(self.current[0]), float(self.current[1]))
             self.guidance.replan(0.0, np.asarray(s, dtype=float)[:3], "start")
         return self.guidance.planned_time_s
 
@@ -683,7 +683,7 @@ class PathMPC:
         plans = self.plan_events
         n_plans = len(plans)
         if isinstance(self.guidance, PlanGuidance):
-            self.guidance.current_m_s = max(self.settings.plan_current_m_s, float(np.hypot(*self.current)))
+            self.guidance.current_ne = (float(self.current[0]), float(self.current[1]))
         self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
         planning_s = sum(e.plan_s for e in plans[n_plans:])
         P = o.parameters(z_init, self.stage, current=self.current)

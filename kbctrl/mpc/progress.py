@@ -78,6 +78,9 @@ class WaypointProgress:
     start_m: np.ndarray | None = None
     active: int = 0
     reached_at_s: list[float] = field(default_factory=list)
+    margin_m: float = 0.0
+    """Count a waypoint only this far inside its radius (at most half the radius): a controller
+    steering on an estimate sets it from the estimate's position uncertainty."""
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
@@ -109,11 +112,12 @@ class WaypointProgress:
             i = self.active
             c = self.waypoints_m[i]
             start = p + lam0 * (q - p)
+            radius = float(self.radii_m[i]) - min(self.margin_m, 0.5 * float(self.radii_m[i]))
             if self.rule == "circle":
-                lam = _circle_entry(start, q, c, float(self.radii_m[i]))
+                lam = _circle_entry(start, q, c, radius)
             else:
                 assert self.gate_directions is not None
-                lam = _gate_crossing(start, q, c, self.gate_directions[i], float(self.radii_m[i]))
+                lam = _gate_crossing(start, q, c, self.gate_directions[i], radius)
             if lam is None:
                 break
             lam0 = lam0 + lam * (1.0 - lam0)

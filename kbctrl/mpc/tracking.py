@@ -41,8 +41,8 @@ from kbctrl.mpc import guidance as G
 from kbctrl.mpc.course import Course
 from kbctrl.mpc.progress import WaypointProgress
 from kbctrl.plan.path import PathSamples
-from kbctrl.plan.planner import CoursePlan, plan_course
-from kbctrl.plan.turning import TurnLimits, with_current
+from kbctrl.plan.planner import CoursePlan, plan_course_in_current
+from kbctrl.plan.turning import TurnLimits
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,13 @@ class TrackingSettings:
     reverse: bool = True
     cross_track_scale: float = 2.0
     """Factor on the cross-track residual (its weight goes with the square) on the planned path."""
+    waypoint_focus: float = 2.0
+    """Factor on the cross-track residual within ``waypoint_focus_m`` of the active waypoint along the path."""
+    waypoint_focus_m: float = 0.6
+    current_change_m_s: float = 0.02
+    """Replan when the current's estimate has moved this far from the plan's (m/s)."""
+    current_replan_s: float = 10.0
+    """... but not sooner than this after the last plan (s): an estimate converging moves every sample."""
     stall_s: float = 15.0
     """Replan when the vessel has not moved along the path for this long (s)."""
     window_m: float = 3.0
@@ -94,7 +101,7 @@ class PlanGuidance:
 
     course: Course
     base_limits: TurnLimits
-    """The planner's radii and speeds in still water; each plan widens them for ``current_m_s``."""
+    """The planner's radii and speeds through the water."""
     u_ref_m_s: float
     settings: TrackingSettings = field(default_factory=TrackingSettings)
     rule: str = "circle"
@@ -103,8 +110,8 @@ class PlanGuidance:
     events: list[PlanEvent] = field(init=False, default_factory=list)
     missed_approaches: int = field(init=False, default=0)
     plans: list[CoursePlan] = field(init=False, default_factory=list)
-    current_m_s: float = 0.0
-    """The current's speed the next plan leaves margin for (an estimate, or the settings' assumption)."""
+    current_ne: tuple[float, float] = (0.0, 0.0)
+    """The current (north, east, m/s) the next plan is made for: an estimator's estimate, or none."""
 
     def __post_init__(self) -> None:
         self.progress = WaypointProgress(self.course.waypoints_m, self.course.radii_m, self.rule,
@@ -138,12 +145,11 @@ class PlanGuidance:
         """Plan from ``pose`` (x, y, psi) through the waypoints not yet reached."""
         i = min(self.active, self.course.n - 1)
         t0 = time.perf_counter()
-        c = min(self.current_m_s, 0.9 * self.base_limits.v_forward_m_s)
-        self.limits = with_current(self.base_limits, c) if c > 0 else self.base_limits
-        self.plan = plan_course(pose, self.course.waypoints_m[i:], self.limits, headings=self.settings.headings,
-                                reverse=self.settings.reverse)
+        c = np.asarray(self.current_ne, dtype=float)
+        self.plan = plan_course_in_current(pose, self.course.waypoints_m[i:], self.limits, c,
+                                           headings=self.settings.headings, reverse=self.settings.reverse)
         self.plans.append(self.plan)
-        self.samples: PathSamples = self.plan.path.sample(self.settings.sample_m)
+        self.samples: PathSamples = self.plan.ground_samples(self.settings.sample_m)
         sm = self.samples
         self._xy = np.column_stack([sm.x_m, sm.y_m])
         self._t = np.column_stack([np.cos(sm.course_rad), np.sin(sm.course_rad)])
@@ -185,6 +191,9 @@ class PlanGuidance:
         """Move the vessel's projection; replan when it is off the path or has missed its waypoint."""
         if self.plan is None:
             self.replan(t_s, np.r_[xy0, psi0], "start")
+        elif (np.hypot(*(np.asarray(self.current_ne) - self.plan.current_ne)) > self.settings.current_change_m_s
+              and t_s - self.events[-1].t_s >= self.settings.current_replan_s):
+            self.replan(t_s, np.r_[xy0, psi0], "the current's estimate changed")
         j, at_end = self._project(xy0, self._j)
         if not at_end and self._last_xy is not None:
             # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there.
@@ -241,6 +250,12 @@ class PlanGuidance:
         out[:, [G.WX, G.WY]] = wp
         out[:, G.M_LOS] = 1.0
         out[:, G.W_CTE] = self.settings.cross_track_scale
+        k_wp = self.active - self._first_wp
+        if 0 <= k_wp < len(self._wp_j) and self.settings.waypoint_focus > 1.0:
+            # Around the active waypoint's place on the path the cross-track error weighs more:
+            # the acceptance circle is small and the path passes through its centre.
+            near = np.abs(sm.s_m[js] - sm.s_m[self._wp_j[k_wp]]) < self.settings.waypoint_focus_m
+            out[near, G.W_CTE] *= self.settings.waypoint_focus
         direction = sm.direction[js].astype(float)
         out[:, G.DIR] = direction
         speed = np.where(direction > 0, 1.0, self.limits.v_reverse_m_s / self.u_ref_m_s)

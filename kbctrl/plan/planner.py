@@ -28,6 +28,7 @@ with reversing and 10-30 ms forwards only (2 shared cores).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -39,7 +40,7 @@ from numpy.typing import ArrayLike
 from kbctrl.errors import UserError
 from kbctrl.io import write_json
 from kbctrl.model.geometry import ssa
-from kbctrl.plan.path import Path
+from kbctrl.plan.path import Path, PathSamples
 from kbctrl.plan.reeds_shepp import fastest_legs
 from kbctrl.plan.turning import TurnLimits
 
@@ -73,6 +74,10 @@ class CoursePlan:
         Whether reversing was allowed.
     cusp_s : float
         The time charged per cusp in the objective (s).
+    current_ne : tuple of float
+        The uniform current (north, east, m/s) the plan was made for
+        (:func:`plan_course_in_current`): ``path`` is then in the frame of the water, and
+        :meth:`ground_samples` gives the path over ground.
     """
 
     path: Path
@@ -85,6 +90,26 @@ class CoursePlan:
     n_headings: int
     reverse: bool
     cusp_s: float = 0.0
+    current_ne: tuple[float, float] = (0.0, 0.0)
+
+    def ground_samples(self, ds_m: float) -> PathSamples:
+        """The path over ground, sampled every ``ds_m`` of the water-frame path.
+
+        Each sample moves by ``c t`` (the drift of the water until the plan gets there); the
+        course is the direction of the ground velocity ``v d + c``, with ``d`` the direction of
+        travel through the water and ``v`` the limits' speed for it. The curvature stays the
+        water frame's. Without a current, the path's own samples.
+        """
+        sm = self.path.sample(ds_m)
+        c = np.asarray(self.current_ne, dtype=float)
+        if not np.any(c):
+            return sm
+        lim = self.limits
+        v = np.where(sm.direction > 0, lim.v_forward_m_s, lim.v_reverse_m_s)
+        vn = v * np.cos(sm.course_rad) + c[0]
+        ve = v * np.sin(sm.course_rad) + c[1]
+        course = np.unwrap(np.arctan2(ve, vn))
+        return dataclasses.replace(sm, x_m=sm.x_m + c[0] * sm.t_s, y_m=sm.y_m + c[1] * sm.t_s, course_rad=course)
 
     @property
     def limits(self) -> TurnLimits:
@@ -288,3 +313,52 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
                       waypoint_t_s=np.cumsum([leg.time_s for leg in legs]),
                       plan_s=time.perf_counter() - t0, n_headings=int(headings), reverse=reverse,
                       cusp_s=float(cusp_s))
+
+
+def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, current_ne: ArrayLike,
+                           *, headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
+                           iterations: int = 6, tol_s: float = 0.05) -> CoursePlan:
+    """The fastest path through the waypoints in a uniform current, planned in the frame of the water.
+
+    In the frame that drifts with a uniform current c the vessel is the plain car-like body
+    (it swims at its own speeds and turning radii through the water), but a waypoint fixed
+    over ground drifts by ``-c t``: the plan must meet waypoint i where it is at the time
+    t_i the plan reaches it. The arrival times depend on the plan, so the planner iterates:
+    plan in the water frame with each waypoint moved by ``-c t_i`` (t_i from the previous
+    plan, 0 at first) until the arrival times change by less than ``tol_s``. Over ground the
+    path is then ``x_water(s) + c t(s)`` (:meth:`CoursePlan.ground_samples`): the trochoids a
+    vessel turning at its full rate really sails, so no radius margin is needed for the current.
+
+    Parameters
+    ----------
+    start_pose, waypoints, limits, headings, reverse, cusp_s :
+        As in :func:`plan_course`; ``limits`` in still water.
+    current_ne : (2,) array_like
+        The current (north, east) in m/s, slower than the reverse speed for reversing to stay
+        useful (the water-frame plan is feasible whatever its speed).
+    iterations : int
+        At most this many re-plans for the arrival times.
+    tol_s : float
+        Their convergence tolerance (s).
+
+    Returns
+    -------
+    CoursePlan
+        Planned in the water frame, with ``current_ne`` set; its ``waypoints_m`` are the ground
+        waypoints and ``time_s`` the true time.
+    """
+    c = np.asarray(current_ne, dtype=float).reshape(2)
+    wps = np.atleast_2d(np.asarray(waypoints, dtype=float))
+    t0 = time.perf_counter()
+    t_i = np.zeros(len(wps))
+    plan = plan_course(start_pose, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s)
+    if np.hypot(*c) > 0.0:
+        for _ in range(iterations):
+            t_new = plan.waypoint_t_s
+            if np.max(np.abs(t_new - t_i)) < tol_s:
+                break
+            t_i = t_new
+            plan = plan_course(start_pose, wps - c[None, :] * t_i[:, None], limits, headings=headings,
+                               reverse=reverse, cusp_s=cusp_s)
+    return dataclasses.replace(plan, waypoints_m=wps.copy(), current_ne=(float(c[0]), float(c[1])),
+                               plan_s=time.perf_counter() - t0)
