@@ -27,12 +27,11 @@ turn_margin: 1.15   # los guidance: a waypoint inside 1.15 x the minimum turning
 # Planned-path guidance (kbctrl/mpc/tracking.py, the planner in kbctrl/plan/)
 guidance: los       # los: line of sight on the straight legs between waypoints (default); plan: the MPC tracks a
                     # Dubins / Reeds-Shepp path planned through all waypoints (dynamic programming over the
-                    # headings at the waypoints), replanning when off it. Measured on 11 courses (paper fidelity):
-                    # plan finished 9 and los 9 (different ones); plan was faster on the tank courses (lawnmower
-                    # 168 s against 309 s, slalom 133 s against unfinished, astern 48 s against 69 s) and slower on
-                    # the wide courses with 1 m circles, which los cuts (square 232 s against 196 s). With the
-                    # noise.yaml sensors, a 0.05 m/s cross-current and 0.25 m circles (tank_square campaign) plan
-                    # finished 6 of 62 runs, replanning 5-11 times a run: los stays the default until plan holds there
+                    # headings at the waypoints; in a current, planned in the water's frame), replanning when off
+                    # it. Measured (benchmarks/bench_manoeuvre.py, paper fidelity): plan finished all 11 courses
+                    # (los 9), faster on every tank course; los is faster on the wide courses with 1 m circles,
+                    # which it cuts. But on the coupled fidelity plan finished 8 of 11, and in the noisy tank_square
+                    # campaign 44 of 50 runs finished and only 19 without a missed approach: los stays the default
 plan_headings: 36   # headings searched at each waypoint (10 deg), besides the headings of the lines between waypoints
 plan_reverse: true  # allow the reversed wave on the plan (Reeds-Shepp legs) where backing is faster
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
@@ -81,5 +80,7 @@ rti_step_damping: 0.1  # Levenberg-Marquardt term on the RTI's step in the input
                     # the same NLP (tested)
 osqp_eps: 1.0e-3    # OSQP absolute and relative tolerance: one real-time iteration is itself approximate, 1e-3 is ample
 osqp_max_iter: 400
+osqp_polish: false  # OSQP's solution polishing (an active-set refinement): off, it did not lower the solver's own
+                    # bound violations measurably on the noisy tank runs (4 runs: max 4.7e-5 with, 9.1e-6 without)
 ipopt_tol: 1.0e-8
 ipopt_max_iter: 300

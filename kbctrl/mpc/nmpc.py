@@ -105,6 +105,7 @@ class MPCSettings:
     rti_step_damping: float = 0.1
     osqp_eps: float = 1e-3
     osqp_max_iter: int = 400
+    osqp_polish: bool = False
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.0
     ipopt_tol: float = 1e-8
@@ -142,7 +143,7 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"plan_reverse"}
+_BOOL_FIELDS = {"plan_reverse", "osqp_polish"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every"}
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES}
@@ -403,7 +404,7 @@ class RTISolver:
         self.ub_all = np.concatenate([ocp.ubg, ocp.ubx[ocp.bound_idx]])
         self.n_g = len(ocp.lbg)
         self.solver: osqp.OSQP | None = None
-        self._settings = dict(eps_abs=s.osqp_eps, eps_rel=s.osqp_eps, max_iter=s.osqp_max_iter, polishing=False,
+        self._settings = dict(eps_abs=s.osqp_eps, eps_rel=s.osqp_eps, max_iter=s.osqp_max_iter, polishing=s.osqp_polish,
                               verbose=False, warm_starting=True, adaptive_rho=True, check_termination=10)
         self._H = _csc(ocp.H_sp, n, n)
         self._A = _csc(ocp.A_sp, len(self.lb_all), n)
