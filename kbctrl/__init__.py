@@ -8,6 +8,7 @@ The layers, each a subpackage, data flowing one way::
     kbctrl.analysis  closed-loop margins, Bode and steps of those designs
     kbctrl.breakpoint  the breaking point that maximises yaw authority
     kbctrl.identify  coefficients fitted to logged runs and bench data; the experiment designer
+    kbctrl.plan      Dubins / Reeds-Shepp paths through a course's waypoints, in still water or a current
     kbctrl.mpc       courses, guidance, the NMPC and the closed loop
     kbctrl.campaign  disturbed scenarios, Monte Carlo and sweeps, local or on Dask
     kbctrl.plots     figures from results
@@ -38,6 +39,9 @@ _API: dict[str, str] = {
     "optimise_breakpoint": "kbctrl.breakpoint.optimise",
     "trim": "kbctrl.design.linearize", "linearize": "kbctrl.design.linearize",
     "design_lqr": "kbctrl.design.lqr", "design_pid": "kbctrl.design.pid",
+    # path planning
+    "turn_limits": "kbctrl.plan.turning", "plan_course": "kbctrl.plan.planner",
+    "plan_course_in_current": "kbctrl.plan.planner",
     # the MPC
     "load_course": "kbctrl.mpc.course", "Course": "kbctrl.mpc.course",
     "PathMPC": "kbctrl.mpc.nmpc", "load_mpc_settings": "kbctrl.mpc.nmpc", "run_mission": "kbctrl.mpc.mission",

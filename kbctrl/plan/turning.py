@@ -6,7 +6,7 @@ minimum turning radius, which may differ between the two directions. Both radii 
 the one model's steady turns at the input limits (:func:`kbctrl.sim.steady.steady_state`):
 at every ray position x_br the trailing segment deflected as far as the actuator allows
 (``|alpha| <= min(alpha_max(x_br), alpha_max_deg)``), the smallest radius
-sqrt(u^2 + v^2) / |r| over the rays. In this model the radius does not depend on |f| (all
+``sqrt(u^2 + v^2) / abs(r)`` over the rays. In this model the radius does not depend on ``abs(f)`` (all
 forces scale with V_wave^2), but it does on the sign of f in the coupled fidelity, so the
 reverse radius is searched again at f = f_min.
 
@@ -87,7 +87,7 @@ class TurnLimits:
 @functools.lru_cache(maxsize=32)
 def _reverse_radius_and_speed(params: VesselParams, f_min_hz: float, alpha_max_deg: float, fidelity: str,
                               terms: CoupledTerms | None) -> tuple[float, float]:
-    """Smallest steady turning radius (m) at f = f_min over the rays, and |u| swimming straight (m/s)."""
+    """Smallest steady turning radius (m) at f = f_min over the rays, and ``abs(u)`` swimming straight (m/s)."""
     best = math.inf
     for x_br in ray_positions(params):
         alpha = min(float(alpha_max(x_br, params)), math.radians(alpha_max_deg))
@@ -112,7 +112,7 @@ def turn_limits(params: VesselParams, *, u_ref_m_s: float, f_min_hz: float, alph
         Forward cruise speed through the water (m/s): the MPC's ``u_ref_m_s``.
     f_min_hz : float
         The MPC's lowest wave frequency (Hz). Below 0 the vessel may reverse, at the speed
-        |u| it swims straight at f_min; at 0 or above reversing is unavailable.
+        ``abs(u)`` it swims straight at f_min; at 0 or above reversing is unavailable.
     alpha_max_deg : float
         The MPC's largest trailing-segment angle (deg).
     fidelity, terms :
