@@ -445,3 +445,178 @@ def test_bad_input_is_refused():
         plan_course(ORIGIN, np.zeros((0, 2)), KNIFEBOT)
     with pytest.raises(UserError):
         plan_course(ORIGIN, [(1.0, 1.0)], KNIFEBOT, headings=2)
+
+
+# --- straights through the waypoints --------------------------------------------------------------------------
+
+TWO_RADII = TurnLimits(0.87, 0.83, 0.14, 0.084)
+COURSES = {  # start, waypoints, limits
+    "lawn": (ORIGIN, [(4.0, 0.0), (4.0, 1.0), (0.0, 1.0), (0.0, 2.0), (4.0, 2.0), (4.0, 3.0)], TWO_RADII),
+    "square": (ORIGIN, [(4.0, 0.0), (4.0, 4.0), (0.0, 4.0), (0.0, 0.0)], KNIFEBOT),
+    "close": (ORIGIN, [(0.85, 0.0), (0.85, 0.85), (0.0, 0.85)], KNIFEBOT),
+    "zig": ((0.0, 0.0, 0.3), [(2.0, 1.0), (2.5, -1.5), (0.0, -2.0)], KNIFEBOT),
+}
+# The plans of these courses before the straights existed: (course, reverse, cusp_s) -> (word, time).
+PLANS_WITHOUT_STRAIGHTS = {
+    ("lawn", False, 0.0): ("L+S+R+R+S+R+R+S+L+L+S+L+L+S+R+R+S+L+", 116.11018702851408),
+    ("lawn", True, 0.0): ("L+S+R+R+S+R+R+S+L+L+R-L+L+S+R+R+S+L+", 116.02720381039434),
+    ("lawn", True, 3.0): ("L+S+R+R+S+R+R+S+L+L+S+L+L+S+R+R+S+L+", 116.11018702851408),
+    ("square", True, 0.0): ("L+S+R+R+S+R+R+S+R+R+S+R+", 118.98488675024133),
+    ("close", False, 0.0): ("R+S+L+L+R+L+L+S+R+", 69.8690943785031),
+    ("close", True, 0.0): ("L+R+L-R+L-R+L-R+L+", 36.03314571960357),
+    ("close", True, 3.0): ("L+S+R+R+L+R-L-L-S-R-", 41.29331016013613),
+    ("zig", True, 0.0): ("R+S+L+L+S+L+L+S+R+", 57.93569821385422),
+}
+
+
+def check_straights(plan, d):
+    """Each waypoint is passed on a straight d long centred on it (the last: the half before it)."""
+    smp = plan.path.sample(0.02)
+    n = len(plan.waypoints_m)
+    for i, (wp, s_wp, h) in enumerate(zip(plan.waypoints_m, plan.waypoint_s_m, plan.headings_rad)):
+        lo, hi = s_wp - d / 2, (s_wp if i == n - 1 else s_wp + d / 2)
+        x, y, psi = plan.path.pose_at(s_wp)
+        assert math.hypot(x - wp[0], y - wp[1]) < 1e-9 and abs(ssa(psi - h)) < 1e-9
+        inside = (smp.s_m > lo + 1e-9) & (smp.s_m < hi - 1e-9)  # the ends may be cusps, sampled twice
+        assert inside.sum() >= 5
+        assert np.all(smp.curvature_1_m[inside] == 0.0)
+        direction = smp.direction[inside]
+        assert np.all(direction == direction[0])
+        travel = direction[0] * np.array([math.cos(h), math.sin(h)])   # backing: along the heading + pi
+        s = np.linspace(lo, hi, 11)
+        x, y, psi = plan.path.pose_at(s)
+        assert np.allclose(np.c_[x, y], wp + (s - s_wp)[:, None] * travel, atol=1e-9)
+        assert np.allclose(ssa(psi - h), 0.0, atol=1e-9)
+    assert plan.waypoint_s_m[-1] == pytest.approx(plan.length_m) and plan.waypoint_t_s[-1] == pytest.approx(plan.time_s)
+
+
+@pytest.mark.parametrize("name", sorted(COURSES))
+def test_waypoints_are_passed_on_straights(name):
+    start, wps, lim = COURSES[name]
+    for reverse in (False, True):
+        for d in (0.3, 0.8):
+            plan = plan_course(start, wps, lim, reverse=reverse, pass_straight_m=d)
+            check_straights(plan, d)
+            assert plan.pass_straight_m == d and plan.to_json()["pass_straight_m"] == d
+            if not reverse:
+                assert plan.reverse_length_m == 0.0
+
+
+def test_no_straight_plans_as_before():
+    for (name, reverse, cusp), (word, t) in PLANS_WITHOUT_STRAIGHTS.items():
+        start, wps, lim = COURSES[name]
+        plan = plan_course(start, wps, lim, reverse=reverse, cusp_s=cusp, pass_straight_m=0.0)
+        assert plan.path.word == word and plan.time_s == pytest.approx(t, rel=1e-12), (name, reverse, cusp)
+        default = plan_course(start, wps, lim, reverse=reverse, cusp_s=cusp)
+        assert default.path.word == word and default.time_s == plan.time_s
+        assert np.array_equal(default.headings_rad, plan.headings_rad)
+
+
+def test_straights_on_a_line_ahead_are_one_straight():
+    for d in (0.5, 1.2):
+        plan = plan_course(ORIGIN, [(2.0, 0.0), (4.0, 0.0)], KNIFEBOT, headings=8, pass_straight_m=d)
+        assert set(plan.path.word) <= {"S", "+"} and plan.path.radius_m == math.inf
+        assert plan.time_s == pytest.approx(4.0 / 0.14, rel=1e-12)
+        assert plan.time_s == pytest.approx(plan_course(ORIGIN, [(2.0, 0.0), (4.0, 0.0)], KNIFEBOT, headings=8).time_s)
+        assert np.allclose(plan.waypoint_s_m, [2.0, 4.0]) and np.allclose(plan.path.end, (4.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("name", sorted(COURSES))
+def test_straights_never_make_a_course_faster(name):
+    start, wps, lim = COURSES[name]
+    for reverse in (False, True):
+        free = plan_course(start, wps, lim, reverse=reverse)
+        for d in (0.4, 1.0):
+            assert plan_course(start, wps, lim, reverse=reverse, pass_straight_m=d).time_s >= free.time_s - 1e-9
+
+
+def test_waypoints_behind_are_passed_backing_on_straights():
+    wps = [(-1.5, 0.0), (-3.0, 0.0)]
+    for d in (0.6, 1.4):
+        plan = plan_course(ORIGIN, wps, KNIFEBOT, pass_straight_m=d)
+        assert plan.path.word == "S-S-S-S-" and plan.time_s == pytest.approx(3.0 / 0.084, rel=1e-12)
+        assert np.allclose(ssa(plan.headings_rad), 0.0)            # facing north, travelling south
+        check_straights(plan, d)
+        smp = plan.path.sample(0.05)
+        assert np.all(smp.direction == -1) and np.allclose(ssa(smp.course_rad - math.pi), 0.0)
+    # A turn between waypoints behind and a waypoint ahead: backing through some, forwards through others.
+    plan = plan_course(ORIGIN, [(-1.5, 0.0), (-3.0, 0.0), (-3.0, 2.5), (0.0, 2.5)], KNIFEBOT, pass_straight_m=0.6)
+    check_straights(plan, 0.6)
+    assert plan.reverse_length_m > 0.0
+
+
+def test_straights_in_a_current_are_straight_over_ground():
+    from kbctrl.plan.planner import plan_course_in_current
+    start, wps, lim = COURSES["square"]
+    c, d = np.array([0.03, -0.02]), 0.8
+    for reverse in (False, True):
+        plan = plan_course_in_current(start, wps, lim, c, reverse=reverse, pass_straight_m=d)
+        assert plan.pass_straight_m == d
+        ground = plan.ground_samples(0.005)
+        xy = np.c_[ground.x_m, ground.y_m]
+        for i, (wp, s_wp) in enumerate(zip(plan.waypoints_m, plan.waypoint_s_m)):
+            hi = s_wp if i == len(wps) - 1 else s_wp + d / 2
+            inside = (ground.s_m >= s_wp - d / 2 + 1e-9) & (ground.s_m <= hi + 1e-12)
+            seg = xy[inside]
+            assert np.min(np.hypot(*(seg - wp).T)) < 0.02
+            chord = (seg[-1] - seg[0]) / np.linalg.norm(seg[-1] - seg[0])
+            off = (seg - seg[0]) @ np.array([-chord[1], chord[0]])
+            assert np.max(np.abs(off)) < 1e-9                           # a straight over ground
+            assert np.all(ground.curvature_1_m[inside][1:-1] == 0.0)     # and in the water
+        again = plan.replan(start, 1)                                # still water, the same settings
+        assert again.pass_straight_m == d
+        check_straights(again, d)
+
+
+def _brute_force_with_straights(start, wps, lim, reverse, cusp, d, headings=4):
+    """Every heading and direction of passing at every waypoint, and every direction class of every leg."""
+    sets = heading_sets(start[:2], wps, headings, reverse)
+    dirs = (1, -1) if reverse else (1,)
+    speed = {1: lim.v_forward_m_s, -1: lim.v_reverse_m_s}
+    states = [[(p, h) for p in dirs for h in hs] for hs in sets]
+    n = len(wps)
+
+    def poses(i, end):
+        out = []
+        for p, h in states[i]:
+            t = p * np.array([math.cos(h), math.sin(h)])
+            half = 0.0 if (end == "out" and i == n - 1) else d / 2
+            xy = wps[i] + (half if end == "out" else -half) * t
+            out.append((xy[0], xy[1], h))
+        return np.array(out)
+    froms = [np.array([start])] + [poses(i, "out") for i in range(n - 1)]
+    legs = []
+    for i in range(n):
+        a, b = froms[i], poses(i, "in")
+        t = fastest_legs(np.repeat(a, len(b), axis=0), np.tile(b, (len(a), 1)), lim, reverse, cusp_s=cusp,
+                         by_ends=True).time_s
+        legs.append(t.reshape(4, len(a), len(b)))
+    back = [np.array([p < 0 for p, _ in st]) for st in states]
+    straight = [np.array([(d / 2 if i == n - 1 else d) / speed[p] for p, _ in st]) for i, st in enumerate(states)]
+    best = math.inf
+    for c in np.ndindex(*(4,) * n):
+        total = legs[0][c[0], 0] + straight[0] + cusp * (back[0] != (c[0] % 2 == 1))
+        for i in range(1, n):
+            prev = total[..., None] + cusp * (back[i - 1] != (c[i] // 2 == 1))[..., None]
+            arrive = legs[i][c[i]] + straight[i] + cusp * (back[i] != (c[i] % 2 == 1))
+            total = (prev + arrive).min(axis=0)
+        best = min(best, float(total.min()))
+    return best
+
+
+def test_dynamic_programming_with_straights_equals_brute_force():
+    start, wps = (0.0, 0.0, 0.3), np.array([(2.0, 1.0), (2.5, -1.5), (0.0, -2.0)])
+    for reverse, cusp in ((False, 0.0), (True, 0.0), (True, 4.0)):
+        plan = plan_course(start, wps, KNIFEBOT, headings=4, reverse=reverse, cusp_s=cusp, pass_straight_m=0.7)
+        assert plan.cost_s == pytest.approx(_brute_force_with_straights(start, wps, KNIFEBOT, reverse, cusp, 0.7),
+                                            rel=1e-12), (reverse, cusp)
+        check_straights(plan, 0.7)
+    close = np.array([(0.6, 0.9), (-0.5, 0.4), (0.4, -0.8)])
+    plan = plan_course(start, close, KNIFEBOT, headings=4, cusp_s=6.0, pass_straight_m=0.5)
+    assert plan.cost_s == pytest.approx(_brute_force_with_straights(start, close, KNIFEBOT, True, 6.0, 0.5), rel=1e-12)
+
+
+def test_a_bad_straight_is_refused():
+    for d in (-0.1, math.inf, math.nan):
+        with pytest.raises(UserError):
+            plan_course(ORIGIN, [(1.0, 1.0)], KNIFEBOT, pass_straight_m=d)

@@ -22,9 +22,17 @@ centimetres. Stopping from 0.14 m/s and reaching the reverse speed costs the mod
 3 s more than an instantaneous reversal. The plan's ``time_s`` stays the path's time at the
 limits' speeds either way.
 
+Straights through the waypoints. With ``pass_straight_m = d > 0`` the path passes each
+waypoint on a straight of length d centred on it, in the direction of travel through it (the
+chosen heading forwards, the heading + pi backing), so that a vessel whose yaw rate takes
+time to build up has settled on the line before the waypoint; the last waypoint's straight
+is the half before it. The direction of passing then moves the legs' ends, so it is part of
+the state of the dynamic programme, and with reversing the legs' batch is four times larger.
+
 Replanning is planning again from the vessel's pose through the waypoints that remain
-(:meth:`CoursePlan.replan`). With 36 headings a 6-waypoint course plans in about 0.1-0.2 s
-with reversing and 10-30 ms forwards only (2 shared cores).
+(:meth:`CoursePlan.replan`). With 36 headings a 6-waypoint course plans in about 0.1 s
+with reversing and 10-20 ms forwards only (2 shared cores); with straights through the
+waypoints about 0.5 s with reversing and the same forwards only.
 """
 from __future__ import annotations
 
@@ -40,7 +48,7 @@ from numpy.typing import ArrayLike
 from kbctrl.errors import UserError
 from kbctrl.io import write_json
 from kbctrl.model.geometry import ssa
-from kbctrl.plan.path import Path, PathSamples
+from kbctrl.plan.path import Path, PathSamples, Segment
 from kbctrl.plan.reeds_shepp import fastest_legs
 from kbctrl.plan.turning import TurnLimits
 
@@ -63,9 +71,11 @@ class CoursePlan:
     headings_rad : (n,) ndarray
         The vessel's heading chosen at each waypoint, in [-pi, pi).
     waypoint_s_m : (n,) ndarray
-        Distance travelled along the path where it passes each waypoint (m).
+        Distance travelled along the path where it passes each waypoint (m): with
+        ``pass_straight_m`` the middle of the waypoint's straight (the end of the last
+        waypoint's half straight).
     waypoint_t_s : (n,) ndarray
-        Planned time at each waypoint (s).
+        Planned time at each waypoint (s), likewise.
     plan_s : float
         Wall time the planning took (s).
     n_headings : int
@@ -78,6 +88,9 @@ class CoursePlan:
         The uniform current (north, east, m/s) the plan was made for
         (:func:`plan_course_in_current`): ``path`` is then in the frame of the water, and
         :meth:`ground_samples` gives the path over ground.
+    pass_straight_m : float
+        The length of the straight the path passes each waypoint on (m; 0 for none, see
+        :func:`plan_course`).
     """
 
     path: Path
@@ -91,6 +104,7 @@ class CoursePlan:
     reverse: bool
     cusp_s: float = 0.0
     current_ne: tuple[float, float] = (0.0, 0.0)
+    pass_straight_m: float = 0.0
 
     def ground_samples(self, ds_m: float) -> PathSamples:
         """The path over ground, sampled every ``ds_m`` of the water-frame path.
@@ -147,14 +161,14 @@ class CoursePlan:
             raise UserError(f"replan: waypoint {from_waypoint} is not one of the course's "
                             f"{len(self.waypoints_m)}")
         return plan_course(pose, self.waypoints_m[from_waypoint:], self.limits, headings=self.n_headings,
-                           reverse=self.reverse, cusp_s=self.cusp_s)
+                           reverse=self.reverse, cusp_s=self.cusp_s, pass_straight_m=self.pass_straight_m)
 
     def to_json(self, path: str | FilePath | None = None) -> dict:
         """The plan's numbers as a small dict; with a path, also written there as JSON."""
         data = {"planned_time_s": self.time_s, "length_m": self.length_m,
                 "reverse_length_m": self.reverse_length_m, "n_cusps": self.path.n_cusps,
                 "word": self.path.word, "plan_s": self.plan_s, "n_headings": self.n_headings,
-                "reverse": self.reverse, "cusp_s": self.cusp_s,
+                "reverse": self.reverse, "cusp_s": self.cusp_s, "pass_straight_m": self.pass_straight_m,
                 "cost_s": self.cost_s, "start": list(self.start),
                 "waypoints_m": self.waypoints_m.tolist(),
                 "headings_deg": np.degrees(self.headings_rad).tolist(),
@@ -208,7 +222,8 @@ def heading_sets(start_xy: ArrayLike, waypoints_m: ArrayLike, n_headings: int,
 
 
 def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, *,
-                headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0) -> CoursePlan:
+                headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
+                pass_straight_m: float = 0.0) -> CoursePlan:
     """The fastest path from a pose through every waypoint in turn.
 
     Parameters
@@ -231,6 +246,16 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         waypoint: what stopping and reversing the wave costs beyond the path's time. 0 plans
         the fastest path at the limits' speeds (the reference time); a few seconds keeps the
         plan from buying a second with a cusp of a few centimetres.
+    pass_straight_m : float
+        Length d (m, >= 0) of a straight the path passes each waypoint on, centred on it
+        along the heading chosen for it, or along the heading + pi where the waypoint is
+        passed backing (the straight runs in the direction of travel): the leg into the
+        waypoint ends d/2 before it, the leg out starts d/2 after it. The last waypoint's
+        straight is the half before it: the path still ends at the last waypoint, and
+        ``time_s`` is still the time to reach it.
+        The direction of passing is then part of the state of the dynamic programme, and a
+        cusp where a straight begins or ends is charged ``cusp_s`` like any other. 0 (the
+        default) plans as without the option.
 
     Returns
     -------
@@ -239,7 +264,8 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     Raises
     ------
     UserError
-        For a malformed start pose or waypoints, fewer than 4 headings or a negative cusp charge.
+        For a malformed start pose or waypoints, fewer than 4 headings, a negative cusp charge
+        or a negative or infinite straight.
     """
     t0 = time.perf_counter()
     start = np.asarray(start_pose, dtype=float).ravel()
@@ -253,71 +279,152 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     if not cusp_s >= 0.0:
         raise UserError(f"plan: the cusp charge must not be negative, got {cusp_s!r} s")
     reverse = bool(reverse and limits.can_reverse)
+    if not (0.0 <= pass_straight_m < math.inf):
+        raise UserError(f"plan: the straight through each waypoint must be finite and not negative, "
+                        f"got {pass_straight_m!r} m")
+    d = float(pass_straight_m)
     sets = heading_sets(start[:2], wps, int(headings), reverse)
+    n_wp = len(wps)
+    # The directions the vessel can pass a waypoint in, as the state of the dynamic programme
+    # (0 forwards, 1 backing). Without a straight the state is the direction of arrival and the
+    # waypoint's pose does not depend on it; with one, the straight's direction moves the pose.
+    n_state = 2 if (d == 0.0 or reverse) else 1
+    n_geo = 1 if d == 0.0 else n_state
+    signs = np.array([1.0, -1.0])[:n_geo]
+    entry, leave_pose = [], []   # [i]: (n_geo, n_i, 3) poses where the leg into / out of waypoint i ends / starts
+    for i, h in enumerate(sets):
+        pose = np.c_[np.tile(wps[i], (len(h), 1)), h]
+        if d == 0.0:
+            entry.append(pose[None])
+            leave_pose.append(pose[None])
+            continue
+        before, after = 0.5 * d, (0.0 if i == n_wp - 1 else 0.5 * d)
+        travel = signs[:, None, None] * np.c_[np.cos(h), np.sin(h)][None]          # (n_geo, n_i, 2)
+        ends = np.broadcast_to(pose, (n_geo,) + pose.shape)
+        entry.append(np.concatenate([ends[..., :2] - before * travel, ends[..., 2:]], axis=-1))
+        leave_pose.append(np.concatenate([ends[..., :2] + after * travel, ends[..., 2:]], axis=-1))
 
-    # Every leg's pose pairs in one batch: start -> waypoint 0, then all heading pairs of each leg.
-    starts, goals, shapes = [start[None, :]], [np.c_[np.tile(wps[0], (len(sets[0]), 1)), sets[0]]], [(1, len(sets[0]))]
-    for i in range(1, len(wps)):
-        a, b = sets[i - 1], sets[i]
-        starts.append(np.c_[np.tile(wps[i - 1], (len(a) * len(b), 1)), np.repeat(a, len(b))])
-        goals.append(np.c_[np.tile(wps[i], (len(a) * len(b), 1)), np.tile(b, len(a))])
-        shapes.append((len(a), len(b)))
-    starts[0] = np.repeat(starts[0], len(sets[0]), axis=0)
+    # Every leg's pose pairs in one batch, ordered (state leaving, state arriving, heading
+    # leaving, heading arriving): start -> waypoint 0, then all pairs of each leg.
+    origins = [start[None, None, :]] + leave_pose[:-1]
+    starts, goals, shapes = [], [], []
+    for i in range(n_wp):
+        a, b = origins[i], entry[i]                                   # (ga, n_a, 3), (gb, n_b, 3)
+        ga, n_a, gb, n_b = a.shape[0], a.shape[1], b.shape[0], b.shape[1]
+        starts.append(np.broadcast_to(a[:, None, :, None, :], (ga, gb, n_a, n_b, 3)).reshape(-1, 3))
+        goals.append(np.broadcast_to(b[None, :, None, :, :], (ga, gb, n_a, n_b, 3)).reshape(-1, 3))
+        shapes.append((ga, gb, n_a, n_b))
     pair_start = np.concatenate(starts)
     best = fastest_legs(pair_start, np.concatenate(goals), limits, reverse, cusp_s=cusp_s, by_ends=True)
-    offsets = np.cumsum([0] + [r * c for r, c in shapes])
-    # cost[i][f, l, a, b]: leg i from heading a to heading b, leaving in direction f and
-    # arriving in direction l (0 forwards, 1 backwards).
-    cost = [best.time_s[:, o:o + r * c].reshape(2, 2, r, c) for o, (r, c) in zip(offsets, shapes)]
+    offsets = np.cumsum([0] + [int(np.prod(s)) for s in shapes])
+    # cost[i][ga, gb, f, l, a, b]: leg i from state ga, heading a to state gb, heading b,
+    # leaving in direction f and arriving in direction l (0 forwards, 1 backwards).
+    cost = [best.time_s[:, o:o + int(np.prod(s))].reshape((2, 2) + s).transpose(2, 3, 0, 1, 4, 5)
+            for o, s in zip(offsets, shapes)]
 
-    # Viterbi over (arrival direction, heading): value[l, b] = fastest time to waypoint i
-    # arriving with heading b in direction l, a cusp at the waypoint charged cusp_s.
-    value = cost[0][:, :, 0, :].min(axis=0)
-    first_dir = cost[0][:, :, 0, :].argmin(axis=0)
-    charge = cusp_s * (1.0 - np.eye(2))  # [arrival direction, departure direction]
+    # Viterbi over (state, heading): value[e, b] = fastest time through waypoint i with
+    # heading b in state e, a cusp between a leg and the waypoint charged cusp_s.
+    charge = cusp_s * (1.0 - np.eye(2))  # [direction before, direction after]
+    if d == 0.0:
+        match = np.where(np.eye(2) > 0, 0.0, math.inf)   # [l, e]: the state is the direction of arrival
+        straight = np.zeros(2)
+    else:
+        match = charge[:, :n_state]                       # [l, e]: a cusp where the straight begins
+        straight = d / np.array([limits.v_forward_m_s, limits.v_reverse_m_s])[:n_state]
+    value, leave_charge = np.zeros((1, 1)), np.zeros((1, 2))
     back = []
-    for leg in cost[1:]:
-        via = value[:, None, :] + charge[:, :, None]                  # [d, f, a]
-        leave, came = via.min(axis=0), via.argmin(axis=0)             # [f, a]
-        total = leave[:, None, :, None] + leg                         # [f, l, a, b]
-        n_a, n_b = leg.shape[2], leg.shape[3]
-        flat = total.transpose(1, 3, 0, 2).reshape(2, n_b, 2 * n_a)   # [l, b, (f, a)]
-        arg = flat.argmin(axis=-1)
-        f, a_ = arg // n_a, arg % n_a
-        back.append((f, a_, came[f, a_]))
-        value = np.take_along_axis(flat, arg[..., None], axis=-1)[..., 0]
+    for i, leg in enumerate(cost):
+        step = _viterbi_step(value, leave_charge, leg, match, straight * (0.5 if i == n_wp - 1 else 1.0))
+        value = step[0]
+        back.append(step[1:])
+        leave_charge = charge[:n_state]
     if not np.isfinite(value.min()):
         raise UserError("plan: no feasible path through the waypoints (with these limits)")
-    arrive, head = np.unravel_index(int(np.argmin(value)), value.shape)
-    states = [(int(arrive), int(head))]     # (arrival direction, heading) at each waypoint, last first
-    leaves = []                             # departure direction of each leg, last first
-    for f, a_, d in reversed(back):
-        arr, b_ = states[-1]
-        leaves.append(int(f[arr, b_]))
-        states.append((int(d[arr, b_]), int(a_[arr, b_])))
-    leaves.append(int(first_dir[states[-1]]))
-    states.reverse()
-    leaves.reverse()
+    state, head = (int(v) for v in np.unravel_index(int(np.argmin(value)), value.shape))
+    picks = []   # per leg, last first: (state leaving, state arriving, f, l, heading leaving, heading arriving)
+    for i in range(n_wp - 1, -1, -1):
+        prev_state, g_a, f, l_, a_ = (int(arr[state, head]) for arr in back[i])
+        picks.append((prev_state, state, g_a, f, l_, a_, head))
+        state, head = prev_state, a_
+    picks.reverse()
 
-    legs = []
-    for i, ((arr, j), f0) in enumerate(zip(states, leaves)):
-        k = offsets[i] + (j if i == 0 else states[i - 1][1] * shapes[i][1] + j)
-        cls = 2 * f0 + arr
-        legs.append(Path.from_word(pair_start[k], str(best.word[cls, k]), best.lengths_m[cls, k],
-                                   float(best.radius_m[cls, k]), limits))
-    chosen = [j for _, j in states]
-    path = Path.concat(legs)
+    pieces, s_wp, t_wp = [], [], []
+    s_run = t_run = 0.0
+    for i, (_, st, g_a, f, l_, a_, b_) in enumerate(picks):
+        ga, gb, n_a, n_b = shapes[i]
+        g_b = st if gb > 1 else 0
+        k = offsets[i] + ((g_a * gb + g_b) * n_a + a_) * n_b + b_
+        cls = 2 * f + l_
+        leg_path = Path.from_word(pair_start[k], str(best.word[cls, k]), best.lengths_m[cls, k],
+                                  float(best.radius_m[cls, k]), limits)
+        pieces.append(leg_path)
+        s_run += leg_path.length_m
+        t_run += leg_path.time_s
+        if d == 0.0:
+            s_wp.append(s_run)
+            t_wp.append(t_run)
+            continue
+        last = i == n_wp - 1
+        run = Path(tuple(entry[i][g_b, b_]), (Segment("S", 0.5 * d if last else d, 1 if st == 0 else -1),), limits)
+        pieces.append(run)
+        s_wp.append(s_run + 0.5 * d)
+        t_wp.append(t_run + (run.time_s if last else 0.5 * run.time_s))
+        s_run += run.length_m
+        t_run += run.time_s
+    path = Path.concat(pieces)
     return CoursePlan(path=path, start=(float(start[0]), float(start[1]), float(start[2])), waypoints_m=wps.copy(),
-                      headings_rad=np.array([sets[i][j] for i, j in enumerate(chosen)]),
-                      waypoint_s_m=np.cumsum([leg.length_m for leg in legs]),
-                      waypoint_t_s=np.cumsum([leg.time_s for leg in legs]),
+                      headings_rad=np.array([sets[i][p[-1]] for i, p in enumerate(picks)]),
+                      waypoint_s_m=np.array(s_wp), waypoint_t_s=np.array(t_wp),
                       plan_s=time.perf_counter() - t0, n_headings=int(headings), reverse=reverse,
-                      cusp_s=float(cusp_s))
+                      cusp_s=float(cusp_s), pass_straight_m=d)
+
+
+def _viterbi_step(value: np.ndarray, leave_charge: np.ndarray, leg: np.ndarray, match: np.ndarray,
+                  straight: np.ndarray) -> tuple[np.ndarray, ...]:
+    """One waypoint of the dynamic programme.
+
+    Parameters
+    ----------
+    value : (E, A) ndarray
+        Fastest time through the previous waypoint (or the start, E = A = 1) in each state and heading.
+    leave_charge : (E, 2) ndarray
+        The charge for leaving a state in each direction (a cusp).
+    leg : (G_a, G_b, 2, 2, A, B) ndarray
+        The leg's time by the states it leaves and reaches (G = 1 where the poses do not
+        depend on the state), the direction it leaves and arrives in, and the headings.
+    match : (2, E') ndarray
+        The charge for arriving in a direction at a waypoint passed in a state.
+    straight : (E',) ndarray
+        The time of the straight through the waypoint in each state.
+
+    Returns
+    -------
+    value : (E', B) ndarray
+        Fastest time through this waypoint in each state and heading.
+    came, state_a, leave, arrive, heading_a : (E', B) ndarrays of int
+        The choice behind each: the previous state, the leg's index of it (0 where the leg's
+        poses do not depend on it), the leg's directions and the previous heading.
+    """
+    n_e, n_a = value.shape
+    via = value[:, None, :] + leave_charge[:, :, None]                           # [e, f, a]
+    if leg.shape[0] == 1:
+        # The leg does not depend on the previous state: the best one for each (f, a) first.
+        out, came = via.min(axis=0)[None], via.argmin(axis=0)[None]             # [1, f, a]
+    else:
+        out, came = via, np.broadcast_to(np.arange(n_e)[:, None, None], via.shape)
+    total = out[:, None, :, None, :, None] + leg                                 # [ga, gb, f, l, a, b]
+    total = total + match.T[None, :, None, :, None, None] + straight[None, :, None, None, None, None]
+    n_ga, n_e2, n_b = leg.shape[0], match.shape[1], leg.shape[-1]
+    total = np.broadcast_to(total, (n_ga, n_e2, 2, 2, n_a, n_b))
+    flat = total.transpose(1, 5, 0, 2, 3, 4).reshape(n_e2, n_b, -1)              # [e', b, (ga, f, l, a)]
+    arg = flat.argmin(axis=-1)
+    g_a, f, l_, a_ = np.unravel_index(arg, (n_ga, 2, 2, n_a))
+    return (np.take_along_axis(flat, arg[..., None], axis=-1)[..., 0], came[g_a, f, a_], g_a, f, l_, a_)
 
 
 def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, current_ne: ArrayLike,
                            *, headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
-                           iterations: int = 6, tol_s: float = 0.05) -> CoursePlan:
+                           pass_straight_m: float = 0.0, iterations: int = 6, tol_s: float = 0.05) -> CoursePlan:
     """The fastest path through the waypoints in a uniform current, planned in the frame of the water.
 
     In the frame that drifts with a uniform current c the vessel is the plain car-like body
@@ -331,8 +438,10 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
 
     Parameters
     ----------
-    start_pose, waypoints, limits, headings, reverse, cusp_s :
-        As in :func:`plan_course`; ``limits`` in still water.
+    start_pose, waypoints, limits, headings, reverse, cusp_s, pass_straight_m :
+        As in :func:`plan_course`; ``limits`` in still water. The straights are straight in
+        the water and so over ground too (the current only adds a constant velocity), each
+        passing its waypoint at the time planned for the waypoint's centre.
     current_ne : (2,) array_like
         The current (north, east) in m/s, slower than the reverse speed for reversing to stay
         useful (the water-frame plan is feasible whatever its speed).
@@ -351,7 +460,8 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
     wps = np.atleast_2d(np.asarray(waypoints, dtype=float))
     t0 = time.perf_counter()
     t_i = np.zeros(len(wps))
-    plan = plan_course(start_pose, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s)
+    plan = plan_course(start_pose, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
+                       pass_straight_m=pass_straight_m)
     if np.hypot(*c) > 0.0:
         for _ in range(iterations):
             t_new = plan.waypoint_t_s
@@ -359,6 +469,6 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
                 break
             t_i = t_new
             plan = plan_course(start_pose, wps - c[None, :] * t_i[:, None], limits, headings=headings,
-                               reverse=reverse, cusp_s=cusp_s)
+                               reverse=reverse, cusp_s=cusp_s, pass_straight_m=pass_straight_m)
     return dataclasses.replace(plan, waypoints_m=wps.copy(), current_ne=(float(c[0]), float(c[1])),
                                plan_s=time.perf_counter() - t0)

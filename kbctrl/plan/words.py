@@ -125,8 +125,13 @@ def word_time_s(lengths_m: np.ndarray, v_forward_m_s: float, v_reverse_m_s: floa
 
     Without reversing (``v_reverse_m_s == 0``) a word with a backward segment takes forever.
     """
-    fwd = np.sum(np.maximum(lengths_m, 0.0), axis=-1)
-    rev = np.sum(np.maximum(-lengths_m, 0.0), axis=-1)
+    # Segment by segment rather than np.sum over the short last axis: the same sums, faster.
+    pos = np.maximum(lengths_m, 0.0)
+    neg = pos - lengths_m
+    fwd, rev = pos[..., 0].copy(), neg[..., 0].copy()
+    for j in range(1, lengths_m.shape[-1]):
+        fwd += pos[..., j]
+        rev += neg[..., j]
     if v_reverse_m_s > 0.0:
         return fwd / v_forward_m_s + rev / v_reverse_m_s
     return np.where(rev > ZERO_LENGTH_M, np.inf, fwd / v_forward_m_s)
@@ -160,18 +165,18 @@ def directions(lengths_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     ``lengths_m`` is (..., MAX_SEGMENTS); a word of no length counts as forwards.
     """
     moving = np.abs(lengths_m) > ZERO_LENGTH_M
-    sign = np.where(lengths_m < 0.0, -1, 1)
-    first = np.zeros(lengths_m.shape[:-1], dtype=int)
-    last = np.zeros_like(first)
-    cusps = np.zeros_like(first)
+    back = lengths_m < 0.0
+    shape = lengths_m.shape[:-1]
+    seen, first_back, last_back = (np.zeros(shape, dtype=bool) for _ in range(3))
+    cusps = np.zeros(shape, dtype=np.int8)
     for j in range(lengths_m.shape[-1]):
-        m, sj = moving[..., j], sign[..., j]
-        cusps += m & (last != 0) & (sj != last)
-        first = np.where(m & (first == 0), sj, first)
-        last = np.where(m, sj, last)
-    first[first == 0] = 1
-    last[last == 0] = 1
-    return first, last, cusps
+        m, bj = moving[..., j], back[..., j]
+        cusps += m & seen & (bj != last_back)
+        first_back |= m & ~seen & bj
+        last_back = np.where(m, bj, last_back)
+        seen |= m
+    first, last = np.where(first_back, -1, 1), np.where(last_back, -1, 1)
+    return first, last, cusps.astype(int)
 
 
 def _verified_best(start: np.ndarray, goal: np.ndarray, candidates: WordSet, L: np.ndarray,
@@ -221,8 +226,11 @@ def fastest(start: np.ndarray, goal: np.ndarray, candidates: WordSet, v_forward_
         cost of one integration per pair.
     """
     L = candidates.lengths_m
-    invalid = np.isnan(L).any(axis=-1)
-    L = np.where(np.isnan(L), 0.0, L)
+    nan = np.isnan(L)
+    invalid = nan[..., 0].copy()
+    for j in range(1, L.shape[-1]):
+        invalid |= nan[..., j]
+    L = np.where(nan, 0.0, L)
     t = word_time_s(L, v_forward_m_s, v_reverse_m_s)
     first, last, cusps = directions(L)
     if cusp_s:
