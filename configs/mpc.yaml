@@ -48,6 +48,17 @@ plan_cusp_tolerance_m: 0.2  # a cusp counts as reached this far short of it (twi
 plan_cusp_brake_m: 0.0  # taper the speed reference over this distance before a cusp (0: none; the horizon brakes)
 plan_replan_distance_m: 0.6  # replan when the vessel is this far off the path, or this far plus the acceptance
                              # radius past a waypoint it missed (a planned re-approach)
+plan_in_current: false  # plan in the water's frame with the estimator's current (waypoints drifting by -c t, the
+                        # path over ground the trochoid the vessel sails), replanning when the estimate moves by
+                        # 0.02 m/s. With the current known it finishes the tank courses in 0.05 m/s cross-current
+                        # with no replan; with the EKF's converging estimate its replans cost more than they gain
+                        # (tank_square campaign: 19/50 clean with, 22/40 without), so off: the plan is made in still
+                        # water and the MPC's prediction alone takes the estimated current
+plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimate at most this often (s)
+plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
+                             # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)
+waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a waypoint this many standard deviations
+                             # of its position estimate inside the circle (8 noisy runs: 7 clean at 1, 6 at 2, 5 at 0)
 waypoint_rule: circle   # circle: a waypoint counts when the path enters its acceptance circle; gate: when it crosses
                         # the line through the waypoint perpendicular to the planned course, within the radius
 cost_gap_every: 10      # every this many steps, solve the NLP to convergence at the same state for rti_cost_gap (0: off)

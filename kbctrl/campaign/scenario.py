@@ -22,6 +22,7 @@ What a scenario can switch on (all off by default):
 * ``start_offset``: the run starts this far from the course's start pose
   (``{x_m, y_m, psi_deg}``, each optional), e.g. drawn initial conditions.
 * ``input_lag_s``: a first-order lag on each fin input (f, x_br, alpha).
+* ``mpc_settings``: MPC settings replacing the mpc_config's (e.g. ``{guidance: plan}``).
 * ``estimator``: ``"truth"`` (the true state, no filter), ``"ekf"`` (the
   vessel's six states) or ``"ekf-current"`` (offset-free: the filter also
   estimates the current, and the MPC predicts with the estimate).
@@ -85,6 +86,8 @@ class Scenario:
     """The coupled plant's CoupledTerms as a mapping (e.g. {"lift": false}); default: all on."""
     start_offset: dict | None = None
     """Added to the course's start pose: {x_m, y_m, psi_deg}, each optional."""
+    mpc_settings: dict | None = None
+    """MPC settings that replace the mpc_config's, e.g. {"guidance": "plan"}."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -133,6 +136,10 @@ class Scenario:
         for key in ("course", "vessel_config", "mpc_config", "solver"):
             if not isinstance(getattr(self, key), str):
                 raise ConfigError(f"{where}: '{key}' must be a string, got {getattr(self, key)!r}")
+        if self.mpc_settings is not None:
+            if not isinstance(self.mpc_settings, dict):
+                raise ConfigError(f"{where}: 'mpc_settings' must be a mapping, got {self.mpc_settings!r}")
+            load_mpc_settings(self.resolved(self.mpc_config), overrides=self.mpc_settings)
         for key in ("seed", "run_id"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
@@ -238,7 +245,7 @@ def run_scenario(scenario: Scenario | dict[str, Any]) -> dict:
 
     sc = scenario if isinstance(scenario, Scenario) else Scenario.from_dict(scenario)
     params = load_params(sc.resolved(sc.vessel_config))
-    settings = load_mpc_settings(sc.resolved(sc.mpc_config), params)
+    settings = load_mpc_settings(sc.resolved(sc.mpc_config), params, sc.mpc_settings)
     course = sc.start(load_course(sc.resolved(sc.course)))
     run = setup_run(sc, params, settings, course)
     res = run_mission(params, course, settings, solver=sc.solver, t_max_s=sc.t_max_s, rays=sc.rays,

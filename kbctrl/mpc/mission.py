@@ -227,9 +227,10 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
             if sensor.estimate_current:
                 mpc.current = c_hat
             if sensor.P is not None:
-                # A waypoint counts for the controller only two standard deviations of its
-                # position estimate inside the circle, so that the true path is inside too.
-                mpc.progress.margin_m = 2.0 * float(np.sqrt(max(sensor.P[0, 0], sensor.P[1, 1])))
+                # A waypoint counts for the controller only waypoint_margin_sigma standard deviations
+                # of its position estimate inside the circle, so that the true path is inside too.
+                sigma = float(np.sqrt(max(sensor.P[0, 0], sensor.P[1, 1])))
+                mpc.progress.margin_m = settings.waypoint_margin_sigma * sigma
             a = mpc(t, s_hat)
             sensor.applied(a)
         if mpc.finished:

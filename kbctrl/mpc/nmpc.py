@@ -111,6 +111,7 @@ class MPCSettings:
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
     waypoint_rule: str = "circle"
+    waypoint_margin_sigma: float = 1.0
     cost_gap_every: int = 10
     guidance: str = "los"
     plan_headings: int = 36
@@ -123,6 +124,9 @@ class MPCSettings:
     plan_turn_margin: float = 1.5
     plan_reverse_speed: float = 1.0
     plan_cross_track_scale: float = 2.0
+    plan_in_current: bool = False
+    plan_pass_straight_m: float = 0.0
+    plan_current_replan_s: float = 10.0
 
     def tracking(self):
         """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`)."""
@@ -130,7 +134,9 @@ class MPCSettings:
         return TrackingSettings(lookahead_m=self.plan_lookahead_m, sample_m=self.plan_sample_m,
                                 cusp_tolerance_m=self.plan_cusp_tolerance_m, cusp_brake_m=self.plan_cusp_brake_m,
                                 replan_distance_m=self.plan_replan_distance_m, headings=self.plan_headings,
-                                reverse=self.plan_reverse, cross_track_scale=self.plan_cross_track_scale)
+                                reverse=self.plan_reverse, cross_track_scale=self.plan_cross_track_scale,
+                                pass_straight_m=self.plan_pass_straight_m,
+                                current_replan_s=self.plan_current_replan_s)
 
     @property
     def rates(self) -> np.ndarray:
@@ -143,16 +149,18 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"plan_reverse", "osqp_polish"}
+_BOOL_FIELDS = {"plan_reverse", "osqp_polish", "plan_in_current"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every"}
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES}
 _SIGNED_FIELDS = {"f_min_hz"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
-                  | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m"})
+                  | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
+                    "plan_pass_straight_m"})
 
 
-def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None) -> MPCSettings:
+def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None,
+                      overrides: dict | None = None) -> MPCSettings:
     """Read and check an MPC config.
 
     Parameters
@@ -161,6 +169,8 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
         The settings file; default the shipped mpc.yaml.
     params : VesselParams, optional
         With a vessel, the settings are also checked against it (rates, x_br, f limits).
+    overrides : dict, optional
+        Settings that replace the file's (e.g. a campaign's ``mpc_settings``), checked alike.
 
     Returns
     -------
@@ -174,6 +184,11 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
     path = Path(path) if path is not None else DEFAULT_MPC_CONFIG
     data = read_yaml(path)
     where = str(path)
+    if overrides:
+        if not isinstance(overrides, dict):
+            raise ConfigError(f"{where}: overrides must be a mapping, got {overrides!r}")
+        data = {**data, **overrides}
+        where = f"{where} (with {', '.join(map(str, overrides))} overridden)"
     names = [f.name for f in fields(MPCSettings)]
     check_keys(data, where, required=(), optional=names)
     values = {}
@@ -621,8 +636,9 @@ class PathMPC:
         """The planner's time for the whole course from state ``s`` (planning it now if not yet planned)."""
         if not isinstance(self.guidance, PlanGuidance):
             return None
-        if self.guidance.plan is None:
+        if self.guidance.plan is None and self.settings.plan_in_current:
             self.guidance.current_ne = (float(self.current[0]), float(self.current[1]))
+        if self.guidance.plan is None:
             self.guidance.replan(0.0, np.asarray(s, dtype=float)[:3], "start")
         return self.guidance.planned_time_s
 
@@ -684,7 +700,8 @@ class PathMPC:
         plans = self.plan_events
         n_plans = len(plans)
         if isinstance(self.guidance, PlanGuidance):
-            self.guidance.current_ne = (float(self.current[0]), float(self.current[1]))
+            if self.settings.plan_in_current:
+                self.guidance.current_ne = (float(self.current[0]), float(self.current[1]))
         self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
         planning_s = sum(e.plan_s for e in plans[n_plans:])
         P = o.parameters(z_init, self.stage, current=self.current)
