@@ -54,6 +54,10 @@ plan_in_current: false  # plan in the water's frame with the estimator's current
                         # with no replan; with the EKF's converging estimate its replans cost more than they gain
                         # (tank_square campaign: 19/50 clean with, 22/40 without), so off: the plan is made in still
                         # water and the MPC's prediction alone takes the estimated current
+current_prior_north_m_s: 0.0 # the current (north, east; m/s) known before the run, e.g. a tank's pump current: the
+current_prior_east_m_s: 0.0  # MPC predicts with it until an estimator gives its estimate, the offset-free EKF starts
+                             # from it, and the plan is made for it in the water's frame. Noisy tank_square runs
+                             # (8 draws): 7 clean with the 0.05 m/s prior east, 6 with none
 plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimate at most this often (s)
 plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)

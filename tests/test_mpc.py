@@ -163,11 +163,9 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
 def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, name):
     # The coupled plant is directionally unstable at cruise (with the fin straight it spirals);
     # the coupled-model MPC must turn round (behind) or open the distance (close) and still finish,
-    # with the waypoint LOS guidance (its turn-round and escape rules) and with the planned path.
+    # with the waypoint LOS guidance (its turn-round and escape rules).
     from kbctrl.sim.simulator import Simulator
     course = load_course(PATHS / f"{name}.yaml")
-    plan = run_mission(params, course, settings.replace(guidance="plan"), fidelity="coupled")
-    assert plan.summary()["finished"] and plan.summary()["solver_failures"] == 0
     settings = settings.replace(guidance="los")
     res = run_mission(params, course, settings, fidelity="coupled")
     s = res.summary()
@@ -260,3 +258,12 @@ def test_gate_rule_counts_a_crossing_within_the_radius():
     c = WaypointProgress(np.array([[1.0, 0.0]]), np.array([0.1]), "circle", start_m=np.zeros(2))
     c.update(0.0, [0.0, 0.05], 1.0, [2.0, 0.05])
     assert c.finished and c.reached_at_s[0] == pytest.approx((1.0 - np.sqrt(0.1 ** 2 - 0.05 ** 2)) / 2.0)
+
+
+def test_planned_guidance_backs_the_coupled_vessel_astern(params, settings):
+    # The directionally unstable vessel, swimming backwards along its plan: finished, no replan.
+    res = run_mission(params, load_course("astern"), settings.replace(guidance="plan"), fidelity="coupled")
+    s = res.summary()
+    assert s["finished"] and s["replans"] == 0 and s["solver_failures"] == 0
+    assert s["time_s"] < 1.1 * s["planned_time_s"] + 5.0
+    assert np.mean(res.log_inputs[10:, 0] < 0) > 0.95

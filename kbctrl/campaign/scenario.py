@@ -224,7 +224,8 @@ def setup_run(sc, params, settings, course) -> RunSetup:
         sensor = Sensor(noise["position_m"], noise["heading_deg"], noise["yaw_rate_deg_s"],
                         np.random.default_rng([sc.seed, sc.run_id]))
         observer = EKFObserver(params, settings.dt_s, sensor, estimate_current=(estimator == "ekf-current"),
-                               fidelity=sc.fidelity)
+                               fidelity=sc.fidelity,
+                               current_prior=(settings.current_prior_north_m_s, settings.current_prior_east_m_s))
     return RunSetup(plant, mpc, observer)
 
 

@@ -68,7 +68,8 @@ class EKFObserver:
     """
 
     def __init__(self, params: VesselParams, dt_s: float, sensor, estimate_current: bool,
-                 fidelity: str = "paper", terms: CoupledTerms | None = None, tuning: EKFTuning = EKFTuning()):
+                 fidelity: str = "paper", terms: CoupledTerms | None = None, tuning: EKFTuning = EKFTuning(),
+                 current_prior=(0.0, 0.0)):
         self.sensor = sensor
         self.estimate_current = estimate_current
         self.kind = "ekf-current" if estimate_current else "ekf"
@@ -84,6 +85,8 @@ class EKFObserver:
         self.H = np.zeros((len(H_ROWS), self.n))
         self.H[np.arange(len(H_ROWS)), H_ROWS] = 1.0
         self.tuning = tuning
+        self.current_prior = np.asarray(current_prior, dtype=float).reshape(NC)
+        """The current (north, east, m/s) the filter starts from; its p0_current_m_s is the spread about it."""
         self.x: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.a: np.ndarray | None = None
@@ -98,6 +101,8 @@ class EKFObserver:
             # The run starts at rest: position, heading and yaw rate from the first fix.
             self.x = np.zeros(self.n)
             self.x[[0, 1, 2, 5]] = y
+            if self.estimate_current:
+                self.x[NX:] = self.current_prior
             p0 = np.r_[self.sensor.sigma[:3], self.tuning.p0_velocity_m_s, self.tuning.p0_velocity_m_s,
                        self.sensor.sigma[3], [self.tuning.p0_current_m_s] * (self.n - NX)]
             self.P = np.diag(np.square(np.maximum(p0, 1e-6)))

@@ -125,6 +125,8 @@ class MPCSettings:
     plan_reverse_speed: float = 1.0
     plan_cross_track_scale: float = 2.0
     plan_in_current: bool = False
+    current_prior_north_m_s: float = 0.0
+    current_prior_east_m_s: float = 0.0
     plan_pass_straight_m: float = 0.0
     plan_current_replan_s: float = 10.0
 
@@ -153,7 +155,7 @@ _BOOL_FIELDS = {"plan_reverse", "osqp_polish", "plan_in_current"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every"}
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES}
-_SIGNED_FIELDS = {"f_min_hz"}
+_SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
                     "plan_pass_straight_m"})
@@ -590,8 +592,8 @@ class PathMPC:
         self.fidelity, self.terms = fidelity, terms
         self.dt_s = settings.dt_s
         self.ocp = build_ocp(settings, params, fidelity, terms)
-        self.current = np.zeros(NC)
-        """The current (north, east) the prediction assumes: an estimator's, or zero."""
+        self.current = np.array([settings.current_prior_north_m_s, settings.current_prior_east_m_s])
+        """The current (north, east) the prediction assumes: an estimator's, or the settings' prior."""
         self.solver = make_solver(solver or settings.solver, self.ocp)
         self.rays = ray_positions(params) if rays else None
         self.guidance: G.Guidance | PlanGuidance
@@ -632,13 +634,19 @@ class PathMPC:
         """Every (re)plan of the planned-path guidance (:class:`kbctrl.mpc.tracking.PlanEvent`); [] for LOS."""
         return self.guidance.events if isinstance(self.guidance, PlanGuidance) else []
 
+    def _plan_current(self) -> tuple[float, float]:
+        """The current the plan is made for: the MPC's (the estimate) with plan_in_current, else the prior."""
+        st = self.settings
+        if st.plan_in_current:
+            return float(self.current[0]), float(self.current[1])
+        return st.current_prior_north_m_s, st.current_prior_east_m_s
+
     def planned_time_s(self, s: np.ndarray) -> float | None:
         """The planner's time for the whole course from state ``s`` (planning it now if not yet planned)."""
         if not isinstance(self.guidance, PlanGuidance):
             return None
-        if self.guidance.plan is None and self.settings.plan_in_current:
-            self.guidance.current_ne = (float(self.current[0]), float(self.current[1]))
         if self.guidance.plan is None:
+            self.guidance.current_ne = self._plan_current()
             self.guidance.replan(0.0, np.asarray(s, dtype=float)[:3], "start")
         return self.guidance.planned_time_s
 
@@ -700,8 +708,7 @@ class PathMPC:
         plans = self.plan_events
         n_plans = len(plans)
         if isinstance(self.guidance, PlanGuidance):
-            if self.settings.plan_in_current:
-                self.guidance.current_ne = (float(self.current[0]), float(self.current[1]))
+            self.guidance.current_ne = self._plan_current()
         self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
         planning_s = sum(e.plan_s for e in plans[n_plans:])
         P = o.parameters(z_init, self.stage, current=self.current)
