@@ -56,9 +56,12 @@ plan_in_current: false  # plan in the water's frame with the estimator's current
                         # water and the MPC's prediction alone takes the estimated current
 current_prior_north_m_s: 0.0 # the current (north, east; m/s) known before the run, e.g. a tank's pump current: the
 current_prior_east_m_s: 0.0  # MPC predicts with it until an estimator gives its estimate, the offset-free EKF starts
-                             # from it, and the plan is made for it in the water's frame. Noisy tank_square runs
-                             # (8 draws): 7 clean with the 0.05 m/s prior east, 6 with none
+                             # from it, and the plan is made for it in the water's frame. tank_square campaign
+                             # (100 runs): 48 clean and 95 finished with the 0.05 m/s prior east, 56 and 89 without
 plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimate at most this often (s)
+plan_cusp_s: 0.0        # time charged per cusp in the plan's objective (stopping from cruise and reaching the backing
+                        # speed costs the model about 3 s more than an instant reversal). At 3 s the waypoints inside
+                        # the turning circle took 148.6 s instead of 89.4 s; the other courses changed by 1 % or less
 plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)
 waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a waypoint this many standard deviations

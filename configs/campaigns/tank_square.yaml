@@ -1,7 +1,7 @@
 # The tank benchmark: a 4 m square with 0.25 m acceptance circles, a 0.05 m/s cross-current from
 # the pumps (direction drawn within +-10 deg of east), the sensors of noise.yaml and the
-# offset-free MPC (the EKF estimates the current, starting from the pumps' nominal 0.05 m/s east,
-# the MPC predicts with it) on the planned-path guidance, planned for the nominal current. Start poses drawn within +-0.1 m and +-10 deg. Success: finished, with no missed
+# offset-free MPC (the EKF estimates the current, the MPC predicts with it) on the planned-path
+# guidance. Start poses drawn within +-0.1 m and +-10 deg. Success: finished, with no missed
 # approach (a planned loop back to a waypoint whose circle the vessel missed). Remove
 # mpc_settings to run the LOS guidance (its loop-backs are not counted: it has no plan to miss).
 name: tank_square
@@ -19,6 +19,7 @@ start_offset:
   y_m: {dist: uniform, low: -0.1, high: 0.1}
   psi_deg: {dist: uniform, low: -10.0, high: 10.0}
 solver: rti
-mpc_settings: {guidance: plan, current_prior_east_m_s: 0.05}   # the pumps' current, known roughly beforehand
+mpc_settings: {guidance: plan}   # with current_prior_east_m_s: 0.05 (the pumps' current known beforehand): 48/100
+                                 # clean and 95 finished, against 56 and 89 without
 success:
   missed_approaches: 0

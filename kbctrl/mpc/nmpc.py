@@ -128,6 +128,7 @@ class MPCSettings:
     current_prior_north_m_s: float = 0.0
     current_prior_east_m_s: float = 0.0
     plan_pass_straight_m: float = 0.0
+    plan_cusp_s: float = 0.0
     plan_current_replan_s: float = 10.0
 
     def tracking(self):
@@ -137,7 +138,7 @@ class MPCSettings:
                                 cusp_tolerance_m=self.plan_cusp_tolerance_m, cusp_brake_m=self.plan_cusp_brake_m,
                                 replan_distance_m=self.plan_replan_distance_m, headings=self.plan_headings,
                                 reverse=self.plan_reverse, cross_track_scale=self.plan_cross_track_scale,
-                                pass_straight_m=self.plan_pass_straight_m,
+                                pass_straight_m=self.plan_pass_straight_m, cusp_s=self.plan_cusp_s,
                                 current_replan_s=self.plan_current_replan_s)
 
     @property
@@ -158,7 +159,7 @@ _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
-                    "plan_pass_straight_m"})
+                    "plan_pass_straight_m", "plan_cusp_s"})
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None,

@@ -56,6 +56,8 @@ class TrackingSettings:
     replan_distance_m: float = 0.6
     headings: int = 36
     reverse: bool = True
+    cusp_s: float = 0.0
+    """Time charged per cusp in the planner's objective (s): stopping and reaching reverse speed costs ~3 s."""
     pass_straight_m: float = 0.0
     """Each waypoint is passed on a straight this long, centred on it (:func:`kbctrl.plan.plan_course`)."""
     cross_track_scale: float = 2.0
@@ -150,7 +152,7 @@ class PlanGuidance:
         c = np.asarray(self.current_ne, dtype=float)
         self.plan = plan_course_in_current(pose, self.course.waypoints_m[i:], self.limits, c,
                                            headings=self.settings.headings, reverse=self.settings.reverse,
-                                           pass_straight_m=self.settings.pass_straight_m)
+                                           pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s)
         self.plans.append(self.plan)
         self.samples: PathSamples = self.plan.ground_samples(self.settings.sample_m)
         sm = self.samples

@@ -29,14 +29,28 @@ def plot_course(ax, course, label_waypoints: bool = True) -> None:
 def plot_path(res, path: str | Path) -> Path:
     fig, ax = subplots(figsize=(7, 7))
     plot_course(ax, res.course)
+    for k, plan in enumerate(res.plans):
+        # Each plan over ground (dashed; the later ones are replans), its backing stretches in red.
+        g = plan.ground_samples(0.05)
+        first = k == 0
+        ax.plot(g.y_m, g.x_m, color="tab:orange" if first else "0.55", ls="--", lw=1.2 if first else 0.8,
+                label="planned path" if first else ("replans" if k == 1 else None))
+        back = np.where(g.direction < 0, 1.0, np.nan)
+        ax.plot(g.y_m * back, g.x_m * back, color="tab:red", lw=2.5 if first else 1.2, alpha=0.6,
+                label="planned backing" if first and np.any(g.direction < 0) else None)
     tr = res.trajectory.states
     ax.plot(tr[:, 1], tr[:, 0], color="tab:blue", lw=1.5, label=f"vessel ({res.solver}, {_models(res)})")
+    if res.plans:
+        # Where the vessel itself swam backwards (surge through the water below zero).
+        rev = np.where(tr[:, 3] < 0, 1.0, np.nan)
+        ax.plot(tr[:, 1] * rev, tr[:, 0] * rev, color="tab:purple", lw=2.5, label="sailed backing")
     ax.set_xlabel("east y [m]")
     ax.set_ylabel("north x [m]")
     ax.set_aspect("equal", adjustable="datalim")
     s = res.summary()
+    planned = f" (planned {s['planned_time_s']:.1f} s)" if s.get("planned_time_s") is not None else ""
     ax.set_title(f"{res.course.name}: {s['waypoints_reached']}/{s['waypoints_total']} waypoints in "
-                 f"{s['time_s']:.1f} s, cross-track RMS {s['cte_rms_m']:.2f} m")
+                 f"{s['time_s']:.1f} s{planned}, cross-track RMS {s['cte_rms_m']:.2f} m")
     ax.legend(loc="best")
     return save(fig, path)
 
