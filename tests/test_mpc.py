@@ -146,6 +146,12 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
         assert isinstance(data[key], (int, float)) and math.isfinite(data[key]), key
     assert data["finished"] is True and data["waypoints_reached"] == data["waypoints_total"] == 3
     assert data["fidelity"] == data["plant_fidelity"] == "paper" and data["plant_terms"] is None
+    # the honest figures: the solver's own input, the applied one, inaccurate solves, the RTI's gap,
+    # and the planner's time for the same course (LOS guidance: for comparison only)
+    assert 0.0 <= data["max_constraint_violation"] <= 1e-4 and data["applied_constraint_violation"] == 0.0
+    assert data["solver_inaccurate"] == 0 and data["guidance"] == "los" and data["replans"] == 0
+    assert set(data["rti_cost_gap"]) >= {"median", "p95", "max", "samples"}
+    assert data["planned_time_s"] > 0.9 * 20.0 / 0.14   # 20 m of legs at cruise, at the least
     assert set(data["solve_ms"]) == {"median", "p95", "p99", "max"}
     assert all(isinstance(v, float) and v > 0 for v in data["solve_ms"].values())
     assert data["horizon"] * data["dt_s"] >= 5.0

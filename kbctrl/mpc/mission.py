@@ -77,6 +77,8 @@ class MissionResult:
     missed_approaches: int = 0
     plans: list = field(default_factory=list)
     """The plans, first to last (:class:`kbctrl.plan.planner.CoursePlan`)."""
+    reference_plan_time_s: float | None = None
+    """With the LOS guidance: the planner's time for the course (the MPC's limits and margin), for comparison."""
     """(t, cost of the RTI plan's inputs, converged NLP's cost) at sampled steps."""
     observer: EKFObserver | None = None
     fidelity: str = "paper"
@@ -126,7 +128,8 @@ class MissionResult:
             "controller_reached_at_s": self.controller_reached_at_s,
             "waypoint_rule": self.settings.waypoint_rule,
             "guidance": self.settings.guidance,
-            "planned_time_s": self.plan_events[0].planned_time_s if self.plan_events else None,
+            "planned_time_s": (self.plan_events[0].planned_time_s if self.plan_events
+                               else self.reference_plan_time_s),
             "replans": max(0, len(self.plan_events) - 1),
             "missed_approaches": self.missed_approaches,
             "plan_events": [{"t_s": e.t_s, "reason": e.reason, "from_waypoint": e.from_waypoint,
@@ -280,6 +283,20 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         controller_reached_at_s=list(mpc.reached_at_s), log_inaccurate=np.array([lg.inaccurate for lg in steps]),
         cost_gaps=list(mpc.cost_gaps), plan_events=list(mpc.plan_events),
         missed_approaches=getattr(mpc.guidance, "missed_approaches", 0),
-        plans=list(getattr(mpc.guidance, "plans", [])), observer=sensor,
+        plans=list(getattr(mpc.guidance, "plans", [])), reference_plan_time_s=_reference_plan_time(mpc, course),
+        observer=sensor,
         fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,
         plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms))
+
+
+def _reference_plan_time(mpc: PathMPC, course: Course) -> float | None:
+    """The planner's time for the course from its start, for a run whose guidance made no plan."""
+    if mpc.plan_events:
+        return None
+    from kbctrl.plan.planner import plan_course
+    from kbctrl.plan.turning import turn_limits
+    st = mpc.settings
+    limits = turn_limits(mpc.params, u_ref_m_s=st.u_ref_m_s, f_min_hz=st.f_min_hz, alpha_max_deg=st.alpha_max_deg,
+                         fidelity=mpc.fidelity, terms=mpc.terms, margin=st.plan_turn_margin)
+    start = (*course.start_xy_m, course.start_psi_rad)
+    return plan_course(start, course.waypoints_m, limits, headings=st.plan_headings, reverse=st.plan_reverse).time_s
