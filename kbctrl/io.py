@@ -1,4 +1,4 @@
-"""Writing result files whole or not at all."""
+"""Reading a user's text files with one-line errors; writing result files whole or not at all."""
 from __future__ import annotations
 
 import json
@@ -9,6 +9,24 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+
+def read_user_text(path: str | Path, expected: str, error: type[Exception] | None = None) -> str:
+    """The UTF-8 text of a user's file, or one-line ``error`` (default UserError) that says why not.
+
+    ``expected`` names what the file should be ("a YAML file", "a CSV log"), for the message.
+    """
+    from kbctrl.errors import UserError
+    err = error or UserError
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except IsADirectoryError:
+        raise err(f"{path}: is a folder, expected {expected}") from None
+    except OSError as exc:
+        raise err(f"{path}: cannot read file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise err(f"{path}: not UTF-8 text (byte {exc.start}): expected {expected}") from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

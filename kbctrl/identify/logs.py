@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from kbctrl.errors import UserError
-from kbctrl.io import write_csv
+from kbctrl.io import read_user_text, write_csv
 from kbctrl.model.geometry import ssa
 from kbctrl.model.params import VesselParams
 
@@ -112,14 +112,7 @@ def parse_columns(text: str | None) -> dict[str, str]:
 
 
 def _read_table(path: Path, what: str) -> tuple[list[str], list[list[str]]]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except IsADirectoryError:
-        raise UserError(f"{path}: is a folder, expected a CSV {what}") from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read file ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise UserError(f"{path}: not UTF-8 text (byte {exc.start}): expected a CSV {what}") from None
+    text = read_user_text(path, f"a CSV {what}")
     rows = [row for row in csv.reader(text.splitlines()) if row and any(c.strip() for c in row)]
     if not rows:
         raise UserError(f"{path}: the file is empty, expected a CSV {what} with a header")

@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from kbctrl.errors import ConfigError
+from kbctrl.io import read_user_text
 
 
 class _Loader(yaml.SafeLoader):
@@ -34,14 +35,7 @@ _Loader.add_implicit_resolver(
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Load a YAML file whose top level is a mapping."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except IsADirectoryError:
-        raise ConfigError(f"{path}: is a folder, expected a YAML file") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read file ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}): expected a YAML file") from None
+    text = read_user_text(path, "a YAML file", ConfigError)
     try:
         data = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
