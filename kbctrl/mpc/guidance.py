@@ -41,7 +41,7 @@ import numpy as np
 
 from kbctrl.model.geometry import cross_track, ssa
 from kbctrl.mpc.course import Course
-from kbctrl.mpc.progress import WaypointProgress
+from kbctrl.mpc.progress import FollowsProgress, WaypointProgress
 
 # Layout of one stage's parameter vector: the tangent line (P0, T) whose LOS gives the course, the
 # waypoint pursued (W), the mode weights (LOS, pursuit, fixed heading H), the cross-track weight,
@@ -64,7 +64,7 @@ def los_direction(p0_n, p0_e, t_n, t_e, north, east, lookahead_m):
 
 
 @dataclass
-class Guidance:
+class Guidance(FollowsProgress):
     """Line of sight on the straight legs between waypoints, with turn-round and escape rules.
 
     Its waypoint progress (``progress``) is advanced by the controller that owns it.
@@ -80,18 +80,6 @@ class Guidance:
     def __post_init__(self) -> None:
         self.progress = WaypointProgress(self.course.waypoints_m, self.course.radii_m, self.rule,
                                          start_m=np.asarray(self.course.start_xy_m))
-
-    @property
-    def active(self) -> int:
-        return self.progress.active
-
-    @property
-    def finished(self) -> bool:
-        return self.progress.finished
-
-    @property
-    def reached_at_s(self) -> list[float]:
-        return self.progress.reached_at_s
 
     def inside_turning_circle(self, xy: np.ndarray, psi: float, target: np.ndarray) -> bool:
         starboard = np.array([-np.sin(psi), np.cos(psi)])

@@ -61,7 +61,7 @@ from kbctrl.model.fin import coupling_excess, ray_positions
 from kbctrl.model.integrators import rk4_step
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc import guidance as G
-from kbctrl.mpc.progress import RULES
+from kbctrl.mpc.progress import RULES, FollowsProgress, WaypointProgress
 from kbctrl.mpc.tracking import PlanGuidance
 from kbctrl.plan.turning import turn_limits
 from kbctrl.resources import shipped
@@ -239,6 +239,16 @@ def check_against_vessel(s: MPCSettings, params: VesselParams, where: str = "MPC
 
 # --------------------------------------------------------------------------- problem
 
+def coupling_terms(x_br, alpha, c_limit: float):
+    """The softened actuator coupling's two terms, ``(+-x_br sin(alpha) - C cos(alpha)) / C`` (<= 0 when it holds).
+
+    Plain arithmetic through casadi's sin and cos, so the OCP's symbols and a plan's numbers
+    (the rollout's slacks) use this one expression.
+    """
+    s, c = ca.sin(alpha), ca.cos(alpha)
+    return (x_br * s - c_limit * c) / c_limit, (-x_br * s - c_limit * c) / c_limit
+
+
 class OCP:
     """The optimal control problem's symbols and Functions, built once per (settings, model)."""
 
@@ -289,8 +299,8 @@ class OCP:
             ubg.append(rates)
             x_br, alpha = A[k][1], A[k][2]
             # Divided by C, so the slack and its multiplier are O(1) like the rest of the problem.
-            gs.append(ca.vertcat((x_br * ca.sin(alpha) - c_limit * ca.cos(alpha)) / c_limit - SL[k][0],
-                                (-x_br * ca.sin(alpha) - c_limit * ca.cos(alpha)) / c_limit - SL[k][1]))
+            starboard, port = coupling_terms(x_br, alpha, c_limit)
+            gs.append(ca.vertcat(starboard - SL[k][0], port - SL[k][1]))
             lbg.append(np.full(NS, -np.inf))
             ubg.append(np.zeros(NS))
         g = ca.vertcat(*gs)
@@ -555,7 +565,7 @@ def input_violations(a: np.ndarray, a_prev: np.ndarray, settings: MPCSettings, p
 HARD_CONSTRAINTS = ("f_bounds_hz", "x_br_bounds_m", "alpha_bounds_rad", "rate_f_hz", "rate_x_br_m", "rate_alpha_rad")
 
 
-class PathMPC:
+class PathMPC(FollowsProgress):
     """The MPC as a controller: ``mpc(t, s) -> a`` with sample time ``dt_s``, carrying its own course progress.
 
     It keeps the plan (warm start), the guidance, the waypoint progress and a
@@ -653,22 +663,9 @@ class PathMPC:
 
     # ---- the course's progress, as the controller sees it
     @property
-    def progress(self):
-        """The waypoint progress (:class:`kbctrl.mpc.progress.WaypointProgress`)."""
+    def progress(self) -> WaypointProgress:  # type: ignore[override]
+        """The waypoint progress, its guidance's (:class:`kbctrl.mpc.progress.WaypointProgress`)."""
         return self.guidance.progress
-
-    @property
-    def finished(self) -> bool:
-        return self.progress.finished
-
-    @property
-    def active(self) -> int:
-        """The waypoint being steered for (``course.n`` once finished)."""
-        return self.progress.active
-
-    @property
-    def reached_at_s(self) -> list[float]:
-        return self.progress.reached_at_s
 
     def force_failure_at(self, steps) -> None:
         """Testing hook: make the solver report failure at these step numbers."""
@@ -747,8 +744,7 @@ class PathMPC:
             out[o.iz[k]] = z
             a = w[o.ia[k]]
             x_br, alpha = a[1], a[2]
-            out[o.isl[k]] = np.maximum(0.0, [(x_br * math.sin(alpha) - c_lim * math.cos(alpha)) / c_lim,
-                                             (-x_br * math.sin(alpha) - c_lim * math.cos(alpha)) / c_lim])
+            out[o.isl[k]] = np.maximum(0.0, coupling_terms(float(x_br), float(alpha), c_lim))
             z = np.r_[np.asarray(o.step(z[:NX], a, pv, c)).ravel(), a]
         out[o.iz[o.N]] = z
         return out

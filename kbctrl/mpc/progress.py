@@ -132,3 +132,22 @@ class WaypointProgress:
             if self.finished:
                 break
             self.update(t_s[k - 1], xy[k - 1], t_s[k], xy[k])
+
+
+class FollowsProgress:
+    """What a holder of a :class:`WaypointProgress` (``self.progress``) shows of it: the guidances and the MPC."""
+
+    progress: WaypointProgress
+
+    @property
+    def active(self) -> int:
+        """The waypoint being steered for (the course's length once finished)."""
+        return self.progress.active
+
+    @property
+    def finished(self) -> bool:
+        return self.progress.finished
+
+    @property
+    def reached_at_s(self) -> list[float]:
+        return self.progress.reached_at_s

@@ -39,7 +39,7 @@ import numpy as np
 
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.course import Course
-from kbctrl.mpc.progress import WaypointProgress
+from kbctrl.mpc.progress import FollowsProgress, WaypointProgress
 from kbctrl.plan.path import PathSamples
 from kbctrl.plan.planner import CoursePlan, plan_course_in_current
 from kbctrl.plan.turning import TurnLimits
@@ -88,7 +88,7 @@ class PlanEvent:
 
 
 @dataclass
-class PlanGuidance:
+class PlanGuidance(FollowsProgress):
     """Stage references from a planned path, with the course's waypoint progress and replanning.
 
     Parameters
@@ -125,19 +125,6 @@ class PlanGuidance:
         self._last_xy: np.ndarray | None = None
         self._progress_t: float | None = None
         self.limits = self.base_limits
-
-    # ---- the same face as the waypoint guidance
-    @property
-    def active(self) -> int:
-        return self.progress.active
-
-    @property
-    def finished(self) -> bool:
-        return self.progress.finished
-
-    @property
-    def reached_at_s(self) -> list[float]:
-        return self.progress.reached_at_s
 
     @property
     def planned_time_s(self) -> float | None:
