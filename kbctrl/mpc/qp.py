@@ -1,0 +1,785 @@
+"""The QP solvers of the real-time iteration behind one small interface.
+
+Every backend solves ``min 0.5 x'Px + q'x  s.t.  l <= A x <= u`` given as OSQP
+takes it (P upper-triangular CSC, A CSC, ``l == u`` for equalities), is set up
+once and updated in place with new nonzeros in the setup pattern's CSC order,
+and warm-starts from its previous solution where the solver can:
+
+* ``osqp``: ADMM, sparse (the solver before the backends; settings as RTISolver's);
+* ``hpipm``: HPIPM's Riccati-recursion interior point through CasADi's conic
+  interface (ships in the casadi wheel), given the OCP's stages;
+* ``daqp``: DAQP's dual active set on the condensed QP (the states eliminated
+  by the dynamics), warm-started from the previous active set;
+* ``qpoases``: qpOASES' online active set on the condensed QP, through CasADi
+  (hot-started from the previous working set);
+* ``piqp``: PIQP's sparse proximal interior point (its multistage KKT solver);
+* ``clarabel``: Clarabel's sparse interior point, set up anew per solve
+  (the converged reference of the benchmark and the tests);
+* ``proxqp``: proxsuite's sparse proximal augmented Lagrangian, warm-started.
+
+The solvers besides OSQP and CasADi's are optional packages, imported only
+when chosen. :class:`OCPStructure` tells the structured backends which variables
+and rows belong to which stage.
+
+Condensing (``daqp``, ``qpoases``): ``X = T_e e + T_u U`` expresses the states
+X by the inputs U and the equality rows' right-hand side e (the initial state
+and the dynamics' defects), so a QP in the N nu inputs alone remains. Setting
+new matrices (``update(Px=..., Ax=...)``) condenses them: the preparation phase.
+New ``q``, ``l`` or ``u`` only (the measured initial state, between the
+preparation and the solve) enter through matrix-vector products: the feedback
+phase is ``update(l=..., u=...)`` and ``solve()``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from kbctrl.errors import UserError
+
+QP_SOLVERS = ("osqp", "hpipm", "daqp", "qpoases", "piqp", "clarabel", "proxqp")
+DEFAULT_QP = "osqp"
+_PACKAGES = {"daqp": "daqp", "piqp": "piqp", "clarabel": "clarabel", "proxqp": "proxsuite"}
+_INF = 1e20   # bounds beyond this are no bounds
+
+
+@dataclass
+class QPResult:
+    x: np.ndarray
+    """The primal solution (the step, in the RTI)."""
+    y: np.ndarray | None
+    """The multipliers of the rows of A (positive on an active upper bound), where the backend gives them."""
+    ok: bool
+    """A solution was returned (solved, or solved inaccurately)."""
+    inaccurate: bool
+    status: str
+    iterations: int
+
+
+@dataclass(frozen=True)
+class OCPStructure:
+    """Which variables and rows of the QP belong to which stage of the OCP.
+
+    ``x_idx[k]`` (k = 0..N) and ``u_idx[k]`` (k = 0..N-1) are the variable indices of
+    stage k's states and inputs (here the inputs and the slacks); ``init_rows`` fix
+    ``x_0`` (one row per entry of ``x_idx[0]``, in that order); ``dyn_rows[k]`` define
+    ``x_{k+1}`` (one per entry of ``x_idx[k+1]``, each with a single coefficient on it),
+    from ``x_k`` and ``u_k`` alone; ``stage_rows[k]`` (k = 0..N) are the other general
+    rows, on stage k's variables alone; ``bound_rows`` are rows on one variable each,
+    ``bound_var`` that variable.
+    """
+
+    x_idx: tuple[np.ndarray, ...]
+    u_idx: tuple[np.ndarray, ...]
+    init_rows: np.ndarray
+    dyn_rows: tuple[np.ndarray, ...]
+    stage_rows: tuple[np.ndarray, ...]
+    bound_rows: np.ndarray
+    bound_var: np.ndarray
+
+    @property
+    def N(self) -> int:
+        return len(self.u_idx)
+
+    @property
+    def n(self) -> int:
+        return sum(map(len, self.x_idx)) + sum(map(len, self.u_idx))
+
+    @property
+    def m(self) -> int:
+        return (len(self.init_rows) + sum(map(len, self.dyn_rows)) + sum(map(len, self.stage_rows))
+                + len(self.bound_rows))
+
+    @classmethod
+    def from_ocp(cls, ocp) -> OCPStructure:
+        """The structure of :class:`kbctrl.mpc.nmpc.OCP`'s QP (``qp_data``'s rows and ``w``'s order).
+
+        Its rows: ``z_0 - z_init`` (nz), then per stage k the dynamics (nz, defining
+        ``z_{k+1}``), the rate rows and the coupling rows, then the bound rows of
+        ``w[bound_idx]``; the stage's inputs are ``a_k`` and the slacks ``sl_k``.
+        """
+        N = ocp.N
+        nz = len(ocp.iz[0])
+        x_idx = tuple(np.asarray(i) for i in ocp.iz)
+        u_idx = tuple(np.r_[ocp.ia[k], ocp.isl[k]] for k in range(N))
+        n_g = len(ocp.lbg)
+        per = (n_g - nz) // N
+        dyn, stage = [], []
+        for k in range(N):
+            r0 = nz + k * per
+            dyn.append(np.arange(r0, r0 + nz))
+            stage.append(np.arange(r0 + nz, r0 + per))
+        stage.append(np.arange(0))
+        bound_var = np.asarray(ocp.bound_idx)
+        return cls(x_idx, u_idx, np.arange(nz), tuple(dyn), tuple(stage),
+                   np.arange(n_g, n_g + len(bound_var)), bound_var)
+
+
+def _need(name: str):
+    """Import an optional solver's package, or say which one to install."""
+    import importlib
+    pkg = _PACKAGES[name]
+    try:
+        return importlib.import_module(pkg)
+    except ImportError:
+        raise UserError(f"qp solver {name!r} needs `pip install {pkg}`") from None
+
+
+def _index_map(M: sp.csc_matrix) -> sp.csc_matrix:
+    """M's pattern with the data replaced by 1 + the position of each nonzero (to trace it through slicing)."""
+    out = sp.csc_matrix((np.arange(1, M.nnz + 1, dtype=float), M.indices.copy(), M.indptr.copy()), shape=M.shape)
+    return out
+
+
+def _symmetric(P_upper_map: sp.csc_matrix) -> sp.csc_matrix:
+    """The full symmetric pattern of an upper-triangular index map (both triangles carry the same index)."""
+    strict = sp.triu(P_upper_map, 1, format="csc")
+    full = (P_upper_map + strict.T).tocsc()
+    full.sort_indices()
+    return full
+
+
+def _finite(v: np.ndarray) -> np.ndarray:
+    return np.clip(v, -_INF, _INF)
+
+
+class QPBackend:
+    """One QP solver set up once and updated in place; see the module's doc for the problem's form."""
+
+    name = "?"
+
+    def setup(self, P_upper: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, l: np.ndarray, u: np.ndarray,  # noqa: E741
+              structure: OCPStructure | None = None) -> None:
+        """Take the problem's pattern and first values (every pattern entry counts, zero or not)."""
+        self.P = sp.csc_matrix(P_upper, copy=True)
+        self.A = sp.csc_matrix(A, copy=True)
+        self.P.sort_indices()
+        self.A.sort_indices()
+        self.q = np.array(q, dtype=float).ravel()
+        self.l = np.array(l, dtype=float).ravel()
+        self.u = np.array(u, dtype=float).ravel()
+        self.structure = structure
+        self.n, self.m = self.A.shape[1], self.A.shape[0]
+        self._setup()
+
+    def update(self, Px=None, Ax=None, q=None, l=None, u=None) -> None:  # noqa: E741
+        """New values; ``Px``/``Ax`` the nonzeros in the setup pattern's CSC order; None keeps a part."""
+        if Px is not None:
+            self.P.data[:] = np.ravel(Px)
+        if Ax is not None:
+            self.A.data[:] = np.ravel(Ax)
+        if q is not None:
+            self.q[:] = np.ravel(q)
+        if l is not None:
+            self.l[:] = np.ravel(l)
+        if u is not None:
+            self.u[:] = np.ravel(u)
+        self._update(Px is not None, Ax is not None, q is not None, l is not None or u is not None)
+
+    def solve(self) -> QPResult:
+        raise NotImplementedError
+
+    # ---- for the backends
+    def _setup(self) -> None:
+        pass
+
+    def _update(self, P: bool, A: bool, q: bool, bounds: bool) -> None:
+        pass
+
+    def _need_structure(self) -> OCPStructure:
+        if self.structure is None:
+            raise UserError(f"qp solver {self.name!r} needs the OCP's structure (OCPStructure)")
+        return self.structure
+
+    def _split(self):
+        """Rows as equalities (init and dynamics) and inequalities (the rest), bound rows apart."""
+        st = self._need_structure()
+        eq = np.concatenate([st.init_rows, *st.dyn_rows])
+        ineq = np.concatenate(st.stage_rows)
+        return eq, ineq, st.bound_rows, st.bound_var
+
+
+# --------------------------------------------------------------------------- OSQP
+
+class OSQPBackend(QPBackend):
+    """OSQP, as the RTI set it up before the backends: polishing and adaptive rho as given, warm start."""
+
+    name = "osqp"
+
+    def __init__(self, eps: float = 1e-3, max_iter: int = 400, polish: bool = False, **options: Any):
+        self.settings = dict(eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=polish, verbose=False,
+                             warm_starting=True, adaptive_rho=True, check_termination=10, **options)
+
+    def _setup(self) -> None:
+        import osqp
+        self._osqp = osqp
+        P0, A0 = self.P.copy(), self.A.copy()
+        # Every entry of the pattern nonzero, so OSQP drops none and later updates fit.
+        P0.data = np.where(P0.data == 0, 1e-30, P0.data)
+        A0.data = np.where(A0.data == 0, 1e-30, A0.data)
+        self.solver = osqp.OSQP()
+        self.solver.setup(P0, self.q, A0, self.l, self.u, **self.settings)
+        self._pending: dict[str, np.ndarray] = {}
+
+    def _update(self, P, A, q, bounds) -> None:
+        if P:
+            self._pending["Px"] = self.P.data
+        if A:
+            self._pending["Ax"] = self.A.data
+        if q:
+            self._pending["q"] = self.q
+        if bounds:
+            self._pending["l"], self._pending["u"] = self.l, self.u
+
+    def solve(self) -> QPResult:
+        if self._pending:
+            self.solver.update(**self._pending)
+            self._pending = {}
+        res = self.solver.solve(raise_error=False)
+        st = self._osqp.SolverStatus
+        val = res.info.status_val
+        ok = val in (int(st.OSQP_SOLVED), int(st.OSQP_SOLVED_INACCURATE)) and bool(np.all(np.isfinite(res.x)))
+        return QPResult(np.array(res.x), np.array(res.y), ok, val == int(st.OSQP_SOLVED_INACCURATE),
+                        str(res.info.status), int(res.info.iter))
+
+
+# --------------------------------------------------------------------------- HPIPM (CasADi)
+
+def _ca_sparsity(M: sp.csc_matrix):
+    import casadi as ca
+    return ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
+
+
+class HPIPMBackend(QPBackend):
+    """HPIPM through ``casadi.conic``: variables reordered to x0 u0 x1 u1 ... xN, rows to dyn0 g0 dyn1 g1 ...
+
+    ``x_0``'s rows become its bounds (lbx = ubx), the bound rows the variables' bounds;
+    the stage rows are HPIPM's general constraints. ``mode`` is HPIPM's
+    (speed_abs, speed, balance, robust); ``eps`` sets its residual tolerances.
+    """
+
+    name = "hpipm"
+
+    def __init__(self, eps: float = 1e-6, max_iter: int = 50, mode: str = "speed", warm_start: bool = False,
+                 **options: Any):
+        # HPIPM's own defaults (1e-8 and below) were out of reach on random OCPs: 100 iterations at a
+        # solution already right to 1e-9, because of the 1e8 bounds CasADi puts on every free variable.
+        self.hpipm_options = {"mode": mode, "iter_max": max_iter, "warm_start": int(warm_start),
+                              "res_g_max": eps, "res_b_max": eps, "res_d_max": eps, "res_m_max": eps, **options}
+
+    def _setup(self) -> None:
+        import casadi as ca
+        st = self._need_structure()
+        N = st.N
+        perm = np.concatenate([np.r_[st.x_idx[k], st.u_idx[k]] if k < N else st.x_idx[k] for k in range(N + 1)])
+        rows = np.concatenate([np.r_[st.dyn_rows[k], st.stage_rows[k]] if k < N else st.stage_rows[k]
+                               for k in range(N + 1)]).astype(int)
+        self.perm, self.rows = perm, rows
+        Hmap = _symmetric(_index_map(self.P))[perm][:, perm].tocsc()
+        Hmap.sort_indices()
+        Amap = _index_map(self.A)[rows][:, perm].tocsc()
+        Amap.sort_indices()
+        self.h_src = Hmap.data.astype(int) - 1
+        self.a_src = Amap.data.astype(int) - 1
+        # Bounds: x_0 fixed by its rows, the bound rows' variables; positions in the permuted order.
+        inv = np.empty(self.n, dtype=int)
+        inv[perm] = np.arange(self.n)
+        A = self.A.tocsr()
+        self.init_pos = inv[np.asarray(st.x_idx[0])]
+        self.init_coef = np.asarray(A[st.init_rows][:, st.x_idx[0]].diagonal()).ravel()
+        self.bound_pos = inv[st.bound_var]
+        self.bound_coef = np.asarray(A[st.bound_rows, st.bound_var]).ravel()
+        if np.any(self.init_coef <= 0) or np.any(self.bound_coef <= 0):
+            raise UserError("hpipm backend: the initial-state and bound rows need positive unit-like coefficients")
+        nx = [len(x) for x in st.x_idx]
+        nu = [len(u) for u in st.u_idx] + [0]
+        ng = [len(g) for g in st.stage_rows]
+        opts: dict[str, Any] = {"N": N, "nx": nx, "nu": nu, "ng": ng, "hpipm": self.hpipm_options,
+                                "error_on_fail": False, "print_problem": False}
+        self._ca = ca
+        self.h_sp, self.a_sp = _ca_sparsity(Hmap), _ca_sparsity(Amap)
+        self.solver = ca.conic("kb_qp_hpipm", "hpipm", {"h": self.h_sp, "a": self.a_sp}, opts)
+        self.x_prev = np.zeros(self.n)
+        self.lam_a = np.zeros(len(rows))
+        self.lam_x = np.zeros(self.n)
+
+    def solve(self) -> QPResult:
+        lbx, ubx = np.full(self.n, -np.inf), np.full(self.n, np.inf)
+        st = self.structure
+        assert st is not None
+        lbx[self.init_pos] = self.l[st.init_rows] / self.init_coef
+        ubx[self.init_pos] = self.u[st.init_rows] / self.init_coef
+        lbx[self.bound_pos] = self.l[st.bound_rows] / self.bound_coef
+        ubx[self.bound_pos] = self.u[st.bound_rows] / self.bound_coef
+        DM = self._ca.DM
+        sol = self.solver(h=DM(self.h_sp, self.P.data[self.h_src]), g=self.q[self.perm],
+                          a=DM(self.a_sp, self.A.data[self.a_src]),
+                          lba=self.l[self.rows], uba=self.u[self.rows], lbx=lbx, ubx=ubx, x0=self.x_prev)
+        stats = self.solver.stats()
+        xp = np.asarray(sol["x"]).ravel()
+        x = np.empty(self.n)
+        x[self.perm] = xp
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+        y = np.zeros(self.m)
+        y[self.rows] = np.asarray(sol["lam_a"]).ravel()
+        lam_x = np.asarray(sol["lam_x"]).ravel()
+        y[st.init_rows] = lam_x[self.init_pos] / self.init_coef
+        y[st.bound_rows] = lam_x[self.bound_pos] / self.bound_coef
+        if ok:
+            self.x_prev = xp
+        code = int(stats.get("return_status", -1))
+        status = {0: "solved", 1: "max iterations", 2: "minimum step", 3: "nan"}.get(code, str(code))
+        return QPResult(x, y, ok, False, status, int(stats.get("iter_count", -1)))
+
+
+# --------------------------------------------------------------------------- condensing
+
+class _Condenser:
+    """The OCP's QP with the states eliminated: ``min 0.5 U'Hc U + qc'U  s.t.  bounds on U, lg <= G U <= ug``.
+
+    ``X = Te e + Tu U`` by the dynamics, e the equality rows' right-hand side;
+    U is ordered with the bounded inputs first (``nb`` of them, DAQP's simple bounds).
+    """
+
+    def __init__(self, be: QPBackend):
+        st = be._need_structure()
+        N, n = st.N, be.n
+        self.st, self.be = st, be
+        xs = [np.asarray(x) for x in st.x_idx]
+        us = [np.asarray(u) for u in st.u_idx]
+        nxs = [len(x) for x in xs]
+        self.x_all = np.concatenate(xs)
+        x_off = np.r_[0, np.cumsum(nxs)]
+        bounded_u = np.isin(np.concatenate(us), st.bound_var)
+        u_all = np.concatenate(us)
+        order = np.r_[np.flatnonzero(bounded_u), np.flatnonzero(~bounded_u)]
+        self.u_all = u_all[order]                     # U's variables, the bounded first
+        self.nU, self.nb = len(u_all), int(bounded_u.sum())
+        u_pos = np.empty(n, dtype=int)
+        u_pos[self.u_all] = np.arange(self.nU)
+        x_pos = np.empty(n, dtype=int)
+        x_pos[self.x_all] = np.arange(len(self.x_all))
+        self.eq_rows = np.concatenate([st.init_rows, *st.dyn_rows]).astype(int)
+        eq_pos = np.empty(be.m, dtype=int)
+        eq_pos[self.eq_rows] = np.arange(len(self.eq_rows))
+        self.nX, self.ne = len(self.x_all), len(self.eq_rows)
+        # The equality rows' nonzeros into dense blocks: init coefficients, and per stage (F | G | D).
+        A = be.A
+        cols = np.repeat(np.arange(n), np.diff(A.indptr))
+        rows = A.indices
+        stage_of_x = np.empty(n, dtype=int)
+        for k, x in enumerate(xs):
+            stage_of_x[x] = k
+        stage_of_u = np.full(n, -1)
+        for k, u in enumerate(us):
+            stage_of_u[u] = k
+        is_u = np.zeros(n, dtype=bool)
+        is_u[u_all] = True
+        is_x = ~is_u
+        # init rows
+        init_set = np.zeros(be.m, dtype=bool)
+        init_set[st.init_rows] = True
+        sel = init_set[rows]
+        if np.any(~np.isin(cols[sel], xs[0])):
+            raise UserError("condensing: the initial-state rows must be on x_0 alone")
+        self.init_nz = np.flatnonzero(sel)
+        self.init_local = x_pos[cols[sel]]              # which x_0 entry (0..nx0-1)
+        self.init_row_local = eq_pos[rows[sel]]         # which init row
+        # dyn rows
+        nmax = max(nxs)
+        self.Fsize = (N, nmax, nmax + max(map(len, us)) + nmax)
+        dyn_k = np.full(be.m, -1)
+        dyn_i = np.zeros(be.m, dtype=int)
+        for k, r in enumerate(st.dyn_rows):
+            dyn_k[r] = k
+            dyn_i[r] = np.arange(len(r))
+        sel = dyn_k[rows] >= 0
+        nz = np.flatnonzero(sel)
+        k_, i_, c_ = dyn_k[rows[nz]], dyn_i[rows[nz]], cols[nz]
+        nu_max = self.Fsize[2] - 2 * nmax
+        j = np.empty(len(nz), dtype=int)
+        ok = np.zeros(len(nz), dtype=bool)
+        xk = is_x[c_] & (stage_of_x[c_] == k_)
+        j[xk] = x_pos[c_[xk]] - x_off[k_[xk]]
+        ok |= xk
+        uk = is_u[c_] & (stage_of_u[c_] == k_)
+        uu = np.array([np.flatnonzero(us[k] == c)[0] if ukk else 0 for k, c, ukk in zip(k_, c_, uk)], dtype=int)
+        j[uk] = nmax + uu[uk]
+        ok |= uk
+        xn = is_x[c_] & (stage_of_x[c_] == k_ + 1)
+        j[xn] = nmax + nu_max + x_pos[c_[xn]] - x_off[k_[xn] + 1]
+        ok |= xn
+        if not np.all(ok):
+            raise UserError("condensing: a dynamics row reaches beyond its stage")
+        self.dyn_nz = nz
+        self.dyn_flat = np.ravel_multi_index((k_, i_, j), self.Fsize)
+        self.nxs, self.nus, self.x_off, self.nmax, self.nu_max = nxs, [len(u) for u in us], x_off, nmax, nu_max
+        self.us = us
+        self.u_pos, self.x_pos, self.eq_pos = u_pos, x_pos, eq_pos
+        # the inequality rows: general (stage rows, bounds on states) and simple (bounds on U)
+        ineq = np.concatenate(st.stage_rows).astype(int)
+        bu = np.isin(st.bound_var, self.u_all[:self.nb])
+        self.simple_rows, self.simple_var = st.bound_rows[bu], st.bound_var[bu]
+        self.simple_pos = u_pos[self.simple_var]
+        self.gen_rows = np.r_[ineq, st.bound_rows[~bu]].astype(int)
+        if len(np.unique(self.simple_var)) != len(self.simple_var):
+            raise UserError("condensing: one bound row per variable")
+        self.simple_order = np.argsort(self.simple_pos)
+        if not np.array_equal(self.simple_pos[self.simple_order], np.arange(self.nb)):
+            raise UserError("condensing: every bounded input needs one bound row")
+        # index maps of the matrices condensing reads, so each prepare only gathers values
+        self.Hs = _symmetric(_index_map(be.P))
+        self.Hs_src = self.Hs.data.astype(int) - 1
+        Amap = _index_map(be.A).tocsr()
+        self.Ag = Amap[self.gen_rows]
+        self.Ag.sort_indices()
+        self.Ag_src = self.Ag.data.astype(int) - 1
+        self.simple_src = np.asarray(Amap[self.simple_rows, self.simple_var]).ravel().astype(int) - 1
+        if np.any(self.simple_src < 0):
+            raise UserError("condensing: a bound row without its coefficient")
+        self.prepare()
+
+    def prepare(self) -> None:
+        """Condense the current matrices: Te, Tu, Hc, the general rows' G and the maps of e into q and bounds."""
+        be, st = self.be, self.st
+        Ad = be.A.data
+        c0 = np.zeros(self.nxs[0])
+        c0[self.init_row_local] = Ad[self.init_nz]      # the init rows are diagonal on x_0 (one per entry)
+        blk = np.zeros(self.Fsize)
+        blk.flat[self.dyn_flat] = Ad[self.dyn_nz]
+        nm, numax = self.nmax, self.nu_max
+        T = np.zeros((self.nX, self.ne + self.nU))      # columns: e, then U (in u_all's order)
+        nx0 = self.nxs[0]
+        T[np.arange(nx0), self.eq_pos[st.init_rows]] = 1.0 / c0
+        if not hasattr(self, "_cols"):
+            self._cols = [(self.ne + self.u_pos[self.us[k]], np.arange(self.nxs[k + 1]), self.eq_pos[st.dyn_rows[k]])
+                          for k in range(st.N)]
+        dinv = 1.0 / np.diagonal(blk[:, :, nm + numax:], axis1=1, axis2=2)   # (N, nmax)
+        Fs = -blk[:, :, :nm] * dinv[:, :, None]
+        Gs = -blk[:, :, nm:nm + numax] * dinv[:, :, None]
+        xo = self.x_off
+        for k in range(st.N):
+            nxk, nuk, nxn = self.nxs[k], self.nus[k], self.nxs[k + 1]
+            cu, r, ce = self._cols[k]
+            Tn = T[xo[k + 1]:xo[k + 2]]
+            np.matmul(Fs[k, :nxn, :nxk], T[xo[k]:xo[k + 1]], out=Tn)
+            Tn[:, cu] += Gs[k, :nxn, :nuk]
+            Tn[r, ce] += dinv[k, :nxn]
+        self.T = T
+        # w = W e + M U: the full variables in their own order
+        n = be.n
+        M = np.zeros((n, self.nU))
+        M[self.x_all] = T[:, self.ne:]
+        M[self.u_all, np.arange(self.nU)] = 1.0
+        self.M = M
+        self.Hs.data = be.P.data[self.Hs_src]
+        HM = np.asarray(self.Hs @ M)
+        self.HM = HM
+        Hc = M.T @ HM
+        self.Hc = 0.5 * (Hc + Hc.T)
+        self.Ag.data = be.A.data[self.Ag_src]
+        self.Ag_csr = self.Ag
+        self.Gc = np.asarray(self.Ag @ M)
+        # coefficients of the simple bound rows
+        self.simple_coef = be.A.data[self.simple_src]
+        if np.any(self.simple_coef <= 0):
+            raise UserError("condensing: bound rows need positive coefficients")
+        self.Mq = M.T @ be.q
+
+    def feedback(self) -> None:
+        """The linear terms and bounds for the current q, l, u (e from l on the equality rows)."""
+        be = self.be
+        e = be.l[self.eq_rows]
+        X0 = self.T[:, :self.ne] @ e
+        w0 = np.zeros(be.n)
+        w0[self.x_all] = X0
+        self.w0 = w0
+        self.qc = self.HM.T @ w0 + self.Mq
+        off = self.Ag_csr @ w0
+        self.lg, self.ug = be.l[self.gen_rows] - off, be.u[self.gen_rows] - off
+        lb = np.full(self.nU, -np.inf)
+        ub = np.full(self.nU, np.inf)
+        lb[self.simple_pos] = be.l[self.simple_rows] / self.simple_coef - w0[self.simple_var]
+        ub[self.simple_pos] = be.u[self.simple_rows] / self.simple_coef - w0[self.simple_var]
+        self.lb, self.ub = lb, ub
+
+    def expand(self, U: np.ndarray) -> np.ndarray:
+        return self.w0 + self.M @ U
+
+
+class _CondensedBackend(QPBackend):
+    """A dense solver on the condensed QP: matrices condensed in ``update``, the rest in ``solve``."""
+
+    def _setup(self) -> None:
+        self.cond = _Condenser(self)
+        self._setup_dense()
+
+    def _update(self, P, A, q, bounds) -> None:
+        if P or A:
+            self.cond.prepare()
+            self._matrices()
+        elif q:
+            self.cond.Mq = self.cond.M.T @ self.q    # the feedback reads it
+
+    def _matrices(self) -> None:
+        """Hand the condensed matrices to the solver (the preparation phase's end)."""
+
+    def _setup_dense(self) -> None:
+        raise NotImplementedError
+
+
+class DAQPBackend(_CondensedBackend):
+    """DAQP (dual active set) on the condensed QP, its workspace kept and warm-started from the last active set."""
+
+    name = "daqp"
+
+    def __init__(self, eps: float | None = None, max_iter: int = 1000, **options: Any):
+        self.daqp = _need("daqp")
+        self.options = dict(iter_limit=max_iter, **options)
+        if eps is not None:
+            self.options["primal_tol"] = eps
+
+    def _setup_dense(self) -> None:
+        c = self.cond
+        c.feedback()
+        self.model = self.daqp.Model()
+        bu, bl = self._b()
+        self.model.setup(c.Hc, c.qc, c.Gc, bu, bl)
+        self.model.settings = self.options
+
+    def _matrices(self) -> None:
+        c = self.cond
+        self.model.update(H=c.Hc, A=c.Gc)
+
+    def _b(self):
+        c = self.cond
+        bu = np.r_[c.ub[:c.nb], c.ug]
+        bl = np.r_[c.lb[:c.nb], c.lg]
+        return np.ascontiguousarray(np.clip(bu, -1e30, 1e30)), np.ascontiguousarray(np.clip(bl, -1e30, 1e30))
+
+    def solve(self) -> QPResult:
+        c = self.cond
+        c.feedback()
+        bu, bl = self._b()
+        self.model.update(f=c.qc, bupper=bu, blower=bl)
+        U, _fval, flag, info = self.model.solve()
+        U = np.asarray(U)
+        ok = flag > 0 and bool(np.all(np.isfinite(U)))
+        status = {1: "solved", 2: "soft optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
+                  -4: "iteration limit", -5: "nonconvex", -6: "overdetermined initial active set"}.get(flag, str(flag))
+        x = c.expand(U) if ok else np.full(self.n, np.nan)
+        return QPResult(x, None, ok, False, status, int(info.get("iterations", -1)))
+
+
+class QpOASESBackend(_CondensedBackend):
+    """qpOASES (online active set) on the condensed QP through ``casadi.conic``, hot-started by CasADi."""
+
+    name = "qpoases"
+
+    def __init__(self, eps: float | None = None, max_iter: int = 1000, **options: Any):
+        self.options: dict[str, Any] = {"printLevel": "none", "nWSR": max_iter, "error_on_fail": False, **options}
+        if eps is not None:
+            self.options["terminationTolerance"] = eps
+
+    def _setup_dense(self) -> None:
+        import casadi as ca
+        c = self.cond
+        self.solver = ca.conic("kb_qp_qpoases", "qpoases",
+                               {"h": ca.Sparsity.dense(c.nU, c.nU), "a": ca.Sparsity.dense(len(c.gen_rows), c.nU)},
+                               self.options)
+
+    def solve(self) -> QPResult:
+        c = self.cond
+        c.feedback()
+        sol = self.solver(h=c.Hc, g=c.qc, a=c.Gc, lbx=_finite(c.lb),
+                          ubx=_finite(c.ub), lba=_finite(c.lg), uba=_finite(c.ug))
+        stats = self.solver.stats()
+        U = np.asarray(sol["x"]).ravel()
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(U)))
+        x = c.expand(U) if ok else np.full(self.n, np.nan)
+        return QPResult(x, None, ok, False, str(stats.get("return_status", "?")), int(stats.get("iter_count", -1)))
+
+
+# --------------------------------------------------------------------------- sparse interior points
+
+class PIQPBackend(QPBackend):
+    """PIQP, sparse: equalities (initial state, dynamics), general inequalities, the bound rows as bounds."""
+
+    name = "piqp"
+
+    def __init__(self, eps: float | None = None, max_iter: int = 100, kkt: str = "sparse_multistage",
+                 **options: Any):
+        self.piqp = _need("piqp")
+        self.eps, self.max_iter, self.kkt, self.options = eps, max_iter, kkt, options
+
+    def _setup(self) -> None:
+        piqp = self.piqp
+        eq, ineq, brows, bvar = self._split()
+        self.eq, self.ineq, self.brows, self.bvar = eq, ineq, brows, bvar
+        Ar = self.A.tocsr()
+        self.bcoef = np.asarray(Ar[brows, bvar]).ravel()
+        self.Aeq_map = _index_map(self.A)[eq].tocsc()
+        self.G_map = _index_map(self.A)[ineq].tocsc()
+        for M in (self.Aeq_map, self.G_map):
+            M.sort_indices()
+        self.Aeq_src, self.G_src = self.Aeq_map.data.astype(int) - 1, self.G_map.data.astype(int) - 1
+        s = piqp.SparseSolver()
+        s.settings.verbose = False
+        s.settings.max_iter = self.max_iter
+        s.settings.kkt_solver = getattr(piqp.KKTSolver, self.kkt)
+        if self.eps is not None:
+            s.settings.eps_abs = self.eps
+            s.settings.eps_rel = self.eps
+        for k, v in self.options.items():
+            setattr(s.settings, k, v)
+        self.s = s
+        self._first = True
+
+    def _mats(self):
+        Aeq = self.Aeq_map.copy()
+        Aeq.data = self.A.data[self.Aeq_src]
+        G = self.G_map.copy()
+        G.data = self.A.data[self.G_src]
+        return Aeq, G
+
+    def solve(self) -> QPResult:
+        piqp = self.piqp
+        Aeq, G = self._mats()
+        xl = np.full(self.n, -np.inf)
+        xu = np.full(self.n, np.inf)
+        xl[self.bvar] = self.l[self.brows] / self.bcoef
+        xu[self.bvar] = self.u[self.brows] / self.bcoef
+        args = dict(P=self.P, c=self.q, A=Aeq, b=self.l[self.eq], G=G, h_l=self.l[self.ineq], h_u=self.u[self.ineq],
+                    x_l=xl, x_u=xu)
+        if self._first:
+            self.s.setup(**args)
+            self._first = False
+        else:
+            self.s.update(**args)
+        status = self.s.solve()
+        r = self.s.result
+        ok = status == piqp.PIQP_SOLVED and bool(np.all(np.isfinite(r.x)))
+        y = np.zeros(self.m)
+        y[self.eq] = -np.asarray(r.y)
+        y[self.ineq] = np.asarray(r.z_u) - np.asarray(r.z_l)
+        y[self.brows] = (np.asarray(r.z_bu) - np.asarray(r.z_bl))[self.bvar] / self.bcoef
+        return QPResult(np.array(r.x), y, ok, False, str(status).split(".")[-1].lower(), int(r.info.iter))
+
+
+class ClarabelBackend(QPBackend):
+    """Clarabel, sparse: equalities as the zero cone, finite bounds as the nonnegative cone; set up per solve."""
+
+    name = "clarabel"
+
+    def __init__(self, eps: float | None = None, max_iter: int = 200, **options: Any):
+        self.clarabel = _need("clarabel")
+        self.eps, self.max_iter, self.options = eps, max_iter, options
+
+    def solve(self) -> QPResult:
+        cl = self.clarabel
+        eq = np.flatnonzero(self.l == self.u)
+        up = np.flatnonzero((self.u < _INF) & (self.l != self.u))
+        lo = np.flatnonzero((self.l > -_INF) & (self.l != self.u))
+        Ar = self.A.tocsr()
+        Ac = sp.vstack([Ar[eq], Ar[up], -Ar[lo]]).tocsc()
+        b = np.r_[self.u[eq], self.u[up], -self.l[lo]]
+        st = cl.DefaultSettings()
+        st.verbose = False
+        st.max_iter = self.max_iter
+        if self.eps is not None:
+            st.tol_gap_abs = st.tol_gap_rel = st.tol_feas = self.eps
+            st.tol_ktratio = min(st.tol_ktratio, self.eps)
+        for k, v in self.options.items():
+            setattr(st, k, v)
+        cones = [cl.ZeroConeT(len(eq)), cl.NonnegativeConeT(len(up) + len(lo))]
+        solver = cl.DefaultSolver(self.P, self.q, Ac, b, cones, st)
+        sol = solver.solve()
+        status = str(sol.status)
+        x = np.array(sol.x)
+        ok = status in ("Solved", "AlmostSolved") and bool(np.all(np.isfinite(x)))
+        z = np.asarray(sol.z)
+        y = np.zeros(self.m)
+        y[eq] = z[:len(eq)]
+        y[up] += z[len(eq):len(eq) + len(up)]
+        y[lo] -= z[len(eq) + len(up):]
+        return QPResult(x, y, ok, status == "AlmostSolved", status.lower(), int(sol.iterations))
+
+
+class ProxQPBackend(QPBackend):
+    """proxsuite's ProxQP, sparse, warm-started from the previous result."""
+
+    name = "proxqp"
+
+    def __init__(self, eps: float | None = None, max_iter: int = 1000, **options: Any):
+        self.proxsuite = _need("proxqp")
+        self.eps = 1e-6 if eps is None else eps
+        self.max_iter, self.options = max_iter, options
+
+    def _setup(self) -> None:
+        eq, ineq, brows, _ = self._split()
+        self.eq, self.C_rows = eq, np.r_[ineq, brows].astype(int)
+        self.Aeq_map = _index_map(self.A)[eq].tocsc()
+        self.C_map = _index_map(self.A)[self.C_rows].tocsc()
+        self.H_map = _symmetric(_index_map(self.P))
+        for M in (self.Aeq_map, self.C_map, self.H_map):
+            M.sort_indices()
+        self.src = [M.data.astype(int) - 1 for M in (self.H_map, self.Aeq_map, self.C_map)]
+        px = self.proxsuite.proxqp
+        self.qp = px.sparse.QP(self.n, len(eq), len(self.C_rows))
+        self.qp.settings.eps_abs = self.eps
+        self.qp.settings.eps_rel = 0.0
+        self.qp.settings.max_iter = self.max_iter
+        self.qp.settings.verbose = False
+        for k, v in self.options.items():
+            setattr(self.qp.settings, k, v)
+        self._first = True
+
+    def solve(self) -> QPResult:
+        px = self.proxsuite.proxqp
+        H, Aeq, C = self.H_map.copy(), self.Aeq_map.copy(), self.C_map.copy()
+        H.data = self.P.data[self.src[0]]
+        Aeq.data = self.A.data[self.src[1]]
+        C.data = self.A.data[self.src[2]]
+        lc, uc = _finite(self.l[self.C_rows]), _finite(self.u[self.C_rows])
+        if self._first:
+            self.qp.init(H, self.q, Aeq, self.l[self.eq], C, lc, uc)
+            self.qp.settings.initial_guess = px.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._first = False
+        else:
+            self.qp.update(H, self.q, Aeq, self.l[self.eq], C, lc, uc)
+        self.qp.solve()
+        r = self.qp.results
+        st = r.info.status
+        ok = st == px.PROXQP_SOLVED and bool(np.all(np.isfinite(r.x)))
+        y = np.zeros(self.m)
+        y[self.eq] = np.asarray(r.y)
+        y[self.C_rows] = np.asarray(r.z)
+        return QPResult(np.array(r.x), y, ok, False, str(st).split(".")[-1].lower(), int(r.info.iter))
+
+
+_BACKENDS: dict[str, type[QPBackend]] = {
+    "osqp": OSQPBackend, "hpipm": HPIPMBackend, "daqp": DAQPBackend, "qpoases": QpOASESBackend,
+    "piqp": PIQPBackend, "clarabel": ClarabelBackend, "proxqp": ProxQPBackend}
+
+
+def make_qp(name: str, **settings: Any) -> QPBackend:
+    """A QP backend by name (one of :data:`QP_SOLVERS`).
+
+    ``settings``: ``eps`` (the solver's tolerance; None or absent: the backend's
+    default, OSQP's 1e-3), ``max_iter``, and the backend's own options (OSQP's
+    settings, HPIPM's ``mode``, PIQP's ``kkt``, ...). Raises UserError for an
+    unknown name or a solver whose package is not installed.
+    """
+    if name not in _BACKENDS:
+        raise UserError(f"unknown qp solver {name!r}: expected one of {', '.join(QP_SOLVERS)}")
+    settings = {k: v for k, v in settings.items() if v is not None}
+    return _BACKENDS[name](**settings)
+
+
+def available_qp_solvers() -> tuple[str, ...]:
+    """The backends whose packages are installed."""
+    import importlib.util
+    return tuple(n for n in QP_SOLVERS if n not in _PACKAGES or importlib.util.find_spec(_PACKAGES[n]) is not None)
+

@@ -1,0 +1,218 @@
+"""The QP backends (kbctrl.mpc.qp): the same answers on random OCP-shaped QPs and on the MPC's own QPs."""
+import importlib.util
+import math
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from kbctrl.errors import UserError
+from kbctrl.mpc import qp as Q
+
+INSTALLED = Q.available_qp_solvers()
+SOLVERS = [pytest.param(n, marks=pytest.mark.skipif(n not in INSTALLED, reason=f"{n} not installed"))
+           for n in Q.QP_SOLVERS]
+# Tight settings for the comparisons: each backend's tolerance where it has one.
+TIGHT = {"osqp": {"eps": 1e-8, "max_iter": 200000, "polish": True},
+         "hpipm": {"mode": "robust", "eps": 1e-7, "max_iter": 100}, "proxqp": {"eps": 1e-9},
+         "clarabel": {"eps": 1e-10}, "piqp": {"eps": 1e-9}}
+
+
+def _reference(P, q, A, lo, hi, structure) -> np.ndarray:
+    """Clarabel at 1e-10 where installed, else OSQP polished at 1e-9."""
+    if "clarabel" in INSTALLED:
+        be = Q.make_qp("clarabel", eps=1e-10)
+    else:
+        be = Q.make_qp("osqp", eps=1e-9, max_iter=500000, polish=True)
+    be.setup(P, q, A, lo, hi, structure)
+    r = be.solve()
+    assert r.ok, r.status
+    return r.x
+
+
+def random_ocp_qp(rng, N=4, nx=3, nu=2, active=True):
+    """A random linear-quadratic OCP in the backends' form: init, dynamics, one stage row, bounds on u."""
+    x_idx, u_idx, off = [], [], 0
+    for k in range(N + 1):
+        x_idx.append(np.arange(off, off + nx))
+        off += nx
+        if k < N:
+            u_idx.append(np.arange(off, off + nu))
+            off += nu
+    n = off
+    H = np.zeros((n, n))
+    for k in range(N + 1):
+        idx = np.r_[x_idx[k], u_idx[k]] if k < N else x_idx[k]
+        L = rng.normal(size=(len(idx), len(idx)))
+        H[np.ix_(idx, idx)] = L @ L.T + 0.1 * np.eye(len(idx))
+    q = rng.normal(size=n) * (5.0 if active else 0.1)
+    rows, lo, hi = [], [], []
+
+    def row(entries, lo_, hi_):
+        r = np.zeros(n)
+        for i, v in entries:
+            r[i] = v
+        rows.append(r)
+        lo.append(lo_)
+        hi.append(hi_)
+
+    x0 = rng.normal(size=nx)
+    init = []
+    for i in range(nx):
+        init.append(len(rows))
+        row([(x_idx[0][i], 1.0)], x0[i], x0[i])
+    dyn, stage = [], []
+    for k in range(N):
+        Ak = np.eye(nx) + 0.1 * rng.normal(size=(nx, nx))
+        Bk = rng.normal(size=(nx, nu))
+        d = []
+        for i in range(nx):
+            d.append(len(rows))
+            ent = [(x_idx[k + 1][i], 1.0)] + [(x_idx[k][j], -Ak[i, j]) for j in range(nx)] + \
+                  [(u_idx[k][j], -Bk[i, j]) for j in range(nu)]
+            row(ent, 0.0, 0.0)
+        dyn.append(np.array(d))
+        stage.append(np.array([len(rows)]))
+        row([(x_idx[k][0], 1.0), (u_idx[k][0], 1.0)], -1.0, 1.0)
+    stage.append(np.array([], dtype=int))
+    bvar = np.concatenate(u_idx)
+    brows = []
+    for v in bvar:
+        brows.append(len(rows))
+        row([(v, 1.0)], -0.5, 0.5)
+    A = sp.csc_matrix(np.array(rows))
+    P = sp.triu(sp.csc_matrix(H), format="csc")
+    st = Q.OCPStructure(tuple(x_idx), tuple(u_idx), np.array(init), tuple(dyn), tuple(stage), np.array(brows), bvar)
+    return P, q, A, np.array(lo), np.array(hi), st
+
+
+def _solve(name, P, q, A, lo, hi, st, **extra):
+    be = Q.make_qp(name, **{**TIGHT.get(name, {}), **extra})
+    be.setup(P, q, A, lo, hi, st)
+    return be, be.solve()
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+def test_random_ocp_qps_agree_with_the_reference_and_hold_the_bounds(name):
+    rng = np.random.default_rng(3)
+    for trial in range(4):
+        P, q, A, lo, hi, st = random_ocp_qp(rng, active=trial % 2 == 0)
+        ref = _reference(P, q, A, lo, hi, st)
+        _, r = _solve(name, P, q, A, lo, hi, st)
+        assert r.ok and not r.inaccurate, r.status
+        np.testing.assert_allclose(r.x, ref, atol=1e-5)
+        ax = A @ r.x
+        assert np.all(ax >= lo - 1e-6) and np.all(ax <= hi + 1e-6)
+    assert st.n == A.shape[1] and st.m == A.shape[0] and st.N == 4
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+def test_warm_started_updates_solve_the_new_problem(name):
+    rng = np.random.default_rng(7)
+    P, q, A, lo, hi, st = random_ocp_qp(rng)
+    be, r = _solve(name, P, q, A, lo, hi, st)
+    assert r.ok
+    # new values everywhere, in the setup pattern's order; an init row moved (the measurement)
+    P2, q2, A2, l2, u2, _ = random_ocp_qp(np.random.default_rng(8))
+    l2[st.init_rows[0]] = u2[st.init_rows[0]] = 0.3
+    be.update(Px=P2.data, Ax=A2.data, q=q2, l=l2, u=u2)
+    r2 = be.solve()
+    assert r2.ok, r2.status
+    np.testing.assert_allclose(r2.x, _reference(P2, q2, A2, l2, u2, st), atol=1e-5)
+    # the feedback phase alone: only the bounds change
+    l2[st.init_rows[1]] = u2[st.init_rows[1]] = -0.2
+    be.update(l=l2, u=u2)
+    r3 = be.solve()
+    assert r3.ok
+    np.testing.assert_allclose(r3.x, _reference(P2, q2, A2, l2, u2, st), atol=1e-5)
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+def test_infeasible_qp_is_reported_as_failed(name):
+    rng = np.random.default_rng(5)
+    P, q, A, lo, hi, st = random_ocp_qp(rng)
+    # the stage row x_0[0] + u_0[0] in [5, 6], with |u_0[0]| <= 0.5 and x_0[0] fixed near 0: no solution
+    r0 = st.stage_rows[0][0]
+    lo[st.init_rows] = hi[st.init_rows] = 0.0
+    lo[r0], hi[r0] = 5.0, 6.0
+    _, r = _solve(name, P, q, A, lo, hi, st, max_iter=200)
+    assert not r.ok, (r.status, r.x)
+    assert isinstance(r.status, str) and r.status
+
+
+@pytest.fixture(scope="module")
+def ocp_qps():
+    """The MPC's QPs at an initial plan: tracking a straight leg, and turning hard (rates and bounds active)."""
+    from kbctrl.model.params import load_params
+    from kbctrl.mpc.course import load_course
+    from kbctrl.mpc.nmpc import PathMPC, _csc, load_mpc_settings
+    params = load_params()
+    settings = load_mpc_settings(params=params)
+    mpc = PathMPC(params, settings, load_course("square"))
+    o = mpc.ocp
+    st = Q.OCPStructure.from_ocp(o)
+    lb = np.concatenate([o.lbg, o.lbx[o.bound_idx]])
+    ub = np.concatenate([o.ubg, o.ubx[o.bound_idx]])
+    out = []
+    for psi_deg, a_prev in ((-10.0, (1.7, 0.04, 0.05)), (120.0, (2.9, 0.0, -1.2))):
+        s = np.array([5.0, 0.4, math.radians(psi_deg), 0.14, 0.0, 0.0])
+        mpc.a_prev = np.array(a_prev)
+        w = mpc._initial_plan(s)
+        xy = np.array([w[iz[:2]] for iz in o.iz])
+        P = o.parameters(np.r_[s, mpc.a_prev], mpc.guidance.stage_params(xy, s[:2], s[2]))
+        Hx, q, Ax, g = (np.ravel(v) for v in o.qp_data(w, P))
+        lin = np.concatenate([g, w[o.bound_idx]])
+        H, A = _csc(o.H_sp, o.nw, o.nw), _csc(o.A_sp, len(lb), o.nw)
+        H.data, A.data = Hx, Ax
+        out.append((H, q, A, lb - lin, ub - lin, st))
+    return out
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+def test_the_mpc_qps_agree_with_the_reference(name, ocp_qps):
+    for k, (P, q, A, lo, hi, st) in enumerate(ocp_qps):
+        ref = _reference(P, q, A, lo, hi, st)
+        if k == 1:  # the hard turn has inequality rows at their bounds
+            ax = A @ ref
+            ineq = np.r_[np.concatenate(st.stage_rows), st.bound_rows]
+            assert np.any(np.isclose(ax[ineq], lo[ineq], atol=1e-7) | np.isclose(ax[ineq], hi[ineq], atol=1e-7))
+        _, r = _solve(name, P, q, A, lo, hi, st)
+        assert r.ok, r.status
+        np.testing.assert_allclose(r.x, ref, atol=2e-4 if name == "osqp" else 1e-5)
+        ax = A @ r.x
+        assert np.all(ax >= lo - 1e-5) and np.all(ax <= hi + 1e-5)
+
+
+def test_the_ocp_structure_covers_every_variable_and_row(ocp_qps):
+    P, q, A, lo, hi, st = ocp_qps[0]
+    xs = np.concatenate([*st.x_idx, *st.u_idx])
+    assert np.array_equal(np.sort(xs), np.arange(A.shape[1]))
+    rows = np.concatenate([st.init_rows, *st.dyn_rows, *st.stage_rows, st.bound_rows])
+    assert np.array_equal(np.sort(rows), np.arange(A.shape[0]))
+    assert st.N == 25 and len(st.x_idx[0]) == 9 and len(st.u_idx[0]) == 5
+
+
+def test_unknown_and_missing_solvers_are_user_errors(monkeypatch):
+    with pytest.raises(UserError, match="unknown qp solver 'gurobi'"):
+        Q.make_qp("gurobi")
+    monkeypatch.setitem(sys.modules, "daqp", None)   # import daqp now raises ImportError
+    with pytest.raises(UserError, match=r"qp solver 'daqp' needs `pip install daqp`"):
+        Q.make_qp("daqp")
+    monkeypatch.setitem(sys.modules, "proxsuite", None)
+    with pytest.raises(UserError, match=r"`pip install proxsuite`"):
+        Q.make_qp("proxqp")
+
+
+def test_structured_backends_need_the_structure():
+    rng = np.random.default_rng(1)
+    P, q, A, lo, hi, _ = random_ocp_qp(rng)
+    with pytest.raises(UserError, match="structure"):
+        Q.make_qp("hpipm").setup(P, q, A, lo, hi, None)
+
+
+def test_available_lists_what_imports():
+    assert "osqp" in INSTALLED and "hpipm" in INSTALLED and "qpoases" in INSTALLED
+    for n in INSTALLED:
+        pkg = Q._PACKAGES.get(n)
+        assert pkg is None or importlib.util.find_spec(pkg) is not None
