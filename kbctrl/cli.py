@@ -17,6 +17,8 @@ COMMANDS: dict[str, str] = {
     "analysis": "trim, linearisation, LQR/PID design and closed-loop analyses",
     "campaign": "Monte Carlo and sweep campaigns, local or on a Dask cluster",
     "identify": "fit the model's coefficients to logged runs, with intervals; design the experiment",
+    "link": "the MPC steering a robot over its radio link (UDP or serial), with failsafe",
+    "robot": "the simulated robot behind the link's line protocol, in scaled wall-clock time",
 }
 
 

@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent / "kbctrl"
-RANK = {"errors": 0, "io": 0, "progress": 0, "resources": 0, "model": 1, "options": 2, "sim": 3, "design": 4,
-        "analysis": 5, "breakpoint": 5, "plan": 5, "identify": 5, "mpc": 6, "campaign": 7, "plots": 8}
+RANK = {"errors": 0, "io": 0, "progress": 0, "resources": 0, "model": 1, "comms": 1, "options": 2, "sim": 3,
+        "design": 4, "analysis": 5, "breakpoint": 5, "plan": 5, "identify": 5, "mpc": 6, "robot": 6, "campaign": 7,
+        "link": 7, "plots": 8}
 
 
 def _modules() -> dict[str, Path]:
