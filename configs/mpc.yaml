@@ -62,6 +62,10 @@ plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimat
 plan_cusp_s: 0.0        # time charged per cusp in the plan's objective (stopping from cruise and reaching the backing
                         # speed costs the model about 3 s more than an instant reversal). At 3 s the waypoints inside
                         # the turning circle took 148.6 s instead of 89.4 s; the other courses changed by 1 % or less
+plan_lag_fraction: 0.25 # replan when over the last plan_lag_s the vessel moved along the path less than this fraction
+plan_lag_s: 8.0         # of the plan's speed there (0: off): a vessel hovering off its backing leg creeps along it and
+                        # never trips the stall rule (15 s without progress). Paper fidelity: inside 89.4 -> 77.3 s,
+                        # behind 163.0 -> 131.6 s, the 9 other courses unchanged; coupled: inside and slalom now finish
 plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)
 waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a waypoint this many standard deviations
@@ -84,7 +88,13 @@ w_rate_x_br: 50.0
 w_rate_alpha: 1.0
 w_slack: 100.0      # L1 penalty on the softened coupling (dimensionless, per unit of C): exact, zero when feasible
 
+# Actuator realism
+f_step_hz: 0.0      # quantise f to the firmware's steps (the robot takes 0.5 Hz): the QP relaxes f, the applied f is
+                    # the nearest step within its bounds and rate limit, as --rays does for x_br (0: continuous)
+
 # Solver options
+budget_ms: 0.0      # hard time budget of the feedback phase (ms; 0: none). On an overrun the shifted plan's input is
+                    # applied and counted (budget_overruns); OSQP is told to stop at the budget
 rti_step_damping: 0.1  # Levenberg-Marquardt term on the RTI's step in the inputs (a step of one sample's rate limit in one
                     # input costs 0.05): the full-step SQP has no line search, and on the coupled fidelity (directionally
                     # unstable) its undamped steps chattered x_br along the coupling and let turns run on. 5 courses x 16

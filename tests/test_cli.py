@@ -76,6 +76,8 @@ def _cases():
         rows.append((cmd, ["--config", "{d}/diverging.yaml"], ["diverging.yaml", "c_t = 5000"]))
     rows.append(("mpc", ["--waypoints", "{d}/latin1.yaml"], ["latin1.yaml", "not UTF-8"]))
     rows.append(("mpc", ["--solver", "newton"], ["--solver", "invalid choice"]))
+    rows.append(("mpc", ["--budget-ms", "-1"], ["--budget-ms", ">= 0"]))
+    rows.append(("mpc", ["--f-step", "2"], ["f_step_hz", "exceeds one sample's rate limit"]))
     rows.append(("analysis", ["--controller", "mpc"], ["--controller", "invalid choice"]))
     rows.append(("breakpoint", ["--objective", "speed"], ["--objective", "invalid choice"]))
     rows.append(("sim", ["--current", "0.1"], ["--current"]))

@@ -126,7 +126,7 @@ def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
     rti = RTISolver(o)
     costs = []
     for _ in range(40):
-        w, step = rti._iterate(w, P)
+        w, step = rti.iterate(w, P)
         assert step.ok, step.status
         costs.append(float(o.cost(w, P)))
     assert costs[-1] == pytest.approx(float(o.cost(w_ip, P)), rel=1e-4)
@@ -273,3 +273,60 @@ def test_planned_guidance_backs_the_coupled_vessel_astern(params, settings):
     assert s["finished"] and s["replans"] == 0 and s["solver_failures"] == 0
     assert s["time_s"] < 1.1 * s["planned_time_s"] + 5.0
     assert np.mean(res.log_inputs[10:, 0] < 0) > 0.95
+
+
+def test_feedback_on_a_prepared_qp_equals_the_whole_iteration(params, settings):
+    # The preparation linearises with a placeholder initial state; the feedback embeds the
+    # measured one in the initial-value rows alone. Two fresh solvers, one prepared at the
+    # predicted state and fed back the measured one, one given the measured state from the
+    # start, solve the same QP.
+    st = settings.replace(osqp_eps=1e-8, osqp_max_iter=20000, guidance="los")
+    mpc = PathMPC(params, st, load_course(PATHS / "square.yaml"))
+    s_pred = np.array([5.0, 0.4, math.radians(-10), 0.14, 0.0, 0.0])
+    s_meas = s_pred + np.array([0.05, -0.03, math.radians(3), 0.01, 0.005, 0.01])
+    mpc.a_prev = np.array([1.7, 0.04, 0.05])
+    w = mpc._initial_plan(s_pred)
+    o = mpc.ocp
+    xy = np.array([w[iz[:2]] for iz in o.iz])
+    stage = mpc.guidance.stage_params(xy, s_pred[:2], s_pred[2])
+    P_pred = o.parameters(np.r_[s_pred, mpc.a_prev], stage)
+    P_meas = o.parameters(np.r_[s_meas, mpc.a_prev], stage)
+    split = RTISolver(o)
+    split.prepare(w, P_pred)
+    w_split, info_split = split.feedback(np.r_[s_meas, mpc.a_prev], P_pred)
+    w_whole, info_whole = RTISolver(o).iterate(w, P_meas)
+    assert info_split.ok and info_whole.ok
+    np.testing.assert_allclose(w_split, w_whole, atol=1e-6)
+    np.testing.assert_allclose(w_split[o.iz[0][:6]], s_meas, atol=1e-7)   # the measurement is embedded
+    with pytest.raises(RuntimeError, match="feedback before any preparation"):
+        split.feedback(np.r_[s_meas, mpc.a_prev], P_pred)
+
+
+def test_phases_are_timed_and_a_budget_overrun_applies_the_shifted_plan(params, settings):
+    course = load_course(PATHS / "uturn.yaml")
+    res = run_mission(params, course, settings, t_max_s=30.0)
+    s = res.summary()
+    np.testing.assert_allclose(res.log_solve_s[:-1], res.log_feedback_s[:-1] + res.log_preparation_s[:-1])
+    assert s["budget_overruns"] == 0 and s["feedback_ms"]["median"] > 0 and s["preparation_ms"]["median"] > 0
+    # Only the first step and waypoint changes lack a prepared QP.
+    assert 1 <= s["unprepared_steps"] <= 1 + course.n
+    # A budget no solve can meet: every step overruns, the shifted plan's input is applied, nothing stalls.
+    tight = settings.replace(budget_ms=1e-6)
+    mpc = PathMPC(params, tight, course)
+    res = run_mission(params, course, tight, t_max_s=30.0, mpc=mpc)
+    s = res.summary()
+    assert s["n_steps"] == 75 and s["budget_overruns"] == s["n_steps"] == mpc.budget_overruns
+    assert s["solver_failures"] == 0
+    check_logged_inputs(res, tight, params)
+    # The shifted plan of a plan that never moved is the initial input held.
+    np.testing.assert_allclose(res.log_inputs, np.tile(mpc.logs[0].a_prev, (75, 1)))
+
+
+def test_f_steps_quantise_the_applied_wave_and_the_course_is_still_finished(params, settings):
+    st = settings.replace(f_step_hz=0.5)
+    res = run_mission(params, load_course(PATHS / "uturn.yaml"), st)
+    assert res.summary()["finished"]
+    f = res.log_inputs[:, 0]
+    np.testing.assert_allclose(f / 0.5, np.round(f / 0.5), atol=1e-12)
+    assert len(np.unique(np.round(f, 6))) >= 3          # it does move between steps
+    check_logged_inputs(res, st, params)

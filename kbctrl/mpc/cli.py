@@ -41,6 +41,12 @@ def parse_args(argv):
     ap.add_argument("--waypoint-rule", choices=RULES,
                     help="circle: a waypoint counts inside its acceptance circle; gate: on crossing its gate "
                          "(default: the MPC config's, circle)")
+    ap.add_argument("--budget-ms", type=float, metavar="MS",
+                    help="hard time budget of the feedback phase in ms: on an overrun the shifted plan's input is "
+                         "applied and counted (default: the MPC config's budget_ms, 0 = none)")
+    ap.add_argument("--f-step", type=float, metavar="HZ",
+                    help="quantise f to steps of HZ, as the robot's firmware does (0.5); the MPC relaxes and rounds "
+                         "(default: the MPC config's f_step_hz, 0 = continuous)")
     add_outputs(ap)
     return ap.parse_args(argv)
 
@@ -62,16 +68,29 @@ class Progress:
         self.bar.close()
 
 
+def setting_flags(args) -> dict:
+    """The MPC settings the command line overrides, each flag checked for what it can be."""
+    out: dict = {}
+    if args.guidance:
+        out["guidance"] = args.guidance
+    if args.waypoint_rule:
+        out["waypoint_rule"] = args.waypoint_rule
+    for flag, key in (("budget_ms", "budget_ms"), ("f_step", "f_step_hz")):
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        if not (math.isfinite(value) and value >= 0):
+            raise UserError(f"--{flag.replace('_', '-')} must be a number >= 0, got {value:g}")
+        out[key] = value
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     check_writable(args.out, "--out", folder=True)
     check_writable(args.json, "--json")
     params = load_params(args.config)
-    settings = load_mpc_settings(args.mpc, params)
-    if args.guidance:
-        settings = settings.replace(guidance=args.guidance)
-    if args.waypoint_rule:
-        settings = settings.replace(waypoint_rule=args.waypoint_rule)
+    settings = load_mpc_settings(args.mpc, params, overrides=setting_flags(args))
     course = load_course(resolve(args.waypoints, "course"))
     solver = args.solver or settings.solver
     if solver not in SOLVERS:

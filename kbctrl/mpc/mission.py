@@ -78,6 +78,10 @@ class MissionResult:
     plans: list = field(default_factory=list)
     """The plans, first to last (:class:`kbctrl.plan.planner.CoursePlan`)."""
     reference_plan_time_s: float | None = None
+    log_feedback_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    log_preparation_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    log_prepared: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    log_overrun: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     """With the LOS guidance: the planner's time for the course (the MPC's limits and margin), for comparison."""
     """(t, cost of the RTI plan's inputs, converged NLP's cost) at sampled steps."""
     observer: EKFObserver | None = None
@@ -96,6 +100,7 @@ class MissionResult:
 
     def summary(self) -> dict:
         ms = 1e3 * self.log_solve_s
+        stats = _stats_ms
         return {
             "course": self.course.name,
             "solver": self.solver,
@@ -112,8 +117,12 @@ class MissionResult:
             "cte_max_m": float(np.max(np.abs(self.log_cte_m))),
             "energy_j": float(self.trajectory.energy_j[-1]),
             "closed_loop_cost": float(np.sum(self.log_stage_cost) * self.settings.dt_s),
-            "solve_ms": {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
-                         "p99": float(np.percentile(ms, 99)), "max": float(np.max(ms))},
+            "solve_ms": stats(ms),
+            "feedback_ms": stats(1e3 * self.log_feedback_s),
+            "preparation_ms": stats(1e3 * self.log_preparation_s),
+            "unprepared_steps": int(np.sum(~self.log_prepared)),
+            "budget_ms": self.settings.budget_ms or None,
+            "budget_overruns": int(np.sum(self.log_overrun)),
             "solver_failures": int(np.sum(~self.log_ok)),
             "n_steps": int(len(self.log_t_s)),
             "horizon": self.settings.horizon,
@@ -277,6 +286,10 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         reached_at_s=list(judge.reached_at_s), log_t_s=np.array(log["t"]), log_states=np.array(log["s"]),
         log_inputs=log_inputs, log_cte_m=np.array(log["cte"]), log_active=np.array(log["active"], dtype=float),
         log_solve_s=np.array([lg.solve_s for lg in steps]), log_status=[lg.status for lg in steps],
+        log_feedback_s=np.array([lg.feedback_s for lg in steps]),
+        log_preparation_s=np.array([lg.preparation_s for lg in steps]),
+        log_prepared=np.array([lg.prepared for lg in steps], dtype=bool),
+        log_overrun=np.array([lg.overrun for lg in steps], dtype=bool),
         log_ok=np.array([lg.ok for lg in steps]), log_stage_cost=np.array(log["cost"]), trajectory=trajectory,
         t_max_s=t_max_s, violations=input_violations(a_solver, a_prev, settings, mpc.params),
         applied_violations=input_violations(log_inputs, applied_prev, settings, mpc.params),
@@ -287,6 +300,14 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         observer=sensor,
         fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,
         plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms))
+
+
+def _stats_ms(ms: np.ndarray) -> dict:
+    """Median, p95, p99 and max of a run's times (ms)."""
+    if len(ms) == 0:
+        return {"median": None, "p95": None, "p99": None, "max": None}
+    return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+            "p99": float(np.percentile(ms, 99)), "max": float(np.max(ms))}
 
 
 def _reference_plan_time(mpc: PathMPC, course: Course) -> float | None:

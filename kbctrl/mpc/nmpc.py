@@ -130,6 +130,10 @@ class MPCSettings:
     plan_pass_straight_m: float = 0.0
     plan_cusp_s: float = 0.0
     plan_current_replan_s: float = 10.0
+    plan_lag_fraction: float = 0.25
+    plan_lag_s: float = 8.0
+    budget_ms: float = 0.0
+    f_step_hz: float = 0.0
 
     def tracking(self):
         """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`)."""
@@ -139,7 +143,8 @@ class MPCSettings:
                                 replan_distance_m=self.plan_replan_distance_m, headings=self.plan_headings,
                                 reverse=self.plan_reverse, cross_track_scale=self.plan_cross_track_scale,
                                 pass_straight_m=self.plan_pass_straight_m, cusp_s=self.plan_cusp_s,
-                                current_replan_s=self.plan_current_replan_s)
+                                current_replan_s=self.plan_current_replan_s,
+                                lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s)
 
     @property
     def rates(self) -> np.ndarray:
@@ -159,7 +164,7 @@ _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
-                    "plan_pass_straight_m", "plan_cusp_s"})
+                    "plan_pass_straight_m", "plan_cusp_s", "plan_lag_fraction", "budget_ms", "f_step_hz"})
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None,
@@ -224,6 +229,9 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
         raise ConfigError(f"{where}: horizon x dt_s = {s.horizon * s.dt_s:g} s is too short to steer (need >= 1 s)")
     if abs(round(s.dt_s / 0.01) * 0.01 - s.dt_s) > 1e-9:
         raise ConfigError(f"{where}: 'dt_s' ({s.dt_s:g}) must be a multiple of the plant step 0.01 s")
+    if s.f_step_hz > s.rates[0] + 1e-12:
+        raise ConfigError(f"{where}: 'f_step_hz' ({s.f_step_hz:g}) exceeds one sample's rate limit "
+                          f"rate_f_hz_s x dt_s = {s.rates[0]:g} Hz: f could never leave a step")
     if params is not None:
         check_against_vessel(s, params, where)
     return s
@@ -420,7 +428,17 @@ class SolveInfo:
 
 
 class RTISolver:
-    """One Gauss-Newton SQP iteration per call, its QP solved by OSQP updated in place."""
+    """Gauss-Newton SQP iterations, their QP solved by OSQP updated in place, split as acados splits them.
+
+    * :meth:`prepare` (after the input is sent): linearise at the shifted plan,
+      evaluate the QP's matrices, gradient and bounds, and hand them to the QP
+      solver (OSQP factors its KKT matrix here);
+    * :meth:`feedback` (when the measurement arrives): embed the measured initial
+      state in the bounds of the initial-value rows, which is all of the QP that
+      depends on it, and solve.
+
+    ``solve`` is both at once.
+    """
 
     name = "rti"
 
@@ -436,32 +454,86 @@ class RTISolver:
                               verbose=False, warm_starting=True, adaptive_rho=True, check_termination=10)
         self._H = _csc(ocp.H_sp, n, n)
         self._A = _csc(ocp.A_sp, len(self.lb_all), n)
+        self._iz0 = ocp.iz[0]
+        self._prepared: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._time_limit_s = 0.0
 
-    def solve(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
-        """``sqp_iterations`` Gauss-Newton SQP iterations from ``w_bar`` (one: real-time iteration)."""
-        w, iters = w_bar, 0
-        s = self.ocp.settings
-        ia = self.ocp.ia_all
-        inaccurate = False
-        for _ in range(s.sqp_iterations):
-            w_new, info = self._iterate(w, P)
-            iters += info.iterations
-            inaccurate |= info.inaccurate
-            if not info.ok:
-                return w_bar, SolveInfo(False, info.status, iters)
-            # Another iteration only while the plan's inputs still move by more than the tolerance
-            # (a fraction of one sample's rate limit): after a reference switch, not in steady tracking.
-            step = np.max(np.abs(w_new[ia] - w[ia]).reshape(-1, NU) / s.rates)
-            w = w_new
-            if step < s.sqp_step_tol:
-                break
-        return w, SolveInfo(True, info.status, iters, inaccurate)
-
-    def _iterate(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+    # ---- the two phases
+    def prepare(self, w_bar: np.ndarray, P: np.ndarray) -> None:
+        """Linearise at ``w_bar`` with the parameters ``P`` (its initial state a placeholder) and load the QP."""
         Hx, q, Ax, g = self.ocp.qp_data(w_bar, P)
         Hx, q, Ax, g = Hx.ravel(), q.ravel(), Ax.ravel(), g.ravel()
         lin = np.concatenate([g, w_bar[self.ocp.bound_idx]])
         lo, hi = self.lb_all - lin, self.ub_all - lin
+        self._load(Hx, q, Ax, lo, hi)
+        self._prepared = (w_bar, lo, hi)
+
+    def feedback(self, z_init: np.ndarray, P: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
+        """Embed ``z_init`` in the prepared QP and solve it; then the further SQP iterations, if any.
+
+        With a budget (s), OSQP is told to stop there; the caller judges the overrun.
+        """
+        w_bar = self._prepared[0] if self._prepared is not None else None
+        w, info = self._embed_and_solve(z_init, budget_s)
+        if not info.ok or self.ocp.settings.sqp_iterations == 1:
+            return w, info
+        assert w_bar is not None
+        P = P.copy()
+        P[:NZ] = z_init
+        return self._further_iterations(w_bar, w, P, info)
+
+    def solve(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+        """``sqp_iterations`` Gauss-Newton SQP iterations from ``w_bar`` (one: real-time iteration)."""
+        self.prepare(w_bar, P)
+        return self.feedback(P[:NZ], P)
+
+    def iterate(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+        """One Gauss-Newton SQP iteration from ``w_bar`` (its initial state ``P``'s)."""
+        self.prepare(w_bar, P)
+        return self._embed_and_solve(P[:NZ])
+
+    # ---- inside
+    def _further_iterations(self, w_bar: np.ndarray, w: np.ndarray, P: np.ndarray,
+                            first: SolveInfo) -> tuple[np.ndarray, SolveInfo]:
+        s = self.ocp.settings
+        ia = self.ocp.ia_all
+        iters, inaccurate, info = first.iterations, first.inaccurate, first
+        for _ in range(s.sqp_iterations - 1):
+            # Another iteration only while the plan's inputs still move by more than the tolerance
+            # (a fraction of one sample's rate limit): after a reference switch, not in steady tracking.
+            step = np.max(np.abs(w[ia] - w_bar[ia]).reshape(-1, NU) / s.rates)
+            if step < s.sqp_step_tol:
+                break
+            self.prepare(w, P)
+            w_bar = w
+            w, info = self._embed_and_solve(P[:NZ])
+            iters += info.iterations
+            inaccurate |= info.inaccurate
+            if not info.ok:
+                return w_bar, SolveInfo(False, info.status, iters)
+        return w, SolveInfo(True, info.status, iters, inaccurate)
+
+    def _embed_and_solve(self, z_init: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
+        if self._prepared is None or self.solver is None:
+            raise RuntimeError("feedback before any preparation")
+        w_bar, lo, hi = self._prepared
+        self._prepared = None
+        # The initial-value rows z_0 - z_init = 0, linearised at w_bar: the step of z_0 is fixed.
+        d = z_init - w_bar[self._iz0]
+        lo, hi = lo.copy(), hi.copy()
+        lo[:NZ] = d
+        hi[:NZ] = d
+        self._set_time_limit(budget_s)
+        self.solver.update(l=lo, u=hi)
+        return self._solve(w_bar)
+
+    def _set_time_limit(self, budget_s: float) -> None:
+        limit = budget_s if budget_s > 0 else 1e10   # OSQP's own "no limit"
+        if limit != self._time_limit_s and self.solver is not None:
+            self.solver.update_settings(time_limit=limit)
+            self._time_limit_s = limit
+
+    def _load(self, Hx, q, Ax, lo, hi) -> None:
         if self.solver is None:
             # Set up once, with the pattern's every entry nonzero so none is dropped.
             H0 = self._H.copy()
@@ -472,6 +544,9 @@ class RTISolver:
             self.solver.setup(H0, q, A0, lo, hi, **self._settings)
         else:
             self.solver.update(Px=Hx, Ax=Ax, q=q, l=lo, u=hi)
+
+    def _solve(self, w_bar: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
+        assert self.solver is not None
         res = self.solver.solve(raise_error=False)
         status = str(res.info.status)
         ok = res.info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and bool(np.all(np.isfinite(res.x)))
@@ -482,7 +557,10 @@ class RTISolver:
 
 
 class IpoptSolver:
-    """The full NLP to convergence with IPOPT (exact Hessian): the reference."""
+    """The full NLP to convergence with IPOPT (exact Hessian): the reference.
+
+    Its preparation only keeps the warm start; the whole solve is feedback.
+    """
 
     name = "ipopt"
 
@@ -493,6 +571,16 @@ class IpoptSolver:
                                           "sb": "yes", "mu_strategy": "adaptive"},
                                 "print_time": False, "error_on_fail": False}
         self.nlpsol = ca.nlpsol("kb_mpc_ipopt", "ipopt", ocp.nlp, opts)
+        self._w_bar: np.ndarray | None = None
+
+    def prepare(self, w_bar: np.ndarray, P: np.ndarray) -> None:
+        self._w_bar = w_bar
+
+    def feedback(self, z_init: np.ndarray, P: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
+        assert self._w_bar is not None
+        P = P.copy()
+        P[:NZ] = z_init
+        return self.solve(self._w_bar, P)
 
     def solve(self, w_bar: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
         o = self.ocp
@@ -531,6 +619,14 @@ class StepLog:
     a_prev: np.ndarray
     """The input applied before this step: the reference of the rate limits."""
     inaccurate: bool = False
+    feedback_s: float = 0.0
+    """From the measurement to the input: embed the state, solve, project (and re-prepare if it had to)."""
+    preparation_s: float = 0.0
+    """After the input: shift, guidance references, linearisation and the QP's loading, for the next sample."""
+    overrun: bool = False
+    """The feedback phase overran ``budget_ms``: the shifted plan's input was applied."""
+    prepared: bool = True
+    """The QP had been prepared for this measurement (false at the start, a new waypoint or a new plan)."""
 
 
 def input_violations(a: np.ndarray, a_prev: np.ndarray, settings: MPCSettings, params: VesselParams) -> dict:
@@ -639,6 +735,10 @@ class PathMPC(FollowsProgress):
         src = [o.iz[k + 1] for k in range(o.N)] + [o.ia[k + 1] for k in range(o.N - 1)] + \
             [o.isl[k + 1] for k in range(o.N - 1)]
         self._shift_dst, self._shift_src = np.concatenate(dst), np.concatenate(src)
+        self._prepared: tuple[np.ndarray, tuple[int, int], np.ndarray] | None = None
+        self._t_next: float | None = None
+        self.budget_overruns = 0
+        """Feedback phases that overran ``budget_ms`` (the shifted plan's input was applied)."""
 
     @property
     def plan_events(self) -> list:
@@ -689,14 +789,88 @@ class PathMPC(FollowsProgress):
         return out
 
     def __call__(self, t: float, s: np.ndarray) -> np.ndarray:
+        """One sample: :meth:`feedback` on the measurement ``s`` at time ``t``, then :meth:`prepare` the next."""
+        a = self.feedback(t, s)
+        self.prepare()
+        return a
+
+    def feedback(self, t: float, s: np.ndarray) -> np.ndarray:
+        """The feedback phase: the input for the measured state ``s`` at time ``t``, from the prepared QP.
+
+        The waypoint progress is advanced on the measurement first. When no QP was
+        prepared for this sample, or the preparation assumed another active waypoint
+        or plan, the preparation is redone here on the measurement (and timed here).
+        """
         s = np.asarray(s, dtype=float)
+        t0 = time.perf_counter()
         # The progress first: over the stretch swum since the last call (at the first, the start itself).
         t_last, xy_last = self._last if self._last is not None else (t, s[:2])
         self.progress.update(t_last, xy_last, t, s[:2])
         self._last = (t, s[:2].copy())
-        t0 = time.perf_counter()
+        prepared = self._prepared is not None and self._prepared[1] == self._guidance_token()
+        planning_s = 0.0
+        if not prepared:
+            planning_s = self._prepare(t, s)
+        assert self._prepared is not None
+        P, _, self.stage = self._prepared
         o = self.ocp
         z_init = np.r_[s, self.a_prev]
+        w_bar = self.w
+        assert w_bar is not None
+        budget_s = 1e-3 * self.settings.budget_ms
+        if len(self.logs) in self._fail_steps:
+            w_new, info = w_bar, SolveInfo(False, "forced failure (test)", 0)
+        else:
+            w_new, info = self.solver.feedback(z_init, P, budget_s)
+        P = P.copy()
+        P[:NZ] = z_init
+        overrun = budget_s > 0 and time.perf_counter() - t0 - planning_s > budget_s
+        if overrun:
+            # Past the deadline the solution is not there in time: the shifted plan's input is.
+            w_new, info = w_bar, SolveInfo(True, "budget overrun: the shifted plan's input", info.iterations)
+        elif not info.ok:
+            self.failures += 1
+        a_plan = w_new[o.ia[0]].copy()
+        a = self.project(a_plan)
+        feedback_s = time.perf_counter() - t0 - planning_s
+        self.logs.append(StepLog(feedback_s, info.status, info.ok, info.iterations, a_plan, self.a_prev.copy(),
+                                 info.inaccurate, feedback_s=feedback_s, overrun=overrun, prepared=prepared))
+        if overrun:
+            self.budget_overruns += 1
+        gap_every = self.settings.cost_gap_every
+        if gap_every and info.ok and not overrun and self.solver.name == "rti" \
+                and (len(self.logs) - 1) % gap_every == 0:
+            self._sample_cost_gap(t, z_init, w_new, P)
+        self.a_prev = a
+        self.w = self._shift(w_new)
+        self._prepared = None
+        self._t_next = t + self.dt_s
+        return a
+
+    def prepare(self) -> None:
+        """The preparation phase, after the input is sent: the QP of the next sample, linearised at the shifted plan.
+
+        The guidance is evaluated on the state the plan predicts for the next sample;
+        the measured state then enters the QP only through its initial-value rows.
+        """
+        if self.w is None or self._t_next is None:
+            return
+        t0 = time.perf_counter()
+        o = self.ocp
+        s_pred = self.w[o.iz[0]][:NX]
+        planning_s = self._prepare(self._t_next, s_pred)
+        if self.logs:
+            lg = self.logs[-1]
+            lg.preparation_s = time.perf_counter() - t0 - planning_s
+            lg.solve_s = lg.feedback_s + lg.preparation_s
+
+    def _guidance_token(self) -> tuple[int, int]:
+        """What a prepared QP depends on besides the state: the active waypoint and the plan."""
+        return self.active, len(self.plan_events)
+
+    def _prepare(self, t: float, s: np.ndarray) -> float:
+        """Stage references at pose ``s`` and the QP at the shifted plan; returns the time spent planning (s)."""
+        o = self.ocp
         if self.w is None:
             self.w = self._initial_plan(s)
         w_bar = self.w
@@ -707,26 +881,12 @@ class PathMPC(FollowsProgress):
         n_plans = len(plans)
         if isinstance(self.guidance, PlanGuidance):
             self.guidance.current_ne = self._plan_current()
-        self.stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
+        stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
         planning_s = sum(e.plan_s for e in plans[n_plans:])
-        P = o.parameters(z_init, self.stage, current=self.current)
-        if len(self.logs) in self._fail_steps:
-            w_new, info = w_bar, SolveInfo(False, "forced failure (test)", 0)
-        else:
-            w_new, info = self.solver.solve(w_bar, P)
-        if not info.ok:
-            self.failures += 1
-        a_plan = w_new[o.ia[0]].copy()
-        a = self.project(a_plan)
-        solve_s = time.perf_counter() - t0 - planning_s
-        self.logs.append(StepLog(solve_s, info.status, info.ok, info.iterations, a_plan, self.a_prev.copy(),
-                                 info.inaccurate))
-        gap_every = self.settings.cost_gap_every
-        if gap_every and info.ok and self.solver.name == "rti" and (len(self.logs) - 1) % gap_every == 0:
-            self._sample_cost_gap(t, z_init, w_new, P)
-        self.a_prev = a
-        self.w = self._shift(w_new)
-        return a
+        P = o.parameters(np.r_[s, self.a_prev], stage, current=self.current)
+        self.solver.prepare(w_bar, P)
+        self._prepared = (P, self._guidance_token(), stage)
+        return planning_s
 
     # ---- how far the real-time iteration is from the converged NLP
     def rollout(self, z_init: np.ndarray, w: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -759,10 +919,21 @@ class PathMPC(FollowsProgress):
             self.cost_gaps.append((t, j_rti, float(self.ocp.cost(w_opt, P))))
 
     def project(self, a: np.ndarray) -> np.ndarray:
-        """The nearest input that meets the bounds, the rate limits and the coupling exactly."""
+        """The nearest input that meets the bounds, the rate limits and the coupling exactly.
+
+        With ``rays`` x_br is rounded to the nearest reachable ray, with ``f_step_hz`` f to the
+        nearest reachable step (the OCP relaxes both; this rounds).
+        """
         s, p = self.settings, self.params
         lo_rate, hi_rate = self.a_prev - s.rates, self.a_prev + s.rates
-        f = float(np.clip(a[0], max(s.f_min_hz, lo_rate[0]), min(s.f_max_hz, hi_rate[0])))
+        f_lo, f_hi = max(s.f_min_hz, lo_rate[0]), min(s.f_max_hz, hi_rate[0])
+        f = float(np.clip(a[0], f_lo, f_hi))
+        if s.f_step_hz > 0:
+            # The firmware's steps: the nearest step the bounds and the rate limit allow (the previous
+            # input is on a step, so one always is).
+            k_lo, k_hi = math.ceil(f_lo / s.f_step_hz - 1e-9), math.floor(f_hi / s.f_step_hz + 1e-9)
+            if k_lo <= k_hi:
+                f = float(np.clip(round(f / s.f_step_hz), k_lo, k_hi) * s.f_step_hz)
         a_lim = math.radians(s.alpha_max_deg)
         alpha_lo, alpha_hi = max(-a_lim, lo_rate[2]), min(a_lim, hi_rate[2])
         # The smallest |alpha| the rate limit allows bounds x_br through the coupling; the

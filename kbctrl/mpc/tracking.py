@@ -71,6 +71,12 @@ class TrackingSettings:
     """... but not sooner than this after the last plan (s): an estimate converging moves every sample."""
     stall_s: float = 15.0
     """Replan when the vessel has not moved along the path for this long (s)."""
+    lag_s: float = 8.0
+    """The window of the progress-rate check (s): see ``lag_fraction``."""
+    lag_fraction: float = 0.0
+    """Replan when, over the last ``lag_s``, the vessel moved along the path less than this fraction
+    of what the plan's speed there would have carried it (0: off). A vessel hovering off its
+    backing leg creeps along it and never trips the stall rule."""
     window_m: float = 3.0
     """How far ahead of the last projection a position may project (m): more than a stage's travel."""
 
@@ -151,6 +157,7 @@ class PlanGuidance(FollowsProgress):
         self._first_wp = i
         self._j = 0
         self._progress_t = t_s
+        self._history: list[tuple[float, float]] = []
         # Each remaining waypoint's place on the path, and under the gate rule its gate's facing.
         self._wp_j = np.searchsorted(sm.s_m, self.plan.waypoint_s_m - 1e-9)
         self._wp_j = np.minimum(self._wp_j, len(sm.s_m) - 1)
@@ -202,6 +209,10 @@ class PlanGuidance(FollowsProgress):
         if t_s - self._progress_t > self.settings.stall_s:
             self.replan(t_s, np.r_[xy0, psi0], f"no progress along the path for {self.settings.stall_s:g} s")
             return
+        if self._lagging(t_s, j):
+            self.replan(t_s, np.r_[xy0, psi0], f"behind the plan: under {self.settings.lag_fraction:.0%} of its "
+                                               f"speed for {self.settings.lag_s:g} s")
+            return
         off = float(np.hypot(*(self._xy[j] - xy0)))
         if off > self.settings.replan_distance_m:
             self.replan(t_s, np.r_[xy0, psi0], f"off the path by {off:.2f} m")
@@ -218,6 +229,22 @@ class PlanGuidance(FollowsProgress):
             if s_short > self.course.radii_m[self.active - 1] + self.settings.replan_distance_m:
                 # A waypoint reached well before the path got there (a short cut): plan on from here.
                 self.replan(t_s, np.r_[xy0, psi0], f"waypoint {self.active - 1} reached early")
+
+    def _lagging(self, t_s: float, j: int) -> bool:
+        """Whether the progress over the last ``lag_s`` fell below ``lag_fraction`` of the plan's speed."""
+        st = self.settings
+        if st.lag_fraction <= 0.0:
+            return False
+        s_j = float(self.samples.s_m[j])
+        h = self._history
+        h.append((t_s, s_j))
+        while len(h) > 1 and h[1][0] <= t_s - st.lag_s:
+            h.pop(0)
+        t0, s0 = h[0]
+        if t_s - t0 < st.lag_s - 1e-9:
+            return False
+        v = self.limits.v_forward_m_s if self.samples.direction[j] > 0 else self.limits.v_reverse_m_s
+        return s_j - s0 < st.lag_fraction * v * (t_s - t0)
 
     def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float,
                      psi_pred: np.ndarray | None = None, t_s: float = 0.0) -> np.ndarray:
