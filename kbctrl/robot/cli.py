@@ -141,9 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     transport = open_transport(listen, listen=True, option="--listen")
     fixes = open_transport(tracker, listen=False, option="--tracker") if tracker else None
     robot = SimRobot(params, transport, Clock(k), start, settings, args.fidelity, sensor, fixes,
-                     record=args.out is not None)
+                     record=args.out is not None,
+                     on_first_command=None if args.quiet else
+                     lambda t: print(f"first command at t = {t:.2f} s", flush=True))
     url = getattr(transport, "slave_url", transport.url)
-    print(f"listening on {url}", flush=True)
+    print(f"listening on {url}", flush=True)     # always: the topside's address
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: robot.stop())
     try:

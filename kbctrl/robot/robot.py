@@ -20,6 +20,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -126,11 +127,14 @@ class SimRobot:
         Where to send position fixes, as a camera tracker would; the state messages then carry no position.
     record : bool
         Keep the true trajectory (every 0.01 s) for :meth:`trajectory`.
+    on_first_command : callable, optional
+        Called with the robot time when the first command takes effect.
     """
 
     def __init__(self, params: VesselParams, transport: Transport, clock: Clock, start=(0.0, 0.0, 0.0),
                  settings: RobotSettings = RobotSettings(), fidelity: str = "paper", sensor: Sensor | None = None,
-                 tracker: Transport | None = None, record: bool = False):
+                 tracker: Transport | None = None, record: bool = False,
+                 on_first_command: Callable[[float], None] | None = None):
         self.params = params
         self.transport = transport
         self.tracker = tracker
@@ -156,6 +160,7 @@ class SimRobot:
         self._counter = 0
         self._stopping = False
         self.record = record
+        self.on_first_command = on_first_command
         self._states: list[np.ndarray] = [self.s[None, :].copy()]
         self._inputs: list[np.ndarray] = []
 
@@ -296,6 +301,8 @@ class SimRobot:
             while self._pending and self._pending[0][0] <= self.k:
                 _, seq, cmd = self._pending.pop(0)
                 self.a = np.array(cmd.a, dtype=float)
+                if self.ack is None and self.on_first_command is not None:
+                    self.on_first_command(self.t_s)
                 self.ack = seq
                 self.mode = "R"
                 self.report.commands_applied += 1
