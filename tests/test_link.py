@@ -158,8 +158,8 @@ def test_serial_needs_pyserial_only_when_opened(monkeypatch):
 # ---------------------------------------------------------------- the robot alone
 
 def test_robot_holds_the_command_and_stops_itself(params):
-    """In-process robot at time scale 20; a test socket plays the topside, then goes silent."""
-    k = 20.0
+    """In-process robot at time scale 10; a test socket plays the topside, then goes silent."""
+    k = 10.0
     transport = UdpTransport(Endpoint("udp", host="127.0.0.1", port=0), listen=True)
     robot = SimRobot(params, transport, Clock(k), settings=RobotSettings(t_end_s=4.0))
     result: dict = {}

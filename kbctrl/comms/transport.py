@@ -310,6 +310,10 @@ class SerialTransport(Transport):
         except (serial.SerialException, OSError, ValueError) as exc:
             raise UserError(f"{option} {endpoint.url}: cannot open the serial port "
                             f"({' '.join(str(exc).split())})") from None
+        try:
+            self.port.reset_input_buffer()   # lines from before we opened the port are stale
+        except (serial.SerialException, OSError):
+            pass
         self._serial = serial
         self.url = endpoint.url
 

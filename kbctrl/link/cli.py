@@ -120,6 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.quiet:
         return 0
     s = summary
+    if s["clock_rate"] is not None and abs(s["clock_rate"] - 1) > 0.1:
+        print(f"warning: the robot's clock ran at {s['clock_rate']:.2f} times the topside's: is --time-scale "
+              f"the robot's?")
     state = "finished" if s["finished"] else f"NOT finished ({s['ended']})"
     rtt = s["link_latency_ms"]
     print(f"kbctrl.link [{s['solver']}, {s['estimator']}] {course.name} over {s['robot']} at time scale {k:g}: "

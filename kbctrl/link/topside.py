@@ -142,6 +142,8 @@ class LinkResult:
     duration_s: float = 0.0
     state_ages_s: list[float] = field(default_factory=list)
     robot_t0_s: float = 0.0
+    clock_rate: float | None = None
+    """The robot's seconds per topside second (1 when both run at the same time scale)."""
     """The robot's time at the mission's start (the mission's times are the robot's minus this)."""
 
     @property
@@ -190,6 +192,7 @@ class LinkResult:
             "guidance": self.settings.guidance,
             "planned_time_s": self.planned_time_s,
             "robot_t0_s": self.robot_t0_s,
+            "clock_rate": self.clock_rate,
             "link_latency_ms": stats(rtt),
             "link_latency_sim_ms": stats(rtt, self.time_scale),
             "state_age_ms": stats(ages),
@@ -276,6 +279,7 @@ class Topside:
         self.fixes: list[Fix] = []
         self.state_ages: list[float] = []
         self.offset_s: float | None = None
+        self._first_rx: tuple[float, float] | None = None
         self.last_rx_local: float | None = None
         # what has gone out
         self.seq = 0
@@ -353,6 +357,8 @@ class Topside:
             self.offset_s = off if self.offset_s is None else max(self.offset_s, off)
             if msg.ack is not None:
                 self.acked.add(msg.ack)
+            if self._first_rx is None:
+                self._first_rx = (local, msg.t_s)
             if self.newest is None or msg.t_s > self.newest.msg.t_s:
                 psi = msg.psi_rad if self.newest is None else self.newest.psi + ssa(msg.psi_rad - self.newest.psi)
                 self.newest = _Received(msg, local, psi)
@@ -381,24 +387,17 @@ class Topside:
         if d > 0:
             self._n_ref, self._n_abs = n, self._n_abs + d
 
-    def _wait(self, until_local: float) -> None:
-        """Receive until ``until_local`` (the topside's simulated time), sending heartbeats when due."""
-        while True:
-            now = self.clock.now()
-            if now >= until_local:
-                return
-            if now - self.last_tx_local >= self.link.heartbeat_s:
-                self._heartbeat()
-            nxt = min(until_local, self.last_tx_local + self.link.heartbeat_s)
-            self._poll(self.clock.wall_s(max(0.0, nxt - now)))
-
     # ---- the run
     def connect(self) -> _Received:
         """Heartbeats until the robot's first state message (a UserError after ``connect_wall_s``)."""
         w0 = time.monotonic()
-        while self.newest is None:
+        while self.newest is None or (self.tracker is not None and self.fix is None):
             if time.monotonic() - w0 > self.link.connect_wall_s:
-                raise UserError(f"--robot {self.transport.url}: no state message from the robot within "
+                if self.newest is None:
+                    raise UserError(f"--robot {self.transport.url}: no state message from the robot within "
+                                    f"{self.link.connect_wall_s:g} s (wall clock)")
+                assert self.tracker is not None
+                raise UserError(f"--tracker {self.tracker.url}: no position fix within "
                                 f"{self.link.connect_wall_s:g} s (wall clock)")
             self._heartbeat()
             self._poll(min(0.05, self.clock.wall_s(self.link.heartbeat_s)))
@@ -431,11 +430,7 @@ class Topside:
         st = self.settings
         dt = st.dt_s
         t0 = first.msg.t_s
-        s0, y0 = self._measured(first)
-        if not np.all(np.isfinite(s0[:2])):
-            # no position yet (a tracker's first fix): wait for one
-            self._wait(self.clock.now() + self.link.stale_s)
-            s0, y0 = self._measured(self.newest or first)
+        s0, _ = self._measured(first)
         mpc = self.mpc
         estimator = "ekf" if self._needs_filter(first) else "truth"
         if estimator == "ekf":
@@ -597,6 +592,9 @@ class Topside:
                 "commands_unacknowledged": sum(1 for s in self.sent if s not in self.acked),
                 "heartbeats_unanswered": self.counts["heartbeats_sent"] - self.hb_echoed}
         duration = float(t[-1]) if len(t) else 0.0
+        rate = None
+        if self._first_rx is not None and self.newest is not None and self.newest.t_local > self._first_rx[0] + 1.0:
+            rate = (self.newest.msg.t_s - self._first_rx[1]) / (self.newest.t_local - self._first_rx[0])
         return LinkResult(
             course=self.course, settings=self.settings, params=self.params, solver=self.mpc.solver.name,
             fidelity=self.fidelity, robot_url=self.transport.url,
@@ -607,4 +605,4 @@ class Topside:
             messages_lost=lost, failsafe=list(self.failsafe),
             counts={**self.counts, "robot_errors": dict(self.robot_errors)}, planned_time_s=planned,
             bytes_up=self.transport.bytes_received, bytes_down=self.transport.bytes_sent, duration_s=duration,
-            state_ages_s=list(self.state_ages), robot_t0_s=t0)
+            state_ages_s=list(self.state_ages), robot_t0_s=t0, clock_rate=rate)

@@ -22,7 +22,7 @@ from kbctrl.errors import ArgumentParser, UserError
 from kbctrl.io import write_json
 from kbctrl.model.config import check_keys, number, read_yaml
 from kbctrl.model.params import load_params
-from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable
+from kbctrl.options import add_config, add_fidelity, check_writable
 from kbctrl.robot.robot import RobotSettings, SimRobot
 from kbctrl.sim.disturbance import Sensor
 
@@ -75,7 +75,10 @@ def parse_args(argv):
                          "position out of the state messages")
     ap.add_argument("--t-end", type=float, metavar="S", help="end after S simulated seconds (default: when stopped)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the radio's losses and the sensor noise; default 0")
-    add_outputs(ap)
+    ap.add_argument("--out", type=Path, metavar="DIR", help="also write the true path (trajectory.csv) and "
+                    "summary.json into DIR")
+    ap.add_argument("--json", type=Path, metavar="PATH", help="write the summary JSON here")
+    ap.add_argument("--quiet", action="store_true", help="print only the 'listening on' line")
     return ap.parse_args(argv)
 
 

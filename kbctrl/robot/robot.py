@@ -158,6 +158,10 @@ class SimRobot:
         self._outq: list[tuple[float, int, bytes, Transport]] = []
         self._pending: list[tuple[int, int, Command]] = []
         self._counter = 0
+        self._arrived_wall: dict[int, float] = {}
+        self._reply_to: float | None = None
+        self.turnaround_s: list[float] = []
+        """Wall-clock seconds from a command's arrival to its acknowledgement (without simulated delays)."""
         self._stopping = False
         self.record = record
         self.on_first_command = on_first_command
@@ -202,6 +206,7 @@ class SimRobot:
             arrived = now - self.clock.sim_s(max(0.0, wall - stamp))
             self._counter += 1
             heapq.heappush(self._inq, (arrived + self._delay(), self._counter, line))
+            self._arrived_wall[self._counter] = stamp
 
     def _flush(self, now: float) -> None:
         while self._outq and self._outq[0][0] <= now:
@@ -211,7 +216,8 @@ class SimRobot:
     # ---- messages
     def _deliver(self, now: float) -> None:
         while self._inq and self._inq[0][0] <= now:
-            t_rx, _, line = heapq.heappop(self._inq)
+            t_rx, counter, line = heapq.heappop(self._inq)
+            self._reply_to = self._arrived_wall.pop(counter, None)
             try:
                 msg = decode(line)
             except ProtocolError as exc:
@@ -238,6 +244,8 @@ class SimRobot:
                 step = max(self.k, int(math.ceil(t_rx / DT_S - 1e-9)))
                 self._pending.append((step, msg.seq, msg))
                 self._send(Ack(msg.seq, step * DT_S).encode())
+                if self._reply_to is not None and self.settings.latency_s == 0 and self.settings.jitter_s == 0:
+                    self.turnaround_s.append(time.time() - self._reply_to)
             else:
                 self.report.bad_lines += 1   # a robot-bound line of a type it does not take
                 self._send(Error(None, "FMT").encode())
@@ -368,6 +376,10 @@ class SimRobot:
             "states_sent": r.states_sent,
             "messages_lost_in": r.lost_in,
             "messages_lost_out": r.lost_out,
+            "turnaround_ms": None if not self.turnaround_s else {
+                "median": 1e3 * float(np.median(self.turnaround_s)),
+                "p99": 1e3 * float(np.percentile(self.turnaround_s, 99)),
+                "max": 1e3 * float(np.max(self.turnaround_s))},
             "failsafe_stops": len(events),
             "time_to_failsafe_s": events[-1].after_s if events else None,
             "failsafe_events": [asdict(e) for e in events],
