@@ -4,9 +4,10 @@
 
 The QPs are recorded from closed-loop runs of the MPC (RTI with OSQP, the shipped
 settings, paper fidelity) on the courses: at every step the QP data (Hx, q, Ax, lo,
-hi) and the linearisation point. Every backend then solves each course's sequence in
-order, set up at its first QP, so warm starts behave as in the closed loop (the
-sequence itself is OSQP's: a backend's own plans would give other QPs). Per step:
+hi) at the linearisation point, with the measured initial state in its init rows.
+Every backend then solves each course's sequence in order, set up at its first QP,
+so warm starts behave as in the closed loop (the sequence itself is OSQP's: a
+backend's own plans would give other QPs). Per step:
 
 * ``prep``: ``update(Px, Ax, q, l, u)``, the new matrices (condensing, for daqp and
   qpoases: what the RTI can do before the measurement arrives);
@@ -40,7 +41,7 @@ import numpy as np  # noqa: E402
 from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.mpc.course import load_course  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
-from kbctrl.mpc.nmpc import HARD_CONSTRAINTS, NX, PathMPC, _csc, input_violations, load_mpc_settings  # noqa: E402
+from kbctrl.mpc.nmpc import HARD_CONSTRAINTS, NX, NZ, PathMPC, _csc, input_violations, load_mpc_settings  # noqa: E402
 from kbctrl.mpc.qp import OCPStructure, available_qp_solvers, make_qp  # noqa: E402
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -54,22 +55,58 @@ params = load_params()
 settings = load_mpc_settings(params=params)
 
 
+class RecordingMPC(PathMPC):
+    """The MPC noting each step's measured initial state (the QP's init rows: the RTI's feedback)."""
+
+    z_now: np.ndarray
+
+    def __call__(self, t, s):
+        self.z_now = np.r_[np.asarray(s, dtype=float), self.a_prev]
+        return super().__call__(t, s)
+
+
 def record(course_name: str) -> dict:
-    """The QPs of one closed-loop run, by wrapping the RTI's iteration."""
+    """The QPs of one closed-loop run: at each solve the last linearisation (qp_data), the measured initial state."""
     course = load_course(course_name)
-    mpc = PathMPC(params, settings, course, solver="rti")
-    rti, o = mpc.solver, mpc.ocp
+    mpc = RecordingMPC(params, settings, course, solver="rti")
+    o, solver = mpc.ocp, mpc.solver
+    lb = np.concatenate([o.lbg, o.lbx[o.bound_idx]])
+    ub = np.concatenate([o.ubg, o.ubx[o.bound_idx]])
     rec: list[tuple] = []
-    inner = rti._iterate
+    last: list = [None]
+    depth = [0]
+    native = o.qp_data
 
-    def iterate(w_bar, P):
-        Hx, q, Ax, g = (np.ravel(v) for v in o.qp_data(w_bar, P))
+    def qp_data(w_bar, P):
+        out = native(w_bar, P)
+        Hx, q, Ax, g = (np.ravel(v) for v in out)
         lin = np.concatenate([g, w_bar[o.bound_idx]])
-        rec.append((Hx.copy(), q.copy(), Ax.copy(), rti.lb_all - lin, rti.ub_all - lin, w_bar.copy()))
-        return inner(w_bar, P)
+        last[0] = (Hx.copy(), q.copy(), Ax.copy(), lb - lin, ub - lin, w_bar.copy())
+        return out
 
-    rti._iterate = iterate
-    run_mission(params, course, settings, mpc=mpc)
+    def solved(fn):
+        """The solver's entry (solve, or feedback after a prepare): its QP is the last one linearised."""
+        def inner(*a, **k):
+            depth[0] += 1
+            try:
+                return fn(*a, **k)
+            finally:
+                depth[0] -= 1
+                if depth[0] == 0:
+                    Hx, q, Ax, lo, hi, w = last[0]
+                    lo, hi = lo.copy(), hi.copy()
+                    lo[:NZ] = hi[:NZ] = mpc.z_now - w[o.iz[0]]   # z_0 - z_init = 0 at the measured state
+                    rec.append((Hx, q, Ax, lo, hi, w))
+        return inner
+
+    for name in ("solve", "feedback"):
+        if hasattr(solver, name):
+            setattr(solver, name, solved(getattr(solver, name)))
+    o.qp_data = qp_data      # the OCP is cached (build_ocp): put the compiled function back after the run
+    try:
+        run_mission(params, course, settings, mpc=mpc)
+    finally:
+        o.qp_data = native
     rec = rec[::args.every]
     return {"ocp": o, **{k: np.array([r[i] for r in rec]) for i, k in enumerate(("Hx", "q", "Ax", "lo", "hi", "w"))}}
 
