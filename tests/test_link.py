@@ -146,6 +146,8 @@ def test_urls():
     assert parse_endpoint("serial:///dev/ttyUSB0?baud=57600", "--robot").device == "/dev/ttyUSB0"
     assert parse_endpoint("serial:///dev/ttyS1", "--robot").baud == 57600
     assert parse_endpoint("pty", "--listen", ("udp", "pty")).scheme == "pty"
+    assert robot_cli.parse_start("1,-2,90") == (1.0, -2.0, math.pi / 2)
+    assert robot_cli.parse_args(["--listen", "pty", "--start", "-1,0,45"]).start == "-1,0,45"
 
 
 def test_serial_needs_pyserial_only_when_opened(monkeypatch):
@@ -161,7 +163,7 @@ def test_robot_holds_the_command_and_stops_itself(params):
     """In-process robot at time scale 10; a test socket plays the topside, then goes silent."""
     k = 10.0
     transport = UdpTransport(Endpoint("udp", host="127.0.0.1", port=0), listen=True)
-    robot = SimRobot(params, transport, Clock(k), settings=RobotSettings(t_end_s=4.0))
+    robot = SimRobot(params, transport, Clock(k), start=(1.0, -2.0, 0.5), settings=RobotSettings(t_end_s=4.0))
     result: dict = {}
     th = threading.Thread(target=lambda: result.update(robot.run()))
     th.start()
@@ -192,6 +194,7 @@ def test_robot_holds_the_command_and_stops_itself(params):
     assert event["reason"] == "lost link"
     assert 0.5 - 1e-6 <= result["time_to_failsafe_s"] <= 0.5 + 0.02
     states = [m for m in lines if isinstance(m, P.State)]
+    assert np.allclose([states[0].x_m, states[0].y_m, states[0].psi_rad], [1.0, -2.0, 0.5], atol=0.01)  # --start
     assert states[-1].mode == "F" and states[-1].ack == 5
     moving = [m for m in states if m.mode == "R"]
     assert moving and moving[-1].u_m_s > 0.01                       # it swam while commanded

@@ -587,6 +587,10 @@ class Topside:
         if len(t):
             judge.update(0.0, states[0, :2], 0.0, states[0, :2])
             judge.update_path(t, states[:, :2])
+        # Noisy positions would count a waypoint on a spike: then the controller's view (on the EKF's estimate,
+        # with its margin) is the judge; the simulated robot's --out trajectory has the truth.
+        reached = list(self.mpc.reached_at_s) if self.observer is not None else list(judge.reached_at_s)
+        finished = self.mpc.finished if self.observer is not None else judge.finished
         expected = (max(self._state_ns) - min(self._state_ns) + 1) if self._state_ns else 0
         lost = {"states": expected - len(self._state_ns),
                 "commands_unacknowledged": sum(1 for s in self.sent if s not in self.acked),
@@ -600,7 +604,7 @@ class Topside:
             fidelity=self.fidelity, robot_url=self.transport.url,
             tracker_url=None if self.tracker is None else self.tracker.url, time_scale=self.clock.time_scale,
             estimator=estimator, t_max_s=t_max, ended=ended, steps=steps, trajectory=trajectory,
-            reached_at_s=list(judge.reached_at_s), finished=judge.finished,
+            reached_at_s=reached, finished=finished,
             controller_reached_at_s=list(self.mpc.reached_at_s), rtt_wall_s=list(self.rtt_wall_s),
             messages_lost=lost, failsafe=list(self.failsafe),
             counts={**self.counts, "robot_errors": dict(self.robot_errors)}, planned_time_s=planned,
