@@ -21,12 +21,14 @@ import yaml
 
 from kbctrl.comms import protocol as P
 from kbctrl.comms.clock import Clock
-from kbctrl.comms.transport import Endpoint, UdpTransport, parse_endpoint
+from kbctrl.comms.transport import Endpoint, UdpTransport, open_transport, parse_endpoint
 from kbctrl.errors import UserError, run_cli
 from kbctrl.identify.logs import load_log
 from kbctrl.link import cli as link_cli
-from kbctrl.mpc.course import Course
+from kbctrl.link.topside import Topside
+from kbctrl.mpc.course import Course, load_course
 from kbctrl.mpc.mission import run_mission
+from kbctrl.mpc.nmpc import load_mpc_settings
 from kbctrl.robot import cli as robot_cli
 from kbctrl.robot.robot import RobotSettings, SimRobot
 from kbctrl.sim.simulator import Schedule, Simulator
@@ -298,6 +300,26 @@ def test_the_link_stops_the_fin_when_the_robot_goes_quiet(course_file, robots, t
     rows = [ln.split(",") for ln in (tmp_path / "run" / "log.csv").read_text().splitlines()[1:]]
     stops = [r for r in rows if r[16] == "1"]
     assert stops and all(float(r[7]) == 0.0 and float(r[9]) == 0.0 for r in stops)
+
+
+def test_an_unsolvable_step_commands_the_stop(course_file, robots, tmp_path, params):
+    robot = robots(tmp_path, scale=20)
+    transport = open_transport(parse_endpoint(robot.url, "--robot"), listen=False, option="--robot")
+    top = Topside(params, load_mpc_settings(params=params), load_course(course_file), transport, Clock(20))
+    top.mpc.force_failure_at({10, 11})
+    try:
+        res = top.run()
+    finally:
+        transport.close()
+    robot.stop()
+    s = res.summary()
+    assert s["failsafe_stops"] == 1, s["failsafe_reasons"]
+    first = s["failsafe_reasons"][0]
+    assert first["reason"].startswith("unsolvable step") and first["t_s"] == pytest.approx(4.0)
+    stops = [st for st in res.steps if st["failsafe"]]
+    assert [st["t_s"] for st in stops] == pytest.approx([4.0, 4.4])
+    assert all(st["a"][0] == 0.0 and st["a"][2] == 0.0 for st in stops)
+    assert s["finished"] and s["stop_commands_sent"] == 3          # the two, and the final stop
 
 
 # ---------------------------------------------------------------- bad input: one line, exit 2
