@@ -3,9 +3,11 @@
 The plant (the vessel's model, RK4 at 0.01 s) runs in scaled wall-clock time, holds the
 last command it received and stops itself when the topside goes silent. ``--listen pty``
 makes a pseudo-terminal pair and prints the serial port for the topside. The first line
-printed is ``listening on URL``; the robot runs until ``--t-end`` or until it is
-stopped (SIGTERM, SIGINT), then prints and writes its summary (``--json``; ``--out DIR``:
-also the true path, trajectory.csv). docs/protocol.md describes the messages.
+printed is ``listening on URL``, the next (unless ``--quiet``) ``first command at t = T s``;
+the robot runs until ``--t-end`` or until it is stopped (SIGTERM, SIGINT), then prints and
+writes its summary (``--json``; ``--out DIR``: also the true path, trajectory.csv).
+Times are simulated seconds, K = ``--time-scale`` times the wall clock; the topside must
+run at the same K. docs/protocol.md describes the messages.
 """
 from __future__ import annotations
 
