@@ -298,7 +298,7 @@ def test_the_link_stops_the_fin_when_the_robot_goes_quiet(course_file, robots, t
     reasons = [f["reason"] for f in s["failsafe_reasons"]]
     assert s["failsafe_stops"] >= 1 and any(r.startswith(("stale", "lost link")) for r in reasons), reasons
     rows = [ln.split(",") for ln in (tmp_path / "run" / "log.csv").read_text().splitlines()[1:]]
-    stops = [r for r in rows if r[16] == "1"]
+    stops = [r for r in rows if r[17] == "1"]
     assert stops and all(float(r[7]) == 0.0 and float(r[9]) == 0.0 for r in stops)
 
 

@@ -5,7 +5,8 @@ state message; sample k is due at mission time k dt (the MPC's sample time). At 
 sample the topside waits for the robot's state of that instant (the robot sends its
 state every 0.1 s, on its own integration grid), runs the estimator when the state
 messages do not carry the whole state (an EKF on the measured position, heading and
-yaw rate), calls the MPC and sends the command with a new sequence number. Between
+yaw rate), runs the MPC's feedback phase on it and sends the command with a new
+sequence number; then the MPC prepares the next sample's QP while the robot swims. Between
 commands it sends heartbeats. Round trips are measured on the robot's acknowledgements
 and heartbeat echoes, in wall-clock time.
 
@@ -153,6 +154,7 @@ class LinkResult:
     def summary(self) -> dict:
         solved = [st for st in self.steps if st["solve_ms"] is not None]
         ms = np.array([st["solve_ms"] for st in solved]) if solved else np.zeros(1)
+        fb = np.array([st["feedback_ms"] for st in self.steps if st["feedback_ms"] is not None] or [0.0])
         cte = np.array([st["cross_track_m"] for st in self.steps if st["cross_track_m"] is not None] or [0.0])
         rtt = 1e3 * np.array(self.rtt_wall_s) if self.rtt_wall_s else None
         ages = 1e3 * np.array(self.state_ages_s) if self.state_ages_s else None
@@ -184,6 +186,8 @@ class LinkResult:
             "energy_j": float(self.trajectory.energy_j[-1]),
             "solve_ms": {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
                          "p99": float(np.percentile(ms, 99)), "max": float(np.max(ms))},
+            "feedback_ms": {"median": float(np.median(fb)), "p99": float(np.percentile(fb, 99)),
+                            "max": float(np.max(fb))},
             "solver_failures": sum(1 for st in self.steps if st["solver_ok"] is False),
             "n_steps": len(self.steps),
             "horizon": self.settings.horizon,
@@ -209,11 +213,13 @@ class LinkResult:
         """trajectory.csv (every state message, the columns of kbctrl.mpc's), log.csv (per sample), summary.json."""
         out = Path(out_dir)
         names = ["t_s", "x_m", "y_m", "psi_rad", "u_m_s", "v_m_s", "r_rad_s", "f_hz", "x_br_m", "alpha_rad",
-                 "cross_track_m", "active_waypoint", "solve_ms", "solver_ok", "seq", "state_age_ms", "failsafe"]
+                 "cross_track_m", "active_waypoint", "solve_ms", "feedback_ms", "solver_ok", "seq", "state_age_ms",
+                 "failsafe"]
         lines = [",".join(names + ["status"])]
         for st in self.steps:
             row = [st["t_s"], *st["state"], *st["a"], st["cross_track_m"], st["active"], st["solve_ms"],
-                   None if st["solver_ok"] is None else float(st["solver_ok"]), st["seq"], st["state_age_ms"],
+                   st["feedback_ms"], None if st["solver_ok"] is None else float(st["solver_ok"]), st["seq"],
+                   st["state_age_ms"],
                    float(st["failsafe"])]
             lines.append(",".join("nan" if v is None else f"{v:.10g}" for v in row)
                          + f",{st['status'].replace(',', ';')}")
@@ -465,8 +471,8 @@ class Topside:
             t = t_due - t0
             fresh = self._ready(t_due) and (used_t is None or rec.msg.t_s > used_t)
             step = {"t_s": t, "state": [None] * NX, "a": [None] * 3, "cross_track_m": None, "active": mpc.active,
-                    "solve_ms": None, "solver_ok": None, "seq": None, "state_age_ms": None, "failsafe": False,
-                    "status": ""}
+                    "solve_ms": None, "feedback_ms": None, "solver_ok": None, "seq": None, "state_age_ms": None,
+                    "failsafe": False, "status": ""}
             if fresh:
                 used_t = rec.msg.t_s
                 age = self._robot_now(now) - rec.msg.t_s
@@ -484,13 +490,13 @@ class Topside:
                     s_used = s_meas
                 failures = mpc.failures
                 try:
-                    a = np.asarray(mpc(t_state, s_used), dtype=float)
+                    a = np.asarray(mpc.feedback(t_state, s_used), dtype=float)   # prepared at the last sample
                     error = None
                 except Exception as exc:   # a failed step must stop the fin, whatever the cause
                     a, error = self._stop_input(), f"MPC step raised {type(exc).__name__}: {exc}"
                 log = mpc.logs[-1] if mpc.logs and error is None else None
                 step.update(state=list(s_used), state_age_ms=1e3 * age,
-                            solve_ms=None if log is None else 1e3 * log.solve_s,
+                            feedback_ms=None if log is None else 1e3 * log.solve_s,
                             solver_ok=None if log is None else bool(log.ok),
                             status="" if log is None else log.status,
                             cross_track_m=float(self.course.cross_track_m(min(mpc.active, self.course.n - 1),
@@ -517,6 +523,20 @@ class Topside:
                     self.in_failsafe = False
                     step["seq"] = self._command(a)
                     step["a"] = list(a)
+                # the command is out: now prepare the next sample's QP
+                try:
+                    mpc.prepare()
+                except Exception as exc:   # as above: whatever the cause, the fin stops
+                    reason = f"MPC preparation raised {type(exc).__name__}: {exc}"
+                    self._enter_failsafe(t, reason)
+                    a = self._stop_input()
+                    step["seq"] = self._command(a, stop=True)
+                    step.update(a=list(a), failsafe=True, status=reason)
+                    ended = "MPC error"
+                    steps.append(step)
+                    break
+                if log is not None:
+                    step["solve_ms"] = 1e3 * log.solve_s     # feedback and preparation
             else:
                 lost = self.last_rx_local is None or now - self.last_rx_local >= self.link.link_timeout_s
                 reason = "lost link" if lost else \
