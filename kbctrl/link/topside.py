@@ -382,6 +382,21 @@ class Topside:
         elif isinstance(msg, Error):
             self.robot_errors[msg.code] = self.robot_errors.get(msg.code, 0) + 1
 
+    def _await_ack(self, seq: int, wall_s: float) -> None:
+        """Receive until command ``seq`` is acknowledged, at most ``wall_s`` wall-clock seconds.
+
+        The next QP's preparation can wait that long (a quarter of the sample at most); on a
+        busy machine the wait leaves the processor to the robot's answer (measured on two
+        loaded cores at time scale 20: round trip p99 2.2-2.7 ms with a 2 ms wait, 0.7-1.0 ms
+        with 5 ms, 4-5 ms preparing at once).
+        """
+        w_end = time.monotonic() + wall_s
+        while seq not in self.acked:
+            left = w_end - time.monotonic()
+            if left <= 0:
+                return
+            self._poll(left)
+
     def _count_state(self, n: int) -> None:
         """Number the state messages without wrapping (they may overtake each other), for the lost count."""
         if self._n_ref is None:
@@ -523,7 +538,8 @@ class Topside:
                     self.in_failsafe = False
                     step["seq"] = self._command(a)
                     step["a"] = list(a)
-                # the command is out: now prepare the next sample's QP
+                # the command is out: give the robot the processor to acknowledge it, then prepare the next QP
+                self._await_ack(step["seq"], min(0.005, 0.25 * self.clock.wall_s(dt)))
                 try:
                     mpc.prepare()
                 except Exception as exc:   # as above: whatever the cause, the fin stops
