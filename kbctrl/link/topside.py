@@ -526,8 +526,8 @@ class Topside:
                     self._enter_failsafe(t, reason)
                     a = self._stop_input()
                     mpc.a_prev = a.copy()
-                    step["seq"] = self._command(a, stop=True)
-                    step.update(a=list(a), failsafe=True, status=reason)
+                    seq = self._command(a, stop=True)
+                    step.update(seq=seq, a=list(a), failsafe=True, status=reason)
                     if error is not None:
                         ended = "MPC error"
                         steps.append(step)
@@ -536,10 +536,10 @@ class Topside:
                     if self.observer is not None:
                         self.observer.applied(a)
                     self.in_failsafe = False
-                    step["seq"] = self._command(a)
-                    step["a"] = list(a)
+                    seq = self._command(a)
+                    step.update(seq=seq, a=list(a))
                 # the command is out: give the robot the processor to acknowledge it, then prepare the next QP
-                self._await_ack(step["seq"], min(0.005, 0.25 * self.clock.wall_s(dt)))
+                self._await_ack(seq, min(0.005, 0.25 * self.clock.wall_s(dt)))
                 try:
                     mpc.prepare()
                 except Exception as exc:   # as above: whatever the cause, the fin stops
