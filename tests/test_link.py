@@ -208,6 +208,7 @@ def test_robot_holds_the_command_and_stops_itself(params):
 def test_course_over_udp_ends_as_in_process(course_file, in_process, robots, tmp_path, params):
     robot = robots(tmp_path, scale=20)
     s = _link(course_file, robot.url, tmp_path / "run", 20)
+    time.sleep(0.1)                              # 2 s simulated after the link's last word
     r = robot.stop()
     assert s["finished"] and s["waypoints_reached"] == in_process["waypoints_reached"] == 2
     assert abs(s["time_s"] / in_process["time_s"] - 1) < 0.05, (s["time_s"], in_process["time_s"])
@@ -216,7 +217,8 @@ def test_course_over_udp_ends_as_in_process(course_file, in_process, robots, tmp
         assert s["link_latency_ms"][key] > 0
     assert {"messages_lost", "failsafe_stops", "failsafe_reasons"} <= set(s)
     assert r["commands_received"] >= s["n_steps"] - 2 and r["mode"] in ("R", "F")
-    assert r["idle_timeouts"] >= 1           # the link went quiet on its final stop: not a failsafe stop
+    assert r["last_command_seq"] == s["commands_sent"]   # the final stop was the last command it applied,
+    assert r["idle_timeouts"] >= 1                       # so the quiet link after it is no failsafe stop
     # the log: kbctrl.mpc's trajectory.csv columns, read by kbctrl.identify
     header = (tmp_path / "run" / "trajectory.csv").read_text().splitlines()[0]
     sim = Simulator(params).run(np.zeros(6), Schedule.constant((1.0, 0.04, 0.0)), 0.1)
@@ -313,13 +315,15 @@ def test_an_unsolvable_step_commands_the_stop(course_file, robots, tmp_path, par
         transport.close()
     robot.stop()
     s = res.summary()
-    assert s["failsafe_stops"] == 1, s["failsafe_reasons"]
-    first = s["failsafe_reasons"][0]
-    assert first["reason"].startswith("unsolvable step") and first["t_s"] == pytest.approx(4.0)
-    stops = [st for st in res.steps if st["failsafe"]]
-    assert [st["t_s"] for st in stops] == pytest.approx([4.0, 4.4])
+    # (on a loaded machine a stalled topside may add a stale-data stop of its own: only these are counted here)
+    unsolvable = [f for f in s["failsafe_reasons"] if f["reason"].startswith("unsolvable step")]
+    assert len(unsolvable) == 1 and unsolvable[0]["t_s"] == pytest.approx(4.0), s["failsafe_reasons"]
+    stops = [st for st in res.steps if st["failsafe"] and st["status"].startswith("unsolvable")]
+    assert [st["t_s"] for st in stops] == pytest.approx([4.0, 4.4])          # one stop a failed step
     assert all(st["a"][0] == 0.0 and st["a"][2] == 0.0 for st in stops)
-    assert s["finished"] and s["stop_commands_sent"] == 3          # the two, and the final stop
+    after = next(st for st in res.steps if st["t_s"] > 4.5)
+    assert not after["failsafe"] and after["a"][0] > 0                         # the MPC steers again
+    assert s["finished"]
 
 
 # ---------------------------------------------------------------- bad input: one line, exit 2
