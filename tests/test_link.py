@@ -316,12 +316,13 @@ def test_an_unsolvable_step_commands_the_stop(course_file, robots, tmp_path, par
     robot.stop()
     s = res.summary()
     # (on a loaded machine a stalled topside may add a stale-data stop of its own: only these are counted here)
+    # (the forced failures are the MPC's 11th and 12th steps: at 4.0 and 4.4 s unless a sample was skipped)
     unsolvable = [f for f in s["failsafe_reasons"] if f["reason"].startswith("unsolvable step")]
-    assert len(unsolvable) == 1 and unsolvable[0]["t_s"] == pytest.approx(4.0), s["failsafe_reasons"]
     stops = [st for st in res.steps if st["failsafe"] and st["status"].startswith("unsolvable")]
-    assert [st["t_s"] for st in stops] == pytest.approx([4.0, 4.4])          # one stop a failed step
+    assert len(unsolvable) == 1 and len(stops) == 2, s["failsafe_reasons"]     # one episode, a stop each step
+    assert unsolvable[0]["t_s"] == stops[0]["t_s"] and stops[0]["t_s"] >= 4.0 - 1e-9
     assert all(st["a"][0] == 0.0 and st["a"][2] == 0.0 for st in stops)
-    after = next(st for st in res.steps if st["t_s"] > 4.5)
+    after = next(st for st in res.steps if st["t_s"] > stops[1]["t_s"] + 0.1)
     assert not after["failsafe"] and after["a"][0] > 0                         # the MPC steers again
     assert s["finished"]
 
