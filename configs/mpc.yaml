@@ -106,6 +106,13 @@ rti_step_damping: 0.1  # Levenberg-Marquardt term on the RTI's step in the input
                     # runs 4 % longer in all; on the shipped courses the closed-loop cost is 3-8 % higher on square,
                     # uturn, zigzag and 2-3 % lower on behind, close. It damps the step only: a converged SQP solves
                     # the same NLP (tested)
+qp_solver: osqp     # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): osqp, hpipm, daqp, qpoases, piqp,
+                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"): OSQP has the shortest
+                    # whole step and feedback phase; daqp (on the condensed QP) and hpipm solve exactly but
+                    # their steps are longer (the condensing, CasADi's interface)
+qp_backoff: 0.01    # osqp only: the QP's input bounds and rate limits drawn in by this fraction of one sample's rate
+                    # limit, so OSQP's tolerance-level excursions stay inside the true bounds (the applied input is
+                    # projected onto the true ones either way)
 osqp_eps: 1.0e-3    # OSQP absolute and relative tolerance: one real-time iteration is itself approximate, 1e-3 is ample
 osqp_max_iter: 400
 osqp_polish: false  # OSQP's solution polishing (an active-set refinement): off, it did not lower the solver's own

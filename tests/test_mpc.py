@@ -330,3 +330,34 @@ def test_f_steps_quantise_the_applied_wave_and_the_course_is_still_finished(para
     np.testing.assert_allclose(f / 0.5, np.round(f / 0.5), atol=1e-12)
     assert len(np.unique(np.round(f, 6))) >= 3          # it does move between steps
     check_logged_inputs(res, st, params)
+
+
+@pytest.mark.parametrize("qp", ["daqp", "hpipm"])
+def test_an_exact_qp_solver_steers_the_same_course_inside_its_bounds(params, settings, runs, qp):
+    if qp == "daqp":
+        pytest.importorskip("daqp")
+    st = settings.replace(qp_solver=qp)
+    res = run_mission(params, load_course(PATHS / "uturn.yaml"), st)
+    s = res.summary()
+    assert s["finished"] and s["solver_failures"] == 0
+    # An active-set or interior-point solution meets the hard bounds to round-off, with no back-off.
+    assert s["max_constraint_violation"] <= 1e-7
+    check_logged_inputs(res, st, params)
+    # The same course as with OSQP, to within a few samples.
+    assert s["time_s"] == pytest.approx(runs("uturn").summary()["time_s"], abs=4 * settings.dt_s)
+
+
+def test_osqp_solves_a_qp_whose_input_bounds_are_drawn_in(params, settings):
+    from kbctrl.mpc.nmpc import NS, NU, NZ, build_ocp
+    o = build_ocp(settings, params)
+    backed, plain = RTISolver(o), RTISolver(build_ocp(settings.replace(qp_backoff=0.0), params))
+    delta = settings.qp_backoff * settings.rates
+    assert settings.qp_backoff > 0
+    for k in (0, o.N - 1):
+        rows = NZ + k * (NZ + NU + NS) + NZ + np.arange(NU)    # stage k's rate rows
+        np.testing.assert_allclose(backed.lb_all[rows], -settings.rates + delta)
+        np.testing.assert_allclose(backed.ub_all[rows], settings.rates - delta)
+    changed = np.flatnonzero(backed.lb_all != plain.lb_all)
+    assert len(changed) == 2 * NU * o.N                         # the rate rows and the input bounds, nothing else
+    # An exact solver gets the true bounds.
+    assert RTISolver(build_ocp(settings.replace(qp_solver="hpipm"), params)).backoff == 0.0

@@ -20,6 +20,7 @@ from kbctrl.mpc.course import load_course
 from kbctrl.mpc.mission import default_t_max_s, run_mission
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, GUIDANCES, SOLVERS, PathMPC, load_mpc_settings
 from kbctrl.mpc.progress import RULES
+from kbctrl.mpc.qp import QP_SOLVERS
 from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, default_out
 from kbctrl.progress import ProgressBar
 from kbctrl.resources import resolve
@@ -41,6 +42,8 @@ def parse_args(argv):
     ap.add_argument("--waypoint-rule", choices=RULES,
                     help="circle: a waypoint counts inside its acceptance circle; gate: on crossing its gate "
                          "(default: the MPC config's, circle)")
+    ap.add_argument("--qp", choices=QP_SOLVERS,
+                    help="the real-time iteration's QP solver (default: the MPC config's qp_solver)")
     ap.add_argument("--budget-ms", type=float, metavar="MS",
                     help="hard time budget of the feedback phase in ms: on an overrun the shifted plan's input is "
                          "applied and counted (default: the MPC config's budget_ms, 0 = none)")
@@ -75,6 +78,8 @@ def setting_flags(args) -> dict:
         out["guidance"] = args.guidance
     if args.waypoint_rule:
         out["waypoint_rule"] = args.waypoint_rule
+    if args.qp:
+        out["qp_solver"] = args.qp
     for flag, key in (("budget_ms", "budget_ms"), ("f_step", "f_step_hz")):
         value = getattr(args, flag)
         if value is None:

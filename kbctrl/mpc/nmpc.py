@@ -50,7 +50,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
 from kbctrl.errors import ConfigError, UserError
@@ -62,13 +61,13 @@ from kbctrl.model.integrators import rk4_step
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.progress import RULES, FollowsProgress, WaypointProgress
+from kbctrl.mpc.qp import QP_SOLVERS, OCPStructure, QPBackend, make_qp
 from kbctrl.mpc.tracking import PlanGuidance
 from kbctrl.plan.turning import turn_limits
 from kbctrl.resources import shipped
 from kbctrl.sim.steady import min_turn_radius, steady_state
 
 DEFAULT_MPC_CONFIG = shipped("mpc.yaml")
-OSQP_SOLVED, OSQP_SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 SOLVERS = ("rti", "ipopt")
 NZ = NX + NU          # augmented state: s and the previous input
 NS = 2                # coupling slacks per stage
@@ -106,6 +105,8 @@ class MPCSettings:
     osqp_eps: float = 1e-3
     osqp_max_iter: int = 400
     osqp_polish: bool = False
+    qp_solver: str = "osqp"
+    qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.0
     ipopt_tol: float = 1e-8
@@ -160,11 +161,11 @@ _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sq
 _BOOL_FIELDS = {"plan_reverse", "osqp_polish", "plan_in_current"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every"}
-_CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES}
+_CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
-                    "plan_pass_straight_m", "plan_cusp_s", "plan_lag_fraction", "budget_ms", "f_step_hz"})
+                    "plan_pass_straight_m", "plan_cusp_s", "plan_lag_fraction", "budget_ms", "f_step_hz", "qp_backoff"})
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None,
@@ -428,16 +429,17 @@ class SolveInfo:
 
 
 class RTISolver:
-    """Gauss-Newton SQP iterations, their QP solved by OSQP updated in place, split as acados splits them.
+    """Gauss-Newton SQP iterations, their QP set up once and updated in place, split as acados splits them.
 
     * :meth:`prepare` (after the input is sent): linearise at the shifted plan,
       evaluate the QP's matrices, gradient and bounds, and hand them to the QP
-      solver (OSQP factors its KKT matrix here);
+      solver (OSQP factors its KKT matrix here, DAQP condenses the states out);
     * :meth:`feedback` (when the measurement arrives): embed the measured initial
       state in the bounds of the initial-value rows, which is all of the QP that
       depends on it, and solve.
 
-    ``solve`` is both at once.
+    ``solve`` is both at once. The QP solver is the settings' ``qp_solver``
+    (:mod:`kbctrl.mpc.qp`; OSQP takes ``osqp_eps``, ``osqp_max_iter`` and ``osqp_polish``).
     """
 
     name = "rti"
@@ -449,14 +451,37 @@ class RTISolver:
         self.lb_all = np.concatenate([ocp.lbg, ocp.lbx[ocp.bound_idx]])
         self.ub_all = np.concatenate([ocp.ubg, ocp.ubx[ocp.bound_idx]])
         self.n_g = len(ocp.lbg)
-        self.solver: osqp.OSQP | None = None
-        self._settings = dict(eps_abs=s.osqp_eps, eps_rel=s.osqp_eps, max_iter=s.osqp_max_iter, polishing=s.osqp_polish,
-                              verbose=False, warm_starting=True, adaptive_rho=True, check_termination=10)
+        self.backoff = s.qp_backoff if s.qp_solver == "osqp" else 0.0
+        if self.backoff > 0:
+            self._back_off(self.backoff * s.rates)
+        self.qp_name = s.qp_solver
+        self.solver: QPBackend | None = None
+        self._backend = (make_qp("osqp", eps=s.osqp_eps, max_iter=s.osqp_max_iter, polish=s.osqp_polish)
+                         if s.qp_solver == "osqp" else make_qp(s.qp_solver))
+        self._structure = OCPStructure.from_ocp(ocp)
         self._H = _csc(ocp.H_sp, n, n)
         self._A = _csc(ocp.A_sp, len(self.lb_all), n)
         self._iz0 = ocp.iz[0]
         self._prepared: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._time_limit_s = 0.0
+
+    def _back_off(self, delta: np.ndarray) -> None:
+        """Tighten the QP's input bounds and rate limits by ``delta`` (per input) for an inexact QP solver.
+
+        OSQP stops at a tolerance, so its solution can sit that far outside a bound;
+        solving a QP whose bounds are drawn in by more than that keeps its own input
+        inside the true ones. The NLP (IPOPT) and the projection keep the true bounds.
+        """
+        ocp = self.ocp
+        per = NZ + NU + NS
+        for k in range(ocp.N):
+            rows = NZ + k * per + NZ + np.arange(NU)
+            self.lb_all[rows] += delta
+            self.ub_all[rows] -= delta
+        pos = {int(j): r for r, j in enumerate(ocp.bound_idx)}
+        for ia in ocp.ia:
+            rows = self.n_g + np.array([pos[int(j)] for j in ia])
+            self.lb_all[rows] += delta
+            self.ub_all[rows] -= delta
 
     # ---- the two phases
     def prepare(self, w_bar: np.ndarray, P: np.ndarray) -> None:
@@ -528,32 +553,27 @@ class RTISolver:
         return self._solve(w_bar)
 
     def _set_time_limit(self, budget_s: float) -> None:
-        limit = budget_s if budget_s > 0 else 1e10   # OSQP's own "no limit"
-        if limit != self._time_limit_s and self.solver is not None:
-            self.solver.update_settings(time_limit=limit)
-            self._time_limit_s = limit
+        if self.solver is not None:
+            self.solver.time_limit(budget_s)
 
     def _load(self, Hx, q, Ax, lo, hi) -> None:
         if self.solver is None:
-            # Set up once, with the pattern's every entry nonzero so none is dropped.
             H0 = self._H.copy()
-            H0.data = np.where(Hx == 0, 1e-30, Hx)
+            H0.data = Hx
             A0 = self._A.copy()
-            A0.data = np.where(Ax == 0, 1e-30, Ax)
-            self.solver = osqp.OSQP()
-            self.solver.setup(H0, q, A0, lo, hi, **self._settings)
+            A0.data = Ax
+            self._backend.setup(H0, q, A0, lo, hi, self._structure)
+            self.solver = self._backend
         else:
             self.solver.update(Px=Hx, Ax=Ax, q=q, l=lo, u=hi)
 
     def _solve(self, w_bar: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
         assert self.solver is not None
-        res = self.solver.solve(raise_error=False)
-        status = str(res.info.status)
-        ok = res.info.status_val in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and bool(np.all(np.isfinite(res.x)))
+        res = self.solver.solve()
+        ok = res.ok and bool(np.all(np.isfinite(res.x)))
         if not ok:
-            return w_bar, SolveInfo(False, status, int(res.info.iter))
-        return w_bar + res.x, SolveInfo(True, status, int(res.info.iter),
-                                        inaccurate=res.info.status_val == OSQP_SOLVED_INACCURATE)
+            return w_bar, SolveInfo(False, res.status, res.iterations)
+        return w_bar + res.x, SolveInfo(True, res.status, res.iterations, inaccurate=res.inaccurate)
 
 
 class IpoptSolver:

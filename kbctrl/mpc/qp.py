@@ -181,6 +181,9 @@ class QPBackend:
     def solve(self) -> QPResult:
         raise NotImplementedError
 
+    def time_limit(self, seconds: float) -> None:
+        """Ask the solver to stop after ``seconds`` (0: no limit); a solver that cannot is judged afterwards."""
+
     # ---- for the backends
     def _setup(self) -> None:
         pass
@@ -221,22 +224,29 @@ class OSQPBackend(QPBackend):
         A0.data = np.where(A0.data == 0, 1e-30, A0.data)
         self.solver = osqp.OSQP()
         self.solver.setup(P0, self.q, A0, self.l, self.u, **self.settings)
-        self._pending: dict[str, np.ndarray] = {}
+        self._limit = 1e10
 
     def _update(self, P, A, q, bounds) -> None:
+        # Handed over at once: new matrices are factored here, in the preparation phase.
+        new: dict[str, np.ndarray] = {}
         if P:
-            self._pending["Px"] = self.P.data
+            new["Px"] = self.P.data
         if A:
-            self._pending["Ax"] = self.A.data
+            new["Ax"] = self.A.data
         if q:
-            self._pending["q"] = self.q
+            new["q"] = self.q
         if bounds:
-            self._pending["l"], self._pending["u"] = self.l, self.u
+            new["l"], new["u"] = self.l, self.u
+        if new:
+            self.solver.update(**new)
+
+    def time_limit(self, seconds: float) -> None:
+        limit = seconds if seconds > 0 else 1e10   # OSQP's own "no limit"
+        if limit != self._limit:
+            self.solver.update_settings(time_limit=limit)
+            self._limit = limit
 
     def solve(self) -> QPResult:
-        if self._pending:
-            self.solver.update(**self._pending)
-            self._pending = {}
         res = self.solver.solve(raise_error=False)
         st = self._osqp.SolverStatus
         val = res.info.status_val

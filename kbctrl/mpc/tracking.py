@@ -77,6 +77,9 @@ class TrackingSettings:
     """Replan when, over the last ``lag_s``, the vessel moved along the path less than this fraction
     of what the plan's speed there would have carried it (0: off). A vessel hovering off its
     backing leg creeps along it and never trips the stall rule."""
+    forward_after: int = 3
+    """After this many replans for being stuck (stall or lag) towards one waypoint, plan forwards only:
+    a backing manoeuvre the vessel failed to sail twice is not offered a third time (0: never)."""
     window_m: float = 3.0
     """How far ahead of the last projection a position may project (m): more than a stage's travel."""
 
@@ -130,6 +133,8 @@ class PlanGuidance(FollowsProgress):
         self._j = 0
         self._last_xy: np.ndarray | None = None
         self._progress_t: float | None = None
+        self._stuck = (0, 0)
+        """(waypoint, replans for being stuck on the way to it)."""
         self.limits = self.base_limits
 
     @property
@@ -143,8 +148,14 @@ class PlanGuidance(FollowsProgress):
         i = min(self.active, self.course.n - 1)
         t0 = time.perf_counter()
         c = np.asarray(self.current_ne, dtype=float)
+        if self._stuck[0] != i:
+            self._stuck = (i, 0)
+        if reason.startswith(("no progress", "behind the plan")):
+            self._stuck = (i, self._stuck[1] + 1)
+        after = self.settings.forward_after
+        reverse = self.settings.reverse and not (after and self._stuck[1] >= after)
         self.plan = plan_course_in_current(pose, self.course.waypoints_m[i:], self.limits, c,
-                                           headings=self.settings.headings, reverse=self.settings.reverse,
+                                           headings=self.settings.headings, reverse=reverse,
                                            pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s)
         self.plans.append(self.plan)
         self.samples: PathSamples = self.plan.ground_samples(self.settings.sample_m)
