@@ -304,7 +304,7 @@ class SerialTransport(Transport):
             import serial
         except ImportError:
             raise UserError(f"{option} {endpoint.url}: serial links need pyserial (pip install pyserial, "
-                            "or kbctrl's 'link' extra)") from None
+                            "or kbctrl's 'serial' extra: pip install 'kbctrl[serial]')") from None
         try:
             self.port = serial.serial_for_url(endpoint.device, baudrate=endpoint.baud, timeout=0, write_timeout=0)
         except (serial.SerialException, OSError, ValueError) as exc:
