@@ -86,3 +86,11 @@ def test_importing_kbctrl_configures_nothing():
             "assert dict(mpl.rcParams) == before and mpl.rcParams['backend'] == backend; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.stdout.strip() == "ok", out.stderr
+
+
+def test_every_package_is_installed():
+    # A package missing from pyproject's list works from the checkout and fails from a wheel.
+    import tomllib
+    listed = set(tomllib.loads((ROOT.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(ROOT.parent).parts) for p in ROOT.rglob("__init__.py")}
+    assert found <= listed, f"not in pyproject.toml's packages: {sorted(found - listed)}"

@@ -21,6 +21,7 @@ from kbctrl.link.topside import LinkSettings, Topside
 from kbctrl.model.config import check_keys, number, read_yaml
 from kbctrl.model.params import load_params
 from kbctrl.mpc.course import load_course
+from kbctrl.mpc.flags import add_setting_flags, setting_flags
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
 from kbctrl.options import add_config, add_fidelity, check_writable, default_out
 from kbctrl.progress import ProgressBar
@@ -42,6 +43,7 @@ def parse_args(argv):
     add_config(ap)
     ap.add_argument("--mpc", type=Path, default=DEFAULT_MPC_CONFIG, help="MPC settings (YAML)")
     ap.add_argument("--solver", choices=SOLVERS, help="the NMPC's solver (default: the MPC config's, rti)")
+    add_setting_flags(ap)
     add_fidelity(ap, "model fidelity of the MPC's prediction (default: paper)")
     ap.add_argument("--noise", type=Path, metavar="YAML",
                     help="the sensor noise the EKF assumes when the robot sends no velocities "
@@ -91,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                         link_timeout_s=_positive("--link-timeout-s", args.link_timeout_s),
                         connect_wall_s=_positive("--connect-timeout-s", args.connect_timeout_s))
     params = load_params(args.config)
-    settings = load_mpc_settings(args.mpc, params)
+    settings = load_mpc_settings(args.mpc, params, overrides=setting_flags(args))
     course = load_course(resolve(args.waypoints, "course"))
     noise = load_noise(args.noise) if args.noise else None
     out = args.out or default_out(f"link-{course.name}")

@@ -17,10 +17,9 @@ from kbctrl.errors import ArgumentParser, UserError
 from kbctrl.io import write_json
 from kbctrl.model.params import load_params
 from kbctrl.mpc.course import load_course
+from kbctrl.mpc.flags import add_setting_flags, setting_flags
 from kbctrl.mpc.mission import default_t_max_s, run_mission
-from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, GUIDANCES, SOLVERS, PathMPC, load_mpc_settings
-from kbctrl.mpc.progress import RULES
-from kbctrl.mpc.qp import QP_SOLVERS
+from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, PathMPC, load_mpc_settings
 from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, default_out
 from kbctrl.progress import ProgressBar
 from kbctrl.resources import resolve
@@ -36,20 +35,7 @@ def parse_args(argv):
     add_fidelity(ap, "model fidelity of the plant and of the MPC's prediction (default: paper)")
     ap.add_argument("--t-max", type=float, help="time limit in s (default: from the course's length)")
     ap.add_argument("--rays", action="store_true", help="keep x_br on the robot's ray positions k L_fin / 15")
-    ap.add_argument("--guidance", choices=GUIDANCES,
-                    help="los: line of sight on the legs between waypoints; plan: track a planned Dubins / "
-                         "Reeds-Shepp path (default: the MPC config's, los)")
-    ap.add_argument("--waypoint-rule", choices=RULES,
-                    help="circle: a waypoint counts inside its acceptance circle; gate: on crossing its gate "
-                         "(default: the MPC config's, circle)")
-    ap.add_argument("--qp", choices=QP_SOLVERS,
-                    help="the real-time iteration's QP solver (default: the MPC config's qp_solver)")
-    ap.add_argument("--budget-ms", type=float, metavar="MS",
-                    help="hard time budget of the feedback phase in ms: on an overrun the shifted plan's input is "
-                         "applied and counted (default: the MPC config's budget_ms, 0 = none)")
-    ap.add_argument("--f-step", type=float, metavar="HZ",
-                    help="quantise f to steps of HZ, as the robot's firmware does (0.5); the MPC relaxes and rounds "
-                         "(default: the MPC config's f_step_hz, 0 = continuous)")
+    add_setting_flags(ap)
     add_outputs(ap)
     return ap.parse_args(argv)
 
@@ -69,25 +55,6 @@ class Progress:
 
     def close(self) -> None:
         self.bar.close()
-
-
-def setting_flags(args) -> dict:
-    """The MPC settings the command line overrides, each flag checked for what it can be."""
-    out: dict = {}
-    if args.guidance:
-        out["guidance"] = args.guidance
-    if args.waypoint_rule:
-        out["waypoint_rule"] = args.waypoint_rule
-    if args.qp:
-        out["qp_solver"] = args.qp
-    for flag, key in (("budget_ms", "budget_ms"), ("f_step", "f_step_hz")):
-        value = getattr(args, flag)
-        if value is None:
-            continue
-        if not (math.isfinite(value) and value >= 0):
-            raise UserError(f"--{flag.replace('_', '-')} must be a number >= 0, got {value:g}")
-        out[key] = value
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:

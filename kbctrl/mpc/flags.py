@@ -1,0 +1,46 @@
+"""The command-line flags that override MPC settings, shared by ``kbctrl.mpc`` and ``kbctrl.link``."""
+from __future__ import annotations
+
+import math
+
+from kbctrl.errors import UserError
+from kbctrl.mpc.nmpc import GUIDANCES
+from kbctrl.mpc.progress import RULES
+from kbctrl.mpc.qp import QP_SOLVERS
+
+
+def add_setting_flags(ap) -> None:
+    """``--guidance``, ``--waypoint-rule``, ``--qp``, ``--budget-ms`` and ``--f-step``."""
+    ap.add_argument("--guidance", choices=GUIDANCES,
+                    help="los: line of sight on the legs between waypoints; plan: track a planned Dubins / "
+                         "Reeds-Shepp path (default: the MPC config's, los)")
+    ap.add_argument("--waypoint-rule", choices=RULES,
+                    help="circle: a waypoint counts inside its acceptance circle; gate: on crossing its gate "
+                         "(default: the MPC config's, circle)")
+    ap.add_argument("--qp", choices=QP_SOLVERS,
+                    help="the real-time iteration's QP solver (default: the MPC config's qp_solver, osqp)")
+    ap.add_argument("--budget-ms", type=float, metavar="MS",
+                    help="hard time budget of the feedback phase in ms: on an overrun the shifted plan's input is "
+                         "applied and counted (default: the MPC config's budget_ms, 0 = none)")
+    ap.add_argument("--f-step", type=float, metavar="HZ",
+                    help="quantise f to steps of HZ, as the robot's firmware does (0.5); the MPC relaxes and rounds "
+                         "(default: the MPC config's f_step_hz, 0 = continuous)")
+
+
+def setting_flags(args) -> dict:
+    """The MPC settings the command line overrides, each flag checked for what it can be."""
+    out: dict = {}
+    if args.guidance:
+        out["guidance"] = args.guidance
+    if args.waypoint_rule:
+        out["waypoint_rule"] = args.waypoint_rule
+    if args.qp:
+        out["qp_solver"] = args.qp
+    for flag, key in (("budget_ms", "budget_ms"), ("f_step", "f_step_hz")):
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        if not (math.isfinite(value) and value >= 0):
+            raise UserError(f"--{flag.replace('_', '-')} must be a number >= 0, got {value:g}")
+        out[key] = value
+    return out
