@@ -66,6 +66,7 @@ plan_lag_fraction: 0.25 # replan when over the last plan_lag_s the vessel moved 
 plan_lag_s: 8.0         # of the plan's speed there (0: off): a vessel hovering off its backing leg creeps along it and
                         # never trips the stall rule (15 s without progress). Paper fidelity: inside 89.4 -> 77.3 s,
                         # behind 163.0 -> 131.6 s, the 9 other courses unchanged; coupled: inside and slalom now finish
+plan_waypoint_focus: 2.0 # factor on the cross-track residual within 0.6 m (along the path) of the active waypoint
 plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)
 waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a waypoint this many standard deviations

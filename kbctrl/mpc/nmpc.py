@@ -133,6 +133,7 @@ class MPCSettings:
     plan_current_replan_s: float = 10.0
     plan_lag_fraction: float = 0.25
     plan_lag_s: float = 8.0
+    plan_waypoint_focus: float = 2.0
     budget_ms: float = 0.0
     f_step_hz: float = 0.0
 
@@ -145,7 +146,8 @@ class MPCSettings:
                                 reverse=self.plan_reverse, cross_track_scale=self.plan_cross_track_scale,
                                 pass_straight_m=self.plan_pass_straight_m, cusp_s=self.plan_cusp_s,
                                 current_replan_s=self.plan_current_replan_s,
-                                lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s)
+                                lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
+                                waypoint_focus=self.plan_waypoint_focus)
 
     @property
     def rates(self) -> np.ndarray:

@@ -499,15 +499,36 @@ class _Condenser:
         self.Mq = M.T @ be.q
 
     def feedback(self) -> None:
-        """The linear terms and bounds for the current q, l, u (e from l on the equality rows)."""
+        """The linear terms and bounds for the current q, l, u (e from l on the equality rows).
+
+        Between a preparation and its feedback only the initial-state rows' right-hand
+        side moves (the measured state): the rest of e's contribution is kept from the
+        first feedback after the preparation, and the initial state enters through three
+        small products (the states, q and the general rows' offsets per initial-state entry).
+        """
         be = self.be
         e = be.l[self.eq_rows]
-        X0 = self.T[:, :self.ne] @ e
-        w0 = np.zeros(be.n)
-        w0[self.x_all] = X0
+        n0 = self.nxs[0]
+        e_rest = e[n0:]
+        base = getattr(self, "_base", None)
+        if base is None or base[0] is not self.T or not np.array_equal(base[1], e_rest) \
+                or not np.array_equal(base[2], be.q):
+            e0 = np.r_[np.zeros(n0), e_rest]
+            X_rest = self.T[:, :self.ne] @ e0
+            w_rest = np.zeros(be.n)
+            w_rest[self.x_all] = X_rest
+            T0 = self.T[:, :n0]                      # the states per initial-state row's right-hand side
+            W0 = np.zeros((be.n, n0))
+            W0[self.x_all] = T0
+            self._base = base = (self.T, e_rest.copy(), be.q.copy(), w_rest, W0,
+                                 self.HM.T @ w_rest + self.Mq, self.HM.T @ W0,
+                                 self.Ag_csr @ w_rest, np.asarray(self.Ag_csr @ W0))
+        _, _, _, w_rest, W0, q_rest, Fq, g_rest, Fg = base
+        e_init = e[:n0]
+        w0 = w_rest + W0 @ e_init
         self.w0 = w0
-        self.qc = self.HM.T @ w0 + self.Mq
-        off = self.Ag_csr @ w0
+        self.qc = q_rest + Fq @ e_init
+        off = g_rest + Fg @ e_init
         self.lg, self.ug = be.l[self.gen_rows] - off, be.u[self.gen_rows] - off
         lb = np.full(self.nU, -np.inf)
         ub = np.full(self.nU, np.inf)
@@ -532,6 +553,9 @@ class _CondensedBackend(QPBackend):
             self._matrices()
         elif q:
             self.cond.Mq = self.cond.M.T @ self.q    # the feedback reads it
+        if P or A or q:
+            # The right-hand side's part that stays until the feedback, kept now (preparation work).
+            self.cond.feedback()
 
     def _matrices(self) -> None:
         """Hand the condensed matrices to the solver (the preparation phase's end)."""
