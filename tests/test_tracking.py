@@ -147,3 +147,29 @@ def test_progress_margin_shrinks_the_circle_for_a_controller_on_an_estimate():
     assert not prog.finished
     prog.update(1.0, [4.0, 0.15], 2.0, [6.0, 0.15])
     assert prog.finished
+
+
+def test_a_vessel_falling_behind_its_plan_is_replanned_and_then_planned_forwards():
+    # Two waypoints astern: the plan backs. A vessel that creeps at 10 % of the backing speed
+    # (under lag_fraction 25 %) gets a new plan after lag_s, not only after the stall time.
+    g = _guidance([[-2.0, 0.0], [-4.0, 0.0]], lag_fraction=0.25, lag_s=8.0, forward_after=3)
+    p = np.zeros(2)
+    g.stage_params(p[None, :], p, 0.0, t_s=0.0)
+    assert g.plan is not None and g.plan.path.reverse_length_m > 0
+    t = 0.0
+    while len(g.events) < 5 and t < 200.0:
+        t += 0.4
+        p = p + np.array([-0.1 * 0.084 * 0.4, 0.0])
+        g.stage_params(p[None, :], p, 0.0, t_s=t)
+    reasons = [e.reason for e in g.events]
+    assert reasons[0] == "start" and all(r.startswith("behind the plan") for r in reasons[1:])
+    gaps = np.diff([e.t_s for e in g.events])
+    assert np.all(gaps >= 8.0 - 1e-9) and gaps[0] < g.settings.stall_s      # one window each, before the stall rule
+    # the first two replans may back again; from the third stuck replan on, only forwards
+    assert g.plans[3].path.reverse_length_m == 0.0 and g.plans[4].path.reverse_length_m == 0.0
+    # moving at the plan's speed trips nothing
+    h = _guidance([[4.0, 0.0]], lag_fraction=0.25, lag_s=8.0)
+    for k in range(60):
+        q = np.array([0.14 * 0.4 * k, 0.0])
+        h.stage_params(q[None, :], q, 0.0, t_s=0.4 * k)
+    assert [e.reason for e in h.events] == ["start"]
