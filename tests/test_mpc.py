@@ -351,7 +351,7 @@ def test_osqp_solves_a_qp_whose_input_bounds_are_drawn_in(params, settings):
     from kbctrl.mpc.nmpc import NS, NU, NZ, build_ocp
     o = build_ocp(settings, params)
     backed, plain = RTISolver(o), RTISolver(build_ocp(settings.replace(qp_backoff=0.0), params))
-    delta = settings.qp_backoff * settings.rates
+    delta = np.maximum(settings.qp_backoff * settings.rates, 2 * settings.osqp_eps)
     assert settings.qp_backoff > 0
     for k in (0, o.N - 1):
         rows = NZ + k * (NZ + NU + NS) + NZ + np.arange(NU)    # stage k's rate rows

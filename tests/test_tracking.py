@@ -64,6 +64,7 @@ def test_stages_cross_a_cusp_only_when_they_reach_it():
     g._t = np.column_stack([np.cos(sm.course_rad), np.sin(sm.course_rad)])
     g._leg_end = np.array([np.flatnonzero(sm.leg == k)[-1] for k in range(int(sm.leg[-1]) + 1)])
     g._is_cusp_end = np.arange(len(g._leg_end)) < len(g._leg_end) - 1
+    g._cusp_wp = np.full(len(g._leg_end), -1)
     g._wp_j = np.array([len(sm.s_m) - 1])
     g._j = 0
     tol = g.settings.cusp_tolerance_m
@@ -173,3 +174,25 @@ def test_a_vessel_falling_behind_its_plan_is_replanned_and_then_planned_forwards
         q = np.array([0.14 * 0.4 * k, 0.0])
         h.stage_params(q[None, :], q, 0.0, t_s=0.4 * k)
     assert [e.reason for e in h.events] == ["start"]
+
+
+def test_the_vessel_turns_its_wave_at_a_cusp_on_a_waypoint_only_once_it_has_the_waypoint():
+    # Forwards 2 m to a waypoint (radius 0.05 m) on the cusp, then 3 m back to the next one.
+    g = _guidance([[2.0, 0.0], [-1.0, 0.0]], radius=0.05)
+    g.stage_params(np.zeros((1, 2)), np.zeros(2), 0.0)
+    assert g.plan is not None and g.plan.path.n_cusps == 1
+    cusp = int(g._leg_end[0])
+    assert g._cusp_wp[0] == 0 and np.allclose(g._xy[cusp], [2.0, 0.0], atol=1e-6)
+    tol = g.settings.cusp_tolerance_m
+    # 0.1 m short: within the cusp tolerance, outside the waypoint's circle: still forwards
+    p = np.array([2.0 - 0.5 * tol, 0.0])
+    g.progress.update(0.0, np.zeros(2), 1.0, p)
+    st = g.stage_params(np.array([p, p, p]), p, 0.0, t_s=1.0)
+    assert g.active == 0 and st[0, G.DIR] == 1.0
+    # the predicted stages there do come to the cusp and turn (so the plan brakes for it) ...
+    assert st[1, G.DIR] == 1.0 and st[2, G.DIR] == -1.0
+    # ... and once the vessel has the waypoint, it reverses at the tolerance as at any cusp
+    q = np.array([2.0 - 0.02, 0.0])
+    g.progress.update(1.0, p, 2.0, q)
+    st = g.stage_params(np.array([q, q]), q, 0.0, t_s=2.0)
+    assert g.active == 1 and st[0, G.DIR] == -1.0

@@ -455,7 +455,8 @@ class RTISolver:
         self.n_g = len(ocp.lbg)
         self.backoff = s.qp_backoff if s.qp_solver == "osqp" else 0.0
         if self.backoff > 0:
-            self._back_off(self.backoff * s.rates)
+            # OSQP's tolerance is absolute as well as relative: no input is drawn in by less than 2 eps.
+            self._back_off(np.maximum(self.backoff * s.rates, 2.0 * s.osqp_eps))
         self.qp_name = s.qp_solver
         self.solver: QPBackend | None = None
         self._backend = (make_qp("osqp", eps=s.osqp_eps, max_iter=s.osqp_max_iter, polish=s.osqp_polish)

@@ -44,6 +44,9 @@ from kbctrl.plan.path import PathSamples
 from kbctrl.plan.planner import CoursePlan, plan_course_in_current
 from kbctrl.plan.turning import TurnLimits
 
+WAYPOINT_CUSP_TOL_M = 0.02
+"""How far short of a cusp on an unreached waypoint a position counts as at the cusp (m)."""
+
 
 @dataclass(frozen=True)
 class TrackingSettings:
@@ -168,20 +171,30 @@ class PlanGuidance(FollowsProgress):
         self._first_wp = i
         self._j = 0
         self._progress_t = t_s
-        self._history: list[tuple[float, float]] = []
+        self._history: list[tuple[float, float, int]] = []
         # Each remaining waypoint's place on the path, and under the gate rule its gate's facing.
         self._wp_j = np.searchsorted(sm.s_m, self.plan.waypoint_s_m - 1e-9)
         self._wp_j = np.minimum(self._wp_j, len(sm.s_m) - 1)
         for k, j in enumerate(self._wp_j):
             self.progress.set_gate_direction(i + k, float(sm.course_rad[j]))
+        # A cusp within a waypoint's acceptance radius of it (along the path): the vessel turns its
+        # wave there only once it has the waypoint, not cusp_tolerance_m short of it.
+        self._cusp_wp = np.full(len(self._leg_end), -1)
+        for g in np.flatnonzero(self._is_cusp_end):
+            near = np.abs(self.plan.waypoint_s_m - sm.s_m[self._leg_end[g]]) <= self.course.radii_m[i:]
+            if np.any(near):
+                self._cusp_wp[g] = i + int(np.argmax(near))
         self.events.append(PlanEvent(t_s, reason, i, time.perf_counter() - t0, self.plan.time_s,
                                      self.plan.reverse_length_m))
 
-    def _project(self, p: np.ndarray, j0: int, tol: float | None = None) -> tuple[int, bool]:
+    def _project(self, p: np.ndarray, j0: int, tol: float | None = None, vessel: bool = False) -> tuple[int, bool]:
         """Nearest sample to p from j0 on, within its leg and the window; and whether p has come to the leg's end.
 
         p has come to a cusp when it is less than ``tol`` (default ``cusp_tolerance_m``) short of it
-        along the arriving leg, or past it.
+        along the arriving leg, or past it. The vessel's own position (``vessel``), at a cusp on a
+        waypoint it has not reached yet, only within ``WAYPOINT_CUSP_TOL_M`` of it: the predicted
+        stages still turn at the tolerance, so the plan brakes for the cusp, but the reference
+        stays forwards until the waypoint is there.
         """
         leg = int(self.samples.leg[j0])
         j_end = int(self._leg_end[leg])
@@ -191,6 +204,8 @@ class PlanGuidance(FollowsProgress):
         j = j0 + int(np.argmin(np.einsum("ij,ij->i", d, d)))
         at_end = False
         tol = self.settings.cusp_tolerance_m if tol is None else tol
+        if vessel and self._is_cusp_end[leg] and self._cusp_wp[leg] >= self.active:
+            tol = min(tol, WAYPOINT_CUSP_TOL_M)
         if self._is_cusp_end[leg] and self.samples.s_m[j_end] - self.samples.s_m[j] <= tol + self.settings.sample_m:
             along = float((self._xy[j_end] - p) @ self._t[j_end])   # > 0: short of the cusp
             if along < tol:
@@ -204,13 +219,13 @@ class PlanGuidance(FollowsProgress):
         elif (np.hypot(*(np.asarray(self.current_ne) - self.plan.current_ne)) > self.settings.current_change_m_s
               and t_s - self.events[-1].t_s >= self.settings.current_replan_s):
             self.replan(t_s, np.r_[xy0, psi0], "the current's estimate changed")
-        j, at_end = self._project(xy0, self._j)
+        j, at_end = self._project(xy0, self._j, vessel=True)
         if not at_end and self._last_xy is not None:
             # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there.
             leg = int(self.samples.leg[j])
             moved = float((xy0 - self._last_xy) @ self._t[self._leg_end[leg]])
             if moved <= 0.0:
-                j, at_end = self._project(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
+                j, at_end = self._project(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m, vessel=True)
         self._last_xy = xy0.copy()
         if at_end:
             j += 1   # over the cusp: the next leg starts with the same point, the other way
@@ -242,17 +257,24 @@ class PlanGuidance(FollowsProgress):
                 self.replan(t_s, np.r_[xy0, psi0], f"waypoint {self.active - 1} reached early")
 
     def _lagging(self, t_s: float, j: int) -> bool:
-        """Whether the progress over the last ``lag_s`` fell below ``lag_fraction`` of the plan's speed."""
+        """Whether the progress over the last ``lag_s`` fell below ``lag_fraction`` of the plan's speed.
+
+        A window in which the vessel crossed a cusp does not count: stopping and reversing
+        the wave takes the time the plan does not give it.
+        """
         st = self.settings
         if st.lag_fraction <= 0.0:
             return False
         s_j = float(self.samples.s_m[j])
         h = self._history
-        h.append((t_s, s_j))
+        h.append((t_s, s_j, j))
         while len(h) > 1 and h[1][0] <= t_s - st.lag_s:
             h.pop(0)
-        t0, s0 = h[0]
+        t0, s0, j0 = h[0]
         if t_s - t0 < st.lag_s - 1e-9:
+            return False
+        cusps = self._leg_end[self._is_cusp_end]
+        if np.any((cusps >= j0) & (cusps < j)):
             return False
         v = self.limits.v_forward_m_s if self.samples.direction[j] > 0 else self.limits.v_reverse_m_s
         return s_j - s0 < st.lag_fraction * v * (t_s - t0)
