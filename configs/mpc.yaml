@@ -59,6 +59,8 @@ current_prior_east_m_s: 0.0  # MPC predicts with it until an estimator gives its
                              # from it, and the plan is made for it in the water's frame. tank_square campaign
                              # (100 runs): 48 clean and 95 finished with the 0.05 m/s prior east, 56 and 89 without
 plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimate at most this often (s)
+plan_replan_on_current: true # with plan_in_current: replan when the estimate has moved 0.02 m/s from the plan's; false:
+                             # the estimate enters only the plans made for other reasons
 plan_cusp_s: 0.0        # time charged per cusp in the plan's objective (stopping from cruise and reaching the backing
                         # speed costs the model about 3 s more than an instant reversal). At 3 s the waypoints inside
                         # the turning circle took 148.6 s instead of 89.4 s; the other courses changed by 1 % or less

@@ -19,7 +19,10 @@ start_offset:
   y_m: {dist: uniform, low: -0.1, high: 0.1}
   psi_deg: {dist: uniform, low: -10.0, high: 10.0}
 solver: rti
-mpc_settings: {guidance: plan}   # with current_prior_east_m_s: 0.05 (the pumps' current known beforehand): 48/100
-                                 # clean and 95 finished, against 56 and 89 without
+mpc_settings:                     # the planned-path guidance, planned in the water's frame for the pumps' current
+  guidance: plan                  # known beforehand (the EKF starts from it); each later plan takes the EKF's
+  plan_in_current: true           # estimate, but a moving estimate alone does not replan (see the README for the
+  plan_replan_on_current: false   # figures, and the same without the prior)
+  current_prior_east_m_s: 0.05
 success:
   missed_approaches: 0

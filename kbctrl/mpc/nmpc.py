@@ -134,6 +134,7 @@ class MPCSettings:
     plan_lag_fraction: float = 0.25
     plan_lag_s: float = 8.0
     plan_waypoint_focus: float = 2.0
+    plan_replan_on_current: bool = True
     budget_ms: float = 0.0
     f_step_hz: float = 0.0
 
@@ -147,7 +148,8 @@ class MPCSettings:
                                 pass_straight_m=self.plan_pass_straight_m, cusp_s=self.plan_cusp_s,
                                 current_replan_s=self.plan_current_replan_s,
                                 lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
-                                waypoint_focus=self.plan_waypoint_focus)
+                                waypoint_focus=self.plan_waypoint_focus,
+                                current_change_m_s=0.02 if self.plan_replan_on_current else math.inf)
 
     @property
     def rates(self) -> np.ndarray:
@@ -160,7 +162,7 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"plan_reverse", "osqp_polish", "plan_in_current"}
+_BOOL_FIELDS = {"plan_reverse", "osqp_polish", "plan_in_current", "plan_replan_on_current"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every"}
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS}
