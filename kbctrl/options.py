@@ -9,6 +9,7 @@ half-written.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import time
 from pathlib import Path
@@ -89,3 +90,10 @@ def check_writable(path: Path | None, option: str, folder: bool = False) -> None
         raise UserError(f"{option} {p}: cannot be created, {ancestor} is a file")
     if not os.access(ancestor, os.W_OK):
         raise UserError(f"{option} {p}: cannot be created, {ancestor} is not writable")
+
+
+def positive(option: str, value: float) -> float:
+    """``value`` if it is a finite number above 0, else a UserError naming ``option``."""
+    if not (math.isfinite(value) and value > 0):
+        raise UserError(f"{option} must be a positive number, got {value:g}")
+    return value

@@ -10,7 +10,6 @@ trajectory.csv (the robot's reported states, in kbctrl.mpc's columns, so that
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from kbctrl.comms.clock import Clock, check_time_scale
@@ -23,7 +22,7 @@ from kbctrl.model.params import load_params
 from kbctrl.mpc.course import load_course
 from kbctrl.mpc.flags import add_setting_flags, setting_flags
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
-from kbctrl.options import add_config, add_fidelity, check_writable, default_out
+from kbctrl.options import add_config, add_fidelity, check_writable, default_out, positive
 from kbctrl.progress import ProgressBar
 from kbctrl.resources import resolve
 
@@ -74,12 +73,6 @@ def load_noise(path: Path) -> dict:
     return {k: number(data[k], f"{where}: {k}", nonneg=True) for k in NOISE_KEYS}
 
 
-def _positive(option: str, value: float) -> float:
-    if not (math.isfinite(value) and value > 0):
-        raise UserError(f"{option} must be a positive number, got {value:g}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     check_writable(args.out, "--out", folder=True)
@@ -88,10 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     tracker = parse_endpoint(args.tracker, "--tracker", schemes=("udp",)) if args.tracker else None
     k = check_time_scale(args.time_scale)
     if args.t_max is not None:
-        _positive("--t-max", args.t_max)
-    link = LinkSettings(stale_s=_positive("--stale-s", args.stale_s),
-                        link_timeout_s=_positive("--link-timeout-s", args.link_timeout_s),
-                        connect_wall_s=_positive("--connect-timeout-s", args.connect_timeout_s))
+        positive("--t-max", args.t_max)
+    link = LinkSettings(stale_s=positive("--stale-s", args.stale_s),
+                        link_timeout_s=positive("--link-timeout-s", args.link_timeout_s),
+                        connect_wall_s=positive("--connect-timeout-s", args.connect_timeout_s))
     params = load_params(args.config)
     settings = load_mpc_settings(args.mpc, params, overrides=setting_flags(args))
     course = load_course(resolve(args.waypoints, "course"))

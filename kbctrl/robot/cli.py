@@ -24,7 +24,7 @@ from kbctrl.errors import ArgumentParser, UserError
 from kbctrl.io import write_json
 from kbctrl.model.config import check_keys, number, read_yaml
 from kbctrl.model.params import load_params
-from kbctrl.options import add_config, add_fidelity, check_writable
+from kbctrl.options import add_config, add_fidelity, check_writable, positive
 from kbctrl.robot.robot import RobotSettings, SimRobot
 from kbctrl.sim.disturbance import Sensor
 
@@ -115,12 +115,6 @@ def _nonneg(option: str, value: float) -> float:
     return value
 
 
-def _positive(option: str, value: float) -> float:
-    if not (math.isfinite(value) and value > 0):
-        raise UserError(f"{option} must be a positive number, got {value:g}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     check_writable(args.out, "--out", folder=True)
@@ -136,11 +130,11 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError(f"--loss must be a probability in [0, 1), got {args.loss:g}")
     latency = _nonneg("--latency-ms", args.latency_ms)
     jitter = _nonneg("--jitter-ms", args.jitter_ms)
-    settings = RobotSettings(state_period_s=1 / _positive("--state-hz", args.state_hz),
-                             link_timeout_s=_positive("--link-timeout-s", args.link_timeout_s),
-                             command_timeout_s=_positive("--command-timeout-s", args.command_timeout_s),
+    settings = RobotSettings(state_period_s=1 / positive("--state-hz", args.state_hz),
+                             link_timeout_s=positive("--link-timeout-s", args.link_timeout_s),
+                             command_timeout_s=positive("--command-timeout-s", args.command_timeout_s),
                              latency_s=latency / 1e3, jitter_s=jitter / 1e3, loss=args.loss, seed=args.seed,
-                             t_end_s=_positive("--t-end", args.t_end) if args.t_end is not None else None)
+                             t_end_s=positive("--t-end", args.t_end) if args.t_end is not None else None)
     params = load_params(args.config)
     sensor = load_noise(args.noise, args.seed) if args.noise else None
     transport = open_transport(listen, listen=True, option="--listen")
