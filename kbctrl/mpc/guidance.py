@@ -108,22 +108,25 @@ class Guidance(FollowsProgress):
         mode = np.empty(n, dtype=int)  # 0 LOS, 1 pursuit, 2 fixed heading
         psi_fix = np.full(n, psi0)
         cte = np.ones(n, dtype=bool)
-        for k in range(n):
-            px, py = xy_pred[k]
+        # Plain floats in the loop: numpy's scalar indexing would cost more than the arithmetic.
+        p0s, ts, lengths, wps, r2s = c["lists"]
+        active = self.active
+        for k, (px, py) in enumerate(xy_pred.tolist()):
             seg[k] = i
-            along = (px - c["p0"][i, 0]) * c["t"][i, 0] + (py - c["p0"][i, 1]) * c["t"][i, 1]
-            mode[k] = 0 if along <= c["length"][i] - self.lookahead_m else 1
-            if i == self.active and escape:
+            (p0n, p0e), (tn, te) = p0s[i], ts[i]
+            along = (px - p0n) * tn + (py - p0e) * te
+            mode[k] = 0 if along <= lengths[i] - self.lookahead_m else 1
+            if i == active and escape:
                 mode[k] = 2
-            elif i == self.active and turn_round is not None:
+            elif i == active and turn_round is not None:
                 cte[k] = False
                 ref = self._reference(i, mode[k], np.array([px, py]), c)
                 if abs(ssa(math.atan2(ref[1], ref[0]) - psi_pred[k])) > math.pi / 2:
                     mode[k] = 2
                     psi_fix[k] = psi_pred[k] + turn_round * math.pi / 2
             # Later stages follow the next segment once the plan enters this waypoint's circle.
-            wx, wy = self.course.waypoints_m[i]
-            if i < last and (px - wx) ** 2 + (py - wy) ** 2 <= self.course.radii_m[i] ** 2:
+            wx, wy = wps[i]
+            if i < last and (px - wx) ** 2 + (py - wy) ** 2 <= r2s[i]:
                 i += 1
         out[:, [P0X, P0Y]] = c["p0"][seg]
         out[:, [TX, TY]] = c["t"][seg]
@@ -159,4 +162,8 @@ class Guidance(FollowsProgress):
             parts = [self.course.segment(i) for i in range(self.course.n)]
             self._seg_cache = {"p0": np.array([p[0] for p in parts]), "t": np.array([p[1] for p in parts]),
                                "length": np.array([p[2] for p in parts])}
+            cc = self._seg_cache
+            self._seg_cache["lists"] = (cc["p0"].tolist(), cc["t"].tolist(), cc["length"].tolist(),
+                                        np.asarray(self.course.waypoints_m, dtype=float).tolist(),
+                                        (np.asarray(self.course.radii_m, dtype=float) ** 2).tolist())
         return self._seg_cache
