@@ -82,9 +82,10 @@ class Guidance(FollowsProgress):
                                          start_m=np.asarray(self.course.start_xy_m))
 
     def inside_turning_circle(self, xy: np.ndarray, psi: float, target: np.ndarray) -> bool:
-        starboard = np.array([-np.sin(psi), np.cos(psi)])
-        return any(np.hypot(*(target - (xy + side * self.r_turn_m * starboard))) < self.r_turn_m
-                   for side in (1.0, -1.0))
+        r = self.r_turn_m
+        sn, cs = -math.sin(psi) * r, math.cos(psi) * r      # the starboard normal, times the radius
+        dx, dy = float(target[0]) - float(xy[0]), float(target[1]) - float(xy[1])
+        return any(math.hypot(dx - side * sn, dy - side * cs) < r for side in (1.0, -1.0))
 
     def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float,
                      psi_pred: np.ndarray | None = None, t_s: float = 0.0) -> np.ndarray:

@@ -839,7 +839,7 @@ class PathMPC(FollowsProgress):
         assert self._prepared is not None
         P, _, self.stage = self._prepared
         o = self.ocp
-        z_init = np.r_[s, self.a_prev]
+        z_init = np.concatenate((s, self.a_prev))
         w_bar = self.w
         assert w_bar is not None
         budget_s = 1e-3 * self.settings.budget_ms
@@ -908,7 +908,7 @@ class PathMPC(FollowsProgress):
             self.guidance.current_ne = self._plan_current()
         stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
         planning_s = sum(e.plan_s for e in plans[n_plans:])
-        P = o.parameters(np.r_[s, self.a_prev], stage, current=self.current)
+        P = o.parameters(np.concatenate((s, self.a_prev)), stage, current=self.current)
         self.solver.prepare(w_bar, P)
         self._prepared = (P, self._guidance_token(), stage)
         return planning_s
