@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -161,10 +162,10 @@ class Guidance(FollowsProgress):
     def _segments(self) -> dict:
         if not hasattr(self, "_seg_cache"):
             parts = [self.course.segment(i) for i in range(self.course.n)]
-            self._seg_cache = {"p0": np.array([p[0] for p in parts]), "t": np.array([p[1] for p in parts]),
-                               "length": np.array([p[2] for p in parts])}
-            cc = self._seg_cache
-            self._seg_cache["lists"] = (cc["p0"].tolist(), cc["t"].tolist(), cc["length"].tolist(),
-                                        np.asarray(self.course.waypoints_m, dtype=float).tolist(),
-                                        (np.asarray(self.course.radii_m, dtype=float) ** 2).tolist())
+            cc: dict[str, Any] = {"p0": np.array([p[0] for p in parts]), "t": np.array([p[1] for p in parts]),
+                                  "length": np.array([p[2] for p in parts])}
+            self._seg_cache = cc
+            cc["lists"] = (cc["p0"].tolist(), cc["t"].tolist(), cc["length"].tolist(),
+                           np.asarray(self.course.waypoints_m, dtype=float).tolist(),
+                           (np.asarray(self.course.radii_m, dtype=float) ** 2).tolist())
         return self._seg_cache
