@@ -216,6 +216,10 @@ def test_course_over_udp_ends_as_in_process(course_file, in_process, robots, tmp
     for key in ("median", "p99", "max"):
         assert s["link_latency_ms"][key] > 0
     assert {"messages_lost", "failsafe_stops", "failsafe_reasons"} <= set(s)
+    # the MPC's two phases as kbctrl.mpc reports them: the feedback alone is below the whole step
+    for key in ("solve_ms", "feedback_ms", "preparation_ms"):
+        assert set(s[key]) == {"median", "p95", "p99", "max"} and s[key]["median"] > 0, key
+    assert s["feedback_ms"]["median"] < s["solve_ms"]["median"]
     assert r["commands_received"] >= s["n_steps"] - 2 and r["mode"] in ("R", "F")
     assert r["last_command_seq"] == s["commands_sent"]   # the final stop was the last command it applied,
     assert r["idle_timeouts"] >= 1                       # so the quiet link after it is no failsafe stop

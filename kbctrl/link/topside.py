@@ -52,7 +52,7 @@ from kbctrl.model.geometry import ssa
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc.course import Course
 from kbctrl.mpc.estimator import EKFObserver
-from kbctrl.mpc.mission import default_t_max_s
+from kbctrl.mpc.mission import default_t_max_s, time_stats_ms
 from kbctrl.mpc.nmpc import MPCSettings, PathMPC
 from kbctrl.mpc.progress import WaypointProgress
 from kbctrl.sim.simulator import SimResult, Simulator
@@ -152,9 +152,8 @@ class LinkResult:
         return self.reached_at_s[-1] if self.finished else float(self.trajectory.t_s[-1])
 
     def summary(self) -> dict:
-        solved = [st for st in self.steps if st["solve_ms"] is not None]
-        ms = np.array([st["solve_ms"] for st in solved]) if solved else np.zeros(1)
-        fb = np.array([st["feedback_ms"] for st in self.steps if st["feedback_ms"] is not None] or [0.0])
+        def timed(key: str) -> list[float]:
+            return [st[key] for st in self.steps if st.get(key) is not None]
         cte = np.array([st["cross_track_m"] for st in self.steps if st["cross_track_m"] is not None] or [0.0])
         rtt = 1e3 * np.array(self.rtt_wall_s) if self.rtt_wall_s else None
         ages = 1e3 * np.array(self.state_ages_s) if self.state_ages_s else None
@@ -184,10 +183,9 @@ class LinkResult:
             "cte_rms_m": float(np.sqrt(np.mean(cte ** 2))),
             "cte_max_m": float(np.max(np.abs(cte))),
             "energy_j": float(self.trajectory.energy_j[-1]),
-            "solve_ms": {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
-                         "p99": float(np.percentile(ms, 99)), "max": float(np.max(ms))},
-            "feedback_ms": {"median": float(np.median(fb)), "p99": float(np.percentile(fb, 99)),
-                            "max": float(np.max(fb))},
+            "solve_ms": time_stats_ms(timed("solve_ms")),
+            "feedback_ms": time_stats_ms(timed("feedback_ms")),
+            "preparation_ms": time_stats_ms(timed("preparation_ms")),
             "solver_failures": sum(1 for st in self.steps if st["solver_ok"] is False),
             "n_steps": len(self.steps),
             "horizon": self.settings.horizon,
@@ -486,8 +484,8 @@ class Topside:
             t = t_due - t0
             fresh = self._ready(t_due) and (used_t is None or rec.msg.t_s > used_t)
             step = {"t_s": t, "state": [None] * NX, "a": [None] * 3, "cross_track_m": None, "active": mpc.active,
-                    "solve_ms": None, "feedback_ms": None, "solver_ok": None, "seq": None, "state_age_ms": None,
-                    "failsafe": False, "status": ""}
+                    "solve_ms": None, "feedback_ms": None, "preparation_ms": None, "solver_ok": None, "seq": None,
+                    "state_age_ms": None, "failsafe": False, "status": ""}
             if fresh:
                 used_t = rec.msg.t_s
                 age = self._robot_now(now) - rec.msg.t_s
@@ -511,7 +509,7 @@ class Topside:
                     a, error = self._stop_input(), f"MPC step raised {type(exc).__name__}: {exc}"
                 log = mpc.logs[-1] if mpc.logs and error is None else None
                 step.update(state=list(s_used), state_age_ms=1e3 * age,
-                            feedback_ms=None if log is None else 1e3 * log.solve_s,
+                            feedback_ms=None if log is None else 1e3 * log.feedback_s,
                             solver_ok=None if log is None else bool(log.ok),
                             status="" if log is None else log.status,
                             cross_track_m=float(self.course.cross_track_m(min(mpc.active, self.course.n - 1),
@@ -553,6 +551,7 @@ class Topside:
                     break
                 if log is not None:
                     step["solve_ms"] = 1e3 * log.solve_s     # feedback and preparation
+                    step["preparation_ms"] = 1e3 * log.preparation_s
             else:
                 lost = self.last_rx_local is None or now - self.last_rx_local >= self.link.link_timeout_s
                 reason = "lost link" if lost else \

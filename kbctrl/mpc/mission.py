@@ -100,7 +100,7 @@ class MissionResult:
 
     def summary(self) -> dict:
         ms = 1e3 * self.log_solve_s
-        stats = _stats_ms
+        stats = time_stats_ms
         return {
             "course": self.course.name,
             "solver": self.solver,
@@ -302,8 +302,9 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms))
 
 
-def _stats_ms(ms: np.ndarray) -> dict:
+def time_stats_ms(ms) -> dict:
     """Median, p95, p99 and max of a run's times (ms)."""
+    ms = np.asarray(ms, dtype=float)
     if len(ms) == 0:
         return {"median": None, "p95": None, "p99": None, "max": None}
     return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),

@@ -847,8 +847,6 @@ class PathMPC(FollowsProgress):
             w_new, info = w_bar, SolveInfo(False, "forced failure (test)", 0)
         else:
             w_new, info = self.solver.feedback(z_init, P, budget_s)
-        P = P.copy()
-        P[:NZ] = z_init
         overrun = budget_s > 0 and time.perf_counter() - t0 - planning_s > budget_s
         if overrun:
             # Past the deadline the solution is not there in time: the shifted plan's input is.
@@ -865,6 +863,8 @@ class PathMPC(FollowsProgress):
         gap_every = self.settings.cost_gap_every
         if gap_every and info.ok and not overrun and self.solver.name == "rti" \
                 and (len(self.logs) - 1) % gap_every == 0:
+            P = P.copy()   # the measured initial state in place of the preparation's
+            P[:NZ] = z_init
             self._sample_cost_gap(t, z_init, w_new, P)
         self.a_prev = a
         self.w = self._shift(w_new)
