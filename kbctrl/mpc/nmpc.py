@@ -455,14 +455,15 @@ class RTISolver:
         self.lb_all = np.concatenate([ocp.lbg, ocp.lbx[ocp.bound_idx]])
         self.ub_all = np.concatenate([ocp.ubg, ocp.ubx[ocp.bound_idx]])
         self.n_g = len(ocp.lbg)
-        self.backoff = s.qp_backoff if s.qp_solver == "osqp" else 0.0
+        self._backend = (make_qp("osqp", eps=s.osqp_eps, max_iter=s.osqp_max_iter, polish=s.osqp_polish)
+                         if s.qp_solver == "osqp" else make_qp(s.qp_solver))
+        self.backoff = 0.0 if self._backend.exact else s.qp_backoff
         if self.backoff > 0:
-            # OSQP's tolerance is absolute as well as relative: no input is drawn in by less than 2 eps.
+            # A first-order solver's tolerance is absolute as well as relative: no input is drawn in
+            # by less than 2 eps (OSQP's; proxqp's default is tighter).
             self._back_off(np.maximum(self.backoff * s.rates, 2.0 * s.osqp_eps))
         self.qp_name = s.qp_solver
         self.solver: QPBackend | None = None
-        self._backend = (make_qp("osqp", eps=s.osqp_eps, max_iter=s.osqp_max_iter, polish=s.osqp_polish)
-                         if s.qp_solver == "osqp" else make_qp(s.qp_solver))
         self._structure = OCPStructure.from_ocp(ocp)
         self._H = _csc(ocp.H_sp, n, n)
         self._A = _csc(ocp.A_sp, len(self.lb_all), n)

@@ -149,6 +149,9 @@ class QPBackend:
     """One QP solver set up once and updated in place; see the module's doc for the problem's form."""
 
     name = "?"
+    exact = True
+    """Whether its solution meets the constraints to round-off; a first-order solver (ADMM, proximal
+    augmented Lagrangian) stops at its tolerance, and the RTI draws its bounds in for it."""
 
     def setup(self, P_upper: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, l: np.ndarray, u: np.ndarray,  # noqa: E741
               structure: OCPStructure | None = None) -> None:
@@ -210,6 +213,7 @@ class OSQPBackend(QPBackend):
     """OSQP, as the RTI set it up before the backends: polishing and adaptive rho as given, warm start."""
 
     name = "osqp"
+    exact = False
 
     def __init__(self, eps: float = 1e-3, max_iter: int = 400, polish: bool = False, **options: Any):
         self.settings = dict(eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=polish, verbose=False,
@@ -745,6 +749,7 @@ class ProxQPBackend(QPBackend):
     """proxsuite's ProxQP, sparse, warm-started from the previous result."""
 
     name = "proxqp"
+    exact = False
 
     def __init__(self, eps: float | None = None, max_iter: int = 1000, **options: Any):
         self.proxsuite = _need("proxqp")
