@@ -116,8 +116,8 @@ qp_solver: osqp     # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --q
 qp_backoff: 0.01    # for osqp and proxqp (first-order: they stop at a tolerance), the QP's input bounds and rate
                     # limits drawn in by this fraction of one sample's rate limit, and by at least 2 osqp_eps, so
                     # their tolerance-level excursions stay inside the true bounds (the applied input is projected
-                    # onto the true ones either way). Noisy tank campaign (40 runs): largest violation by the solver's own input 9.8e-4 without, 0 with 1 % alone but
-                    # 1.0e-3 in x_br's rate (0.04 m per sample: 1 % is 4e-4 m) after inaccurate solves
+                    # onto the true ones either way). Noisy tank campaign (40 runs): largest violation by the
+                    # solver's own input 9.8e-4 without, 0 with 1 % alone but 1.0e-3 in x_br's rate (0.04 m per sample: 1 % is 4e-4 m) after inaccurate solves
 osqp_eps: 1.0e-3    # OSQP absolute and relative tolerance: one real-time iteration is itself approximate, 1e-3 is ample
 osqp_max_iter: 400
 osqp_polish: false  # OSQP's solution polishing (an active-set refinement): off, it did not lower the solver's own
