@@ -216,3 +216,34 @@ def test_available_lists_what_imports():
     for n in INSTALLED:
         pkg = Q._PACKAGES.get(n)
         assert pkg is None or importlib.util.find_spec(pkg) is not None
+
+
+def test_hpipm_direct_and_through_casadi_agree(monkeypatch):
+    """HPIPM called directly (the compiled driver) and, without a compiler, through casadi.conic."""
+    if Q._hpipm_library() is None:
+        pytest.skip("no C compiler for the direct HPIPM driver")
+    rng = np.random.default_rng(11)
+    P, q, A, lo, hi, st = random_ocp_qp(rng)
+    direct = Q.make_qp("hpipm")
+    assert isinstance(direct, Q.HPIPMBackend)
+    direct.setup(P, q, A, lo, hi, st)
+    r1 = direct.solve()
+    monkeypatch.setattr(Q, "_hpipm_library", lambda: None)
+    conic = Q.make_qp("hpipm")
+    assert isinstance(conic, Q.HPIPMConicBackend)
+    conic.setup(P, q, A, lo, hi, st)
+    r2 = conic.solve()
+    assert r1.ok and r2.ok
+    np.testing.assert_allclose(r1.x, r2.x, atol=1e-5)
+    np.testing.assert_allclose(r1.x, _reference(P, q, A, lo, hi, st), atol=1e-6)
+
+
+def test_hpipm_rejects_a_qp_that_is_not_stagewise():
+    if Q._hpipm_library() is None:
+        pytest.skip("no C compiler for the direct HPIPM driver")
+    rng = np.random.default_rng(12)
+    P, q, A, lo, hi, st = random_ocp_qp(rng)
+    H = P.toarray()
+    H[st.x_idx[0][0], st.x_idx[2][0]] = 0.1     # a Hessian entry between stages 0 and 2
+    with pytest.raises(UserError, match="not a stage-wise OCP"):
+        Q.make_qp("hpipm").setup(sp.csc_matrix(H), q, A, lo, hi, st)

@@ -51,10 +51,6 @@ def _library(fn: ca.Function) -> Path | None:
     """Path of the cached shared library for ``fn`` (built if missing), or None for the VM."""
     if os.environ.get("KBCTRL_NO_COMPILE"):
         return None
-    cc = _compiler()
-    if cc is None:
-        warnings.warn("kbctrl: no C compiler found; CasADi Functions run in the virtual machine (slower)", stacklevel=2)
-        return None
     name = fn.name()
     with tempfile.TemporaryDirectory() as tmp:
         c_file = f"{name}.c"
@@ -62,22 +58,39 @@ def _library(fn: ca.Function) -> Path | None:
         gen.add(fn)
         gen.generate(tmp + os.sep)
         source = Path(tmp, c_file).read_bytes()
-        digest = hashlib.sha256(source + " ".join(CFLAGS).encode() + ca.CasadiMeta.version().encode()).hexdigest()[:16]
-        lib = cache_dir() / f"{name}_{digest}.so"
-        if not lib.exists():
-            t0 = time.perf_counter()
-            partial = Path(tmp, lib.name)
-            proc = subprocess.run([cc, *CFLAGS, "-o", str(partial), str(Path(tmp, c_file)), "-lm"],
-                                  capture_output=True, text=True)
-            if proc.returncode != 0:
-                warnings.warn(f"kbctrl: compiling {name} failed ({proc.stderr.strip()[:200]}); using the VM",
-                              stacklevel=2)
-                return None
-            # Move into place atomically, so parallel workers never load half a file.
-            staged = lib.with_name(f".{lib.name}.{os.getpid()}")
-            shutil.copyfile(partial, staged)
-            os.replace(staged, lib)
-            compile_seconds[name] = time.perf_counter() - t0
+    return shared_library(name, source, ["-lm"])
+
+
+def shared_library(name: str, source: bytes, args: list[str]) -> Path | None:
+    """C ``source`` built with gcc (``CFLAGS`` then ``args``: include paths, libraries) into the cache.
+
+    The library is named after a hash of the source, the flags and CasADi's version, and
+    built only if missing; None (with a warning) when there is no compiler or the build fails.
+    """
+    cc = _compiler()
+    if cc is None:
+        warnings.warn(f"kbctrl: no C compiler found for {name}; using the slower fallback", stacklevel=3)
+        return None
+    digest = hashlib.sha256(source + " ".join([*CFLAGS, *args]).encode()
+                            + ca.CasadiMeta.version().encode()).hexdigest()[:16]
+    lib = cache_dir() / f"{name}_{digest}.so"
+    if lib.exists():
+        return lib
+    with tempfile.TemporaryDirectory() as tmp:
+        c_file = Path(tmp, f"{name}.c")
+        c_file.write_bytes(source)
+        t0 = time.perf_counter()
+        partial = Path(tmp, lib.name)
+        proc = subprocess.run([cc, *CFLAGS, "-o", str(partial), str(c_file), *args], capture_output=True, text=True)
+        if proc.returncode != 0:
+            warnings.warn(f"kbctrl: compiling {name} failed ({proc.stderr.strip()[:200]}); using the slower fallback",
+                          stacklevel=3)
+            return None
+        # Move into place atomically, so parallel workers never load half a file.
+        staged = lib.with_name(f".{lib.name}.{os.getpid()}")
+        shutil.copyfile(partial, staged)
+        os.replace(staged, lib)
+        compile_seconds[name] = time.perf_counter() - t0
     return lib
 
 

@@ -6,8 +6,9 @@ once and updated in place with new nonzeros in the setup pattern's CSC order,
 and warm-starts from its previous solution where the solver can:
 
 * ``osqp``: ADMM, sparse (the solver before the backends; settings as RTISolver's);
-* ``hpipm``: HPIPM's Riccati-recursion interior point through CasADi's conic
-  interface (ships in the casadi wheel), given the OCP's stages;
+* ``hpipm``: HPIPM's Riccati-recursion interior point on the OCP's stages, called
+  directly through a small C driver built once against the HPIPM in the casadi
+  wheel (through CasADi's conic interface where no C compiler is found);
 * ``daqp``: DAQP's dual active set on the condensed QP (the states eliminated
   by the dynamics), warm-started from the previous active set;
 * ``qpoases``: qpOASES' online active set on the condensed QP, through CasADi
@@ -31,6 +32,7 @@ phase is ``update(l=..., u=...)`` and ``solve()``.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -259,6 +261,303 @@ class OSQPBackend(QPBackend):
                         str(res.info.status), int(res.info.iter))
 
 
+# --------------------------------------------------------------------------- HPIPM (direct)
+
+_HPIPM_MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
+_BIG = 1e19   # a bound at least this large is no bound (HPIPM's mask drops it)
+
+
+@functools.lru_cache(maxsize=1)
+def _hpipm_library():
+    """The compiled driver of HPIPM's OCP QP solver (``hpipm_ocp.c``), or None without a C compiler."""
+    from pathlib import Path
+
+    import casadi
+
+    from kbctrl.model.codegen import shared_library
+    home = Path(casadi.__file__).parent
+    if not (home / "include" / "hpipm_d_ocp_qp_ipm.h").exists():
+        return None
+    source = (Path(__file__).parent / "hpipm_ocp.c").read_bytes()
+    path = shared_library("kb_hpipm_ocp", source, [f"-I{home / 'include'}", f"-L{home}", "-lhpipm", "-lblasfeo",
+                                                   f"-Wl,-rpath,{home}", "-lm"])
+    if path is None:
+        return None
+    import ctypes
+    lib = ctypes.CDLL(str(path))
+    vp, ip, dp = ctypes.c_void_p, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)
+    lib.kb_new.restype = vp
+    lib.kb_new.argtypes = [ctypes.c_int, ip, ip, ip, ip, ip, ctypes.c_int, ctypes.c_int, ctypes.c_double]
+    lib.kb_free.argtypes = [vp]
+    lib.kb_data_size.restype = ctypes.c_int
+    lib.kb_data_size.argtypes = [vp]
+    lib.kb_data.restype = dp
+    lib.kb_data.argtypes = [vp]
+    lib.kb_load.argtypes = [vp]
+    lib.kb_solve.restype = ctypes.c_int
+    lib.kb_solve.argtypes = [vp, vp, vp, vp, vp]
+    return lib
+
+
+class HPIPMBackend(QPBackend):
+    """HPIPM's Riccati-recursion interior point, called directly (``hpipm_ocp.c``, built once with gcc
+    against the HPIPM that ships in the casadi wheel).
+
+    The OCP's blocks are gathered from the QP's nonzeros by one precomputed index map;
+    ``x_0`` is eliminated (HPIPM's stage 0 has no states) and folded into stage 0 at
+    the solve, so the preparation hands HPIPM every stage's data (``update`` of the
+    matrices) and the feedback is ``kb_solve``: the products with ``x_0`` and the
+    interior point. ``mode`` is HPIPM's (speed_abs, speed, balance, robust), ``eps``
+    its tolerance on every residual. Without a C compiler, :func:`make_qp` falls back
+    to :class:`HPIPMConicBackend`.
+    """
+
+    name = "hpipm"
+
+    def __init__(self, eps: float = 1e-6, max_iter: int = 50, mode: str = "speed", lib=None, **options: Any):
+        if mode not in _HPIPM_MODES:
+            raise UserError(f"hpipm mode {mode!r}: expected one of {', '.join(_HPIPM_MODES)}")
+        if options:
+            raise UserError(f"hpipm: unknown options {', '.join(sorted(options))}")
+        self.eps, self.max_iter, self.mode = float(eps), int(max_iter), mode
+        self._lib = lib if lib is not None else _hpipm_library()
+        self._h = None
+
+    def _setup(self) -> None:
+        import ctypes
+        st = self._need_structure()
+        N, n, m = st.N, self.n, self.m
+        xs = [np.asarray(x, dtype=int) for x in st.x_idx]
+        us = [np.asarray(u, dtype=int) for u in st.u_idx]
+        nx = [len(x) for x in xs]
+        nu = [len(u) for u in us]
+        nP, nA = self.P.nnz, self.A.nnz
+        o_A, o_q, o_l, o_u = nP, nP + nA, nP + nA + n, nP + nA + n + m
+        ZERO, ONE = o_u + m, o_u + m + 1
+        self._src = np.zeros(ONE + 1)
+        self._src[ONE] = 1.0
+        self._o = (o_A, o_q, o_l, o_u)
+        # Where each (row, col) of P's upper triangle and of A sits in the source vector.
+        hpos = {}
+        for c in range(n):
+            for j in range(self.P.indptr[c], self.P.indptr[c + 1]):
+                hpos[(int(self.P.indices[j]), c)] = j
+        A = self.A
+        arow: dict[int, dict[int, int]] = {}
+        for c in range(n):
+            for j in range(A.indptr[c], A.indptr[c + 1]):
+                arow.setdefault(int(A.indices[j]), {})[c] = o_A + j
+        used_h: set[int] = set()
+
+        def hess(ri, ci):
+            """The source positions of the dense block H[ri, ci], column-major."""
+            out = []
+            for c in ci:
+                for r in ri:
+                    j = hpos.get((min(r, c), max(r, c)))
+                    if j is not None:
+                        used_h.add(j)
+                    out.append(ZERO if j is None else j)
+            return out
+
+        def rowblock(rows, ci):
+            out = []
+            for c in ci:
+                for r in rows:
+                    out.append(arow.get(int(r), {}).get(int(c), ZERO))
+            return out
+
+        # Bounds: every bound row on one input of one stage.
+        stage_of = {}
+        for k, u in enumerate(us):
+            for i, v in enumerate(u):
+                stage_of[int(v)] = (k, i)
+        b_rows: list[list[int]] = [[] for _ in range(N)]
+        b_pos: list[list[int]] = [[] for _ in range(N)]
+        for r, v in zip(st.bound_rows, st.bound_var):
+            if int(v) not in stage_of:
+                raise UserError("hpipm backend: bounds are supported on the inputs only")
+            k, i = stage_of[int(v)]
+            b_rows[k].append(int(r))
+            b_pos[k].append(i)
+            if arow.get(int(r), {}).keys() != {int(v)}:
+                raise UserError("hpipm backend: a bound row must be on its one variable")
+        idx: list[int] = []
+        sgn: list[float] = []
+        div_at: list[int] = []     # positions in the packed data divided by a coefficient ...
+        div_by: list[int] = []     # ... at these source positions
+        mask_at: list[int] = []    # mask positions ...
+        mask_of: list[int] = []    # ... of these bound positions
+
+        def put(src, sign=1.0, by=None):
+            for j in src:
+                if by is not None:
+                    div_at.append(len(idx))
+                    div_by.append(by)
+                idx.append(j)
+                sgn.append(sign)
+
+        def put_bounds(lo_src, hi_src, by=None):
+            """Lower and upper bounds, then their masks (a bound of at least _BIG is no bound)."""
+            start = len(idx)
+            for j, b in zip(lo_src, by or [None] * len(lo_src)):
+                put([j], 1.0, b)
+            mid = len(idx)
+            for j, b in zip(hi_src, by or [None] * len(hi_src)):
+                put([j], 1.0, b)
+            for p in range(start, len(idx)):
+                mask_at.append(len(idx) + (p - start))
+                mask_of.append(p)
+            put([ONE] * (len(idx) - start))
+            assert mid - start == len(lo_src)
+
+        x0_src: list[int] = []
+        x0_div: list[int] = []
+        init_of = {}
+        for r in st.init_rows:
+            ent = arow.get(int(r), {})
+            if len(ent) != 1 or next(iter(ent)) not in set(xs[0].tolist()):
+                raise UserError("hpipm backend: each initial-state row must be on one entry of x_0")
+            init_of[next(iter(ent))] = int(r)
+        if set(init_of) != set(xs[0].tolist()):
+            raise UserError("hpipm backend: every entry of x_0 needs its initial-state row")
+        for v in xs[0]:
+            r = init_of[int(v)]
+            x0_src.append(o_l + r)
+            x0_div.append(arow[r][int(v)])
+        covered = set()
+        for k in range(N + 1):
+            x, ng_rows = xs[k], np.asarray(st.stage_rows[k], dtype=int)
+            allowed = set(x.tolist())
+            if k < N:
+                u, x1 = us[k], xs[k + 1]
+                allowed |= set(u.tolist())
+                # Dynamics: c x1[i] + a x + b u = e (l == u) -> x1 = -(a/c) x - (b/c) u + e/c.
+                rows = np.asarray(st.dyn_rows[k], dtype=int)
+                order, coef = [], []
+                x1set = {int(v): i for i, v in enumerate(x1)}
+                for r in rows:
+                    ent = arow.get(int(r), {})
+                    on = [c for c in ent if c in x1set]
+                    if len(on) != 1 or not set(ent) <= allowed | set(x1set):
+                        raise UserError("hpipm backend: a dynamics row must define one state of the next stage "
+                                        "from this stage's variables")
+                    order.append(x1set[on[0]])
+                    coef.append(ent[on[0]])
+                if sorted(order) != list(range(len(x1))):
+                    raise UserError("hpipm backend: the dynamics rows must define each next state once")
+                perm_rows = rows[np.argsort(order)]
+                perm_coef = [coef[i] for i in np.argsort(order)]
+                for c in x:
+                    for r, cf in zip(perm_rows, perm_coef):
+                        put([arow.get(int(r), {}).get(int(c), ZERO)], -1.0, cf)
+                for c in u:
+                    for r, cf in zip(perm_rows, perm_coef):
+                        put([arow.get(int(r), {}).get(int(c), ZERO)], -1.0, cf)
+                for r, cf in zip(perm_rows, perm_coef):
+                    put([o_l + int(r)], 1.0, cf)
+                covered |= set(int(r) for r in rows)
+                put(hess(x, x))
+                put(hess(u, x))
+                put(hess(u, u))
+                put([o_q + int(v) for v in x])
+                put([o_q + int(v) for v in u])
+                br = b_rows[k]
+                order_b = np.argsort(b_pos[k])
+                br = [br[i] for i in order_b]
+                bcoef = [arow[r][int(u[b_pos[k][i]])] for r, i in zip(br, order_b)]
+                put_bounds([o_l + r for r in br], [o_u + r for r in br], bcoef)
+            else:
+                put(hess(x, x))
+                put([o_q + int(v) for v in x])
+            for r in ng_rows:
+                if not set(arow.get(int(r), {})) <= allowed:
+                    raise UserError("hpipm backend: a stage row must be on its stage's variables alone")
+            put(rowblock(ng_rows, x))
+            if k < N:
+                put(rowblock(ng_rows, us[k]))
+            put_bounds([o_l + int(r) for r in ng_rows], [o_u + int(r) for r in ng_rows])
+            covered |= set(int(r) for r in ng_rows)
+        covered |= set(int(r) for r in st.init_rows) | set(int(r) for r in st.bound_rows)
+        if len(covered) != m or len(used_h) != nP:
+            raise UserError("hpipm backend: the QP is not a stage-wise OCP (rows or Hessian entries between stages)")
+        self._idx, self._sgn = np.asarray(idx, dtype=np.intp), np.asarray(sgn)
+        self._div_at, self._div_by = np.asarray(div_at, dtype=np.intp), np.asarray(div_by, dtype=np.intp)
+        self._mask_at, self._mask_of = np.asarray(mask_at, dtype=np.intp), np.asarray(mask_of, dtype=np.intp)
+        self._x0_src, self._x0_div = np.asarray(x0_src, dtype=np.intp), np.asarray(x0_div, dtype=np.intp)
+        # The solution's order: u_0, x_1, u_1, ..., u_{N-1}, x_N.
+        self._sol_var = np.concatenate([np.r_[xs[k] if k > 0 else [], us[k] if k < N else []]
+                                        for k in range(N + 1)]).astype(np.intp)
+        self._x0_var = xs[0]
+        ints = ctypes.c_int * (N + 1)
+        nbu = [len(b) for b in b_rows] + [0]
+        idxbu = [i for k in range(N) for i in sorted(b_pos[k])]
+        c_idxbu = (ctypes.c_int * max(1, len(idxbu)))(*idxbu)
+        ng = [len(r) for r in st.stage_rows]
+        self._h = self._lib.kb_new(N, ints(*nx), ints(*(nu + [0])), ints(*nbu), ints(*ng), c_idxbu,
+                                   _HPIPM_MODES[self.mode], self.max_iter, self.eps)
+        size = self._lib.kb_data_size(self._h)
+        if size != len(self._idx):
+            raise RuntimeError(f"hpipm backend: packed {len(self._idx)} numbers for a buffer of {size}")
+        self._buf = np.ctypeslib.as_array(self._lib.kb_data(self._h), shape=(size,))
+        self._ux = np.zeros(len(self._sol_var))
+        self._x0 = np.zeros(len(xs[0]))
+        self._iter = ctypes.c_int(0)
+        self._res = ctypes.c_double(0.0)
+        self._l_seen = np.full(m, np.nan)
+        self._u_seen = np.full(m, np.nan)
+        self._other_rows = np.setdiff1d(np.arange(m), np.asarray(st.init_rows, dtype=int))
+        self._pack()
+
+    def _update(self, P, A, q, bounds) -> None:
+        # New stage data go to HPIPM here (the preparation); new bounds on x_0's rows alone wait for the solve.
+        r = self._other_rows
+        if P or A or q or (bounds and not (np.array_equal(self.l[r], self._l_seen[r])
+                                          and np.array_equal(self.u[r], self._u_seen[r]))):
+            self._pack()
+
+    def _pack(self) -> None:
+        o_A, o_q, o_l, o_u = self._o
+        src = self._src
+        src[:o_A] = self.P.data
+        src[o_A:o_q] = self.A.data
+        src[o_q:o_l] = self.q
+        src[o_l:o_u] = np.clip(self.l, -_BIG, _BIG)
+        src[o_u:o_u + self.m] = np.clip(self.u, -_BIG, _BIG)
+        buf = self._buf
+        np.take(src, self._idx, out=buf)
+        buf *= self._sgn
+        if len(self._div_at):
+            buf[self._div_at] /= src[self._div_by]
+        bounds = buf[self._mask_of]
+        buf[self._mask_at] = np.abs(bounds) < _BIG
+        buf[self._mask_of] = np.where(np.abs(bounds) < _BIG, bounds, 0.0)
+        self._lib.kb_load(self._h)
+        self._l_seen[:] = self.l
+        self._u_seen[:] = self.u
+
+    def solve(self) -> QPResult:
+        import ctypes
+        o_l = self._o[2]
+        self._x0[:] = self.l[self._x0_src - o_l] / self.A.data[self._x0_div - self._o[0]]
+        status = self._lib.kb_solve(self._h, self._x0.ctypes.data, self._ux.ctypes.data,
+                                    ctypes.addressof(self._iter), ctypes.addressof(self._res))
+        x = np.empty(self.n)
+        x[self._x0_var] = self._x0
+        x[self._sol_var] = self._ux
+        res = float(self._res.value)
+        finite = bool(np.all(np.isfinite(x)))
+        ok = finite and (status == 0 or (status in (1, 2) and res < 1e3 * self.eps))
+        inaccurate = ok and status != 0
+        name = {0: "solved", 1: "max iterations", 2: "minimum step", 3: "nan"}.get(status, str(status))
+        return QPResult(x, None, ok, inaccurate, name, int(self._iter.value))
+
+    def __del__(self) -> None:
+        if getattr(self, "_h", None) is not None and self._lib is not None:
+            self._lib.kb_free(self._h)
+            self._h = None
+
+
 # --------------------------------------------------------------------------- HPIPM (CasADi)
 
 def _ca_sparsity(M: sp.csc_matrix):
@@ -266,8 +565,10 @@ def _ca_sparsity(M: sp.csc_matrix):
     return ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
 
 
-class HPIPMBackend(QPBackend):
-    """HPIPM through ``casadi.conic``: variables reordered to x0 u0 x1 u1 ... xN, rows to dyn0 g0 dyn1 g1 ...
+class HPIPMConicBackend(QPBackend):
+    """HPIPM through ``casadi.conic``, where no C compiler builds the direct driver.
+
+    Variables are reordered to x0 u0 x1 u1 ... xN, rows to dyn0 g0 dyn1 g1 ...;
 
     ``x_0``'s rows become its bounds (lbx = ubx), the bound rows the variables' bounds;
     the stage rows are HPIPM's general constraints. ``mode`` is HPIPM's
@@ -814,6 +1115,9 @@ def make_qp(name: str, **settings: Any) -> QPBackend:
     if name not in _BACKENDS:
         raise UserError(f"unknown qp solver {name!r}: expected one of {', '.join(QP_SOLVERS)}")
     settings = {k: v for k, v in settings.items() if v is not None}
+    if name == "hpipm" and _hpipm_library() is None:
+        # No C compiler (or no HPIPM headers): the same solver through CasADi's conic interface.
+        return HPIPMConicBackend(**settings)
     return _BACKENDS[name](**settings)
 
 

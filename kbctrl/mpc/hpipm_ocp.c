@@ -1,0 +1,222 @@
+/* HPIPM's OCP QP interior point, driven from kbctrl.mpc.qp with two calls per sample.
+ *
+ * kbctrl compiles this file once (gcc, against the HPIPM and BLASFEO that ship in the
+ * casadi wheel) and caches the library beside its other compiled code. The QP is
+ *
+ *   min  sum_k 0.5 [u;x]' [R S; S' Q] [u;x] + r'u + q'x
+ *   s.t. x_{k+1} = A_k x_k + B_k u_k + b_k,  x_0 = x0 (given at solve time),
+ *        lbu <= u_k[idxbu] <= ubu,  lg <= C_k x_k + D_k u_k <= ug,
+ *
+ * with stage k's data packed in one buffer (kb_load), in this order and column-major:
+ * A (nx[k+1] x nx[k]), B (nx[k+1] x nu[k]), b, Q (nx x nx, full), S (nu x nx), R (nu x nu),
+ * q, r, lbu, ubu, lbu mask, ubu mask, C (ng x nx), D (ng x nu), lg, ug, lg mask, ug mask;
+ * at stage N only Q, q, C, lg, ug and their masks. A mask entry 0 drops that side.
+ *
+ * x_0 is not a variable: kb_solve folds it into stage 0 (b_0 + A_0 x0, r_0 + S_0 x0,
+ * the general rows' bounds minus C_0 x0), so HPIPM's stage 0 has no states. That is
+ * the whole feedback phase: three small products and the interior point.
+ */
+#include <stdlib.h>
+#include <string.h>
+
+#include "hpipm_d_ocp_qp.h"
+#include "hpipm_d_ocp_qp_dim.h"
+#include "hpipm_d_ocp_qp_ipm.h"
+#include "hpipm_d_ocp_qp_sol.h"
+
+typedef struct {
+    int N;
+    int *nx, *nu, *nbu, *ng;          /* the caller's dimensions (nx[0] the eliminated state) */
+    int *hnx, *hnbx, *hns;            /* HPIPM's: hnx[0] = 0, no state bounds, no soft constraints */
+    int **idxbu;
+    double *data;                     /* the packed stage data (kb_load) */
+    int *offset;                      /* where stage k starts in data */
+    double *b0, *r0, *lg0, *ug0;      /* stage 0's vectors with x0 folded in */
+    struct d_ocp_qp_dim dim;
+    struct d_ocp_qp qp;
+    struct d_ocp_qp_sol sol;
+    struct d_ocp_qp_ipm_arg arg;
+    struct d_ocp_qp_ipm_ws ws;
+    void *mem_dim, *mem_qp, *mem_sol, *mem_arg, *mem_ws;
+} kb_hpipm;
+
+static int stage_size(const kb_hpipm *h, int k) {
+    int nx = h->nx[k], nu = k < h->N ? h->nu[k] : 0, ng = h->ng[k], nbu = k < h->N ? h->nbu[k] : 0;
+    int size = nx * nx + nx + ng * nx + 4 * ng;   /* Q, q, C, lg, ug, masks */
+    if (k < h->N) {
+        int nx1 = h->nx[k + 1];
+        size += nx1 * nx + nx1 * nu + nx1 + nu * nx + nu * nu + nu + 4 * nbu + ng * nu;
+    }
+    return size;
+}
+
+int kb_data_size(kb_hpipm *h) { return h->offset[h->N + 1]; }
+
+kb_hpipm *kb_new(int N, const int *nx, const int *nu, const int *nbu, const int *ng, const int *idxbu,
+                 int mode, int iter_max, double tol) {
+    kb_hpipm *h = calloc(1, sizeof(kb_hpipm));
+    h->N = N;
+    h->nx = calloc(N + 1, sizeof(int));
+    h->nu = calloc(N + 1, sizeof(int));
+    h->nbu = calloc(N + 1, sizeof(int));
+    h->ng = calloc(N + 1, sizeof(int));
+    h->hnx = calloc(N + 1, sizeof(int));
+    h->hnbx = calloc(N + 1, sizeof(int));
+    h->hns = calloc(N + 1, sizeof(int));
+    h->idxbu = calloc(N + 1, sizeof(int *));
+    int pos = 0;
+    for (int k = 0; k <= N; k++) {
+        h->nx[k] = nx[k];
+        h->nu[k] = k < N ? nu[k] : 0;
+        h->nbu[k] = k < N ? nbu[k] : 0;
+        h->ng[k] = ng[k];
+        h->hnx[k] = k == 0 ? 0 : nx[k];
+        h->idxbu[k] = calloc(h->nbu[k] + 1, sizeof(int));
+        for (int i = 0; i < h->nbu[k]; i++) h->idxbu[k][i] = idxbu[pos++];
+    }
+    h->offset = calloc(N + 2, sizeof(int));
+    for (int k = 0; k <= N; k++) h->offset[k + 1] = h->offset[k] + stage_size(h, k);
+    h->data = calloc(h->offset[N + 1] + 1, sizeof(double));
+    h->b0 = calloc(nx[1] + 1, sizeof(double));
+    h->r0 = calloc(h->nu[0] + 1, sizeof(double));
+    h->lg0 = calloc(ng[0] + 1, sizeof(double));
+    h->ug0 = calloc(ng[0] + 1, sizeof(double));
+
+    h->mem_dim = malloc(d_ocp_qp_dim_memsize(N));
+    d_ocp_qp_dim_create(N, &h->dim, h->mem_dim);
+    d_ocp_qp_dim_set_all(h->hnx, h->nu, h->hnbx, h->nbu, h->ng, h->hns, &h->dim);
+    h->mem_qp = malloc(d_ocp_qp_memsize(&h->dim));
+    d_ocp_qp_create(&h->dim, &h->qp, h->mem_qp);
+    h->mem_sol = malloc(d_ocp_qp_sol_memsize(&h->dim));
+    d_ocp_qp_sol_create(&h->dim, &h->sol, h->mem_sol);
+    h->mem_arg = malloc(d_ocp_qp_ipm_arg_memsize(&h->dim));
+    d_ocp_qp_ipm_arg_create(&h->dim, &h->arg, h->mem_arg);
+    d_ocp_qp_ipm_arg_set_default((enum hpipm_mode) mode, &h->arg);
+    d_ocp_qp_ipm_arg_set_iter_max(&iter_max, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_stat(&tol, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_eq(&tol, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_ineq(&tol, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_comp(&tol, &h->arg);
+    h->mem_ws = malloc(d_ocp_qp_ipm_ws_memsize(&h->dim, &h->arg));
+    d_ocp_qp_ipm_ws_create(&h->dim, &h->arg, &h->ws, h->mem_ws);
+    for (int k = 0; k < N; k++)
+        if (h->nbu[k]) d_ocp_qp_set_idxbu(k, h->idxbu[k], &h->qp);
+    return h;
+}
+
+void kb_free(kb_hpipm *h) {
+    if (!h) return;
+    for (int k = 0; k <= h->N; k++) free(h->idxbu[k]);
+    free(h->idxbu);
+    free(h->nx); free(h->nu); free(h->nbu); free(h->ng); free(h->hnx); free(h->hnbx); free(h->hns);
+    free(h->offset); free(h->data); free(h->b0); free(h->r0); free(h->lg0); free(h->ug0);
+    free(h->mem_dim); free(h->mem_qp); free(h->mem_sol); free(h->mem_arg); free(h->mem_ws);
+    free(h);
+}
+
+/* Pointers to stage k's blocks in the packed buffer. */
+typedef struct { double *A, *B, *b, *Q, *S, *R, *q, *r, *lbu, *ubu, *lbu_m, *ubu_m, *C, *D, *lg, *ug, *lg_m, *ug_m; } blocks;
+
+static blocks stage_blocks(const kb_hpipm *h, int k) {
+    blocks s;
+    memset(&s, 0, sizeof(s));
+    double *p = h->data + h->offset[k];
+    int nx = h->nx[k], nu = k < h->N ? h->nu[k] : 0, ng = h->ng[k], nbu = k < h->N ? h->nbu[k] : 0;
+    int nx1 = k < h->N ? h->nx[k + 1] : 0;
+    if (k < h->N) { s.A = p; p += nx1 * nx; s.B = p; p += nx1 * nu; s.b = p; p += nx1; }
+    s.Q = p; p += nx * nx;
+    if (k < h->N) { s.S = p; p += nu * nx; s.R = p; p += nu * nu; }
+    s.q = p; p += nx;
+    if (k < h->N) { s.r = p; p += nu; s.lbu = p; p += nbu; s.ubu = p; p += nbu; s.lbu_m = p; p += nbu;
+                    s.ubu_m = p; p += nbu; }
+    s.C = p; p += ng * nx;
+    if (k < h->N) { s.D = p; p += ng * nu; }
+    s.lg = p; p += ng; s.ug = p; p += ng; s.lg_m = p; p += ng; s.ug_m = p;
+    return s;
+}
+
+double *kb_data(kb_hpipm *h) { return h->data; }
+
+/* Hand the packed buffer (already written through kb_data) to HPIPM: the preparation phase. */
+void kb_load(kb_hpipm *h) {
+    for (int k = 0; k <= h->N; k++) {
+        blocks s = stage_blocks(h, k);
+        if (k < h->N) {
+            d_ocp_qp_set_B(k, s.B, &h->qp);
+            d_ocp_qp_set_R(k, s.R, &h->qp);
+            if (h->nbu[k]) {
+                d_ocp_qp_set_lbu(k, s.lbu, &h->qp);
+                d_ocp_qp_set_ubu(k, s.ubu, &h->qp);
+                d_ocp_qp_set_lbu_mask(k, s.lbu_m, &h->qp);
+                d_ocp_qp_set_ubu_mask(k, s.ubu_m, &h->qp);
+            }
+            if (h->ng[k]) d_ocp_qp_set_D(k, s.D, &h->qp);
+        }
+        if (k > 0) {
+            if (k < h->N) {
+                d_ocp_qp_set_A(k, s.A, &h->qp);
+                d_ocp_qp_set_b(k, s.b, &h->qp);
+                d_ocp_qp_set_S(k, s.S, &h->qp);
+                d_ocp_qp_set_r(k, s.r, &h->qp);
+            }
+            d_ocp_qp_set_Q(k, s.Q, &h->qp);
+            d_ocp_qp_set_q(k, s.q, &h->qp);
+            if (h->ng[k]) {
+                d_ocp_qp_set_C(k, s.C, &h->qp);
+                d_ocp_qp_set_lg(k, s.lg, &h->qp);
+                d_ocp_qp_set_ug(k, s.ug, &h->qp);
+            }
+        }
+        if (h->ng[k]) {
+            d_ocp_qp_set_lg_mask(k, s.lg_m, &h->qp);
+            d_ocp_qp_set_ug_mask(k, s.ug_m, &h->qp);
+        }
+    }
+}
+
+/* The feedback phase: fold x0 into stage 0 and solve. ux receives u_0, x_1, u_1, ..., u_{N-1}, x_N.
+ * Returns HPIPM's status (0 success, 1 max iterations, 2 minimum step, 3 NaN); iter and res
+ * (the largest of the stationarity, equality, inequality and complementarity residuals) out. */
+int kb_solve(kb_hpipm *h, const double *x0, double *ux, int *iter, double *res) {
+    blocks s = stage_blocks(h, 0);
+    int nx = h->nx[0], nx1 = h->nx[1], nu = h->nu[0], ng = h->ng[0];
+    for (int i = 0; i < nx1; i++) {
+        double v = s.b[i];
+        for (int j = 0; j < nx; j++) v += s.A[i + j * nx1] * x0[j];
+        h->b0[i] = v;
+    }
+    for (int i = 0; i < nu; i++) {
+        double v = s.r[i];
+        for (int j = 0; j < nx; j++) v += s.S[i + j * nu] * x0[j];
+        h->r0[i] = v;
+    }
+    for (int i = 0; i < ng; i++) {
+        double v = 0.0;
+        for (int j = 0; j < nx; j++) v += s.C[i + j * ng] * x0[j];
+        h->lg0[i] = s.lg[i] - v;
+        h->ug0[i] = s.ug[i] - v;
+    }
+    d_ocp_qp_set_b(0, h->b0, &h->qp);
+    d_ocp_qp_set_r(0, h->r0, &h->qp);
+    if (ng) {
+        d_ocp_qp_set_lg(0, h->lg0, &h->qp);
+        d_ocp_qp_set_ug(0, h->ug0, &h->qp);
+    }
+    d_ocp_qp_ipm_solve(&h->qp, &h->sol, &h->arg, &h->ws);
+    int status;
+    d_ocp_qp_ipm_get_status(&h->ws, &status);
+    d_ocp_qp_ipm_get_iter(&h->ws, iter);
+    double r[4];
+    d_ocp_qp_ipm_get_max_res_stat(&h->ws, &r[0]);
+    d_ocp_qp_ipm_get_max_res_eq(&h->ws, &r[1]);
+    d_ocp_qp_ipm_get_max_res_ineq(&h->ws, &r[2]);
+    d_ocp_qp_ipm_get_max_res_comp(&h->ws, &r[3]);
+    *res = r[0];
+    for (int i = 1; i < 4; i++) if (r[i] > *res) *res = r[i];
+    double *p = ux;
+    for (int k = 0; k <= h->N; k++) {
+        if (k > 0) { d_ocp_qp_sol_get_x(k, &h->sol, p); p += h->nx[k]; }
+        if (k < h->N) { d_ocp_qp_sol_get_u(k, &h->sol, p); p += h->nu[k]; }
+    }
+    return status;
+}
