@@ -139,6 +139,8 @@ class PlanGuidance(FollowsProgress):
         self._stuck = (0, 0)
         """(waypoint, replans for being stuck on the way to it)."""
         self.limits = self.base_limits
+        self._span = int(math.ceil(self.settings.window_m / self.settings.sample_m))
+        """Samples in the projection's window."""
 
     @property
     def planned_time_s(self) -> float | None:
@@ -187,21 +189,25 @@ class PlanGuidance(FollowsProgress):
         self.events.append(PlanEvent(t_s, reason, i, time.perf_counter() - t0, self.plan.time_s,
                                      self.plan.reverse_length_m))
 
-    def _project(self, p: np.ndarray, j0: int, tol: float | None = None, vessel: bool = False) -> tuple[int, bool]:
+    def _project(self, p: np.ndarray, j0: int, tol: float | None = None, vessel: bool = False,
+                 d2: np.ndarray | None = None, base: int = 0) -> tuple[int, bool]:
         """Nearest sample to p from j0 on, within its leg and the window; and whether p has come to the leg's end.
 
         p has come to a cusp when it is less than ``tol`` (default ``cusp_tolerance_m``) short of it
         along the arriving leg, or past it. The vessel's own position (``vessel``), at a cusp on a
         waypoint it has not reached yet, only within ``WAYPOINT_CUSP_TOL_M`` of it: the predicted
         stages still turn at the tolerance, so the plan brakes for the cusp, but the reference
-        stays forwards until the waypoint is there.
+        stays forwards until the waypoint is there. ``d2``: p's squared distances to the samples
+        from ``base`` on, where the caller has them.
         """
         leg = int(self.samples.leg[j0])
         j_end = int(self._leg_end[leg])
-        span = int(math.ceil(self.settings.window_m / self.settings.sample_m))
-        j1 = min(j_end, j0 + span)
-        d = self._xy[j0:j1 + 1] - p
-        j = j0 + int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        j1 = min(j_end, j0 + self._span)
+        if d2 is None or j1 + 1 - base > len(d2):
+            d = self._xy[j0:j1 + 1] - p
+            j = j0 + int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        else:
+            j = j0 + int(d2[j0 - base:j1 + 1 - base].argmin())
         at_end = False
         tol = self.settings.cusp_tolerance_m if tol is None else tol
         if vessel and self._is_cusp_end[leg] and self._cusp_wp[leg] >= self.active:
@@ -286,20 +292,23 @@ class PlanGuidance(FollowsProgress):
         n = len(xy_pred)
         js = np.empty(n, dtype=int)
         j = self._j
-        for k in range(n):
-            if k == 0:
-                js[0] = j
-                continue
-            j, at_end = self._project(xy_pred[k], j)
+        js[0] = j
+        # The stages' squared distances to the samples at once, over one window plus 0.2 m a stage
+        # (a stage moves ~0.06 m at cruise), then the stage-by-stage projection on rows of them; a
+        # window beyond that band is computed on its own.
+        end = min(len(self._xy), j + self._span + (n - 1) * int(math.ceil(0.2 / self.settings.sample_m)) + 1)
+        diff = xy_pred[1:, None, :] - self._xy[None, j:end, :]
+        d2 = np.einsum("kij,kij->ki", diff, diff)
+        for k in range(1, n):
+            j, at_end = self._project(xy_pred[k], j, d2=d2[k - 1], base=self._j)
             js[k] = j
             if at_end:
                 j += 1
         sm = self.samples
         out = np.zeros((n, G.N_STAGE_PARAMS))
-        out[:, [G.P0X, G.P0Y]] = self._xy[js]
-        out[:, [G.TX, G.TY]] = self._t[js]
-        wp = self.course.waypoints_m[min(self.active, self.course.n - 1)]
-        out[:, [G.WX, G.WY]] = wp
+        out[:, G.P0X:G.P0Y + 1] = self._xy[js]
+        out[:, G.TX:G.TY + 1] = self._t[js]
+        out[:, G.WX:G.WY + 1] = self.course.waypoints_m[min(self.active, self.course.n - 1)]
         out[:, G.M_LOS] = 1.0
         out[:, G.W_CTE] = self.settings.cross_track_scale
         k_wp = self.active - self._first_wp
