@@ -109,10 +109,19 @@ rti_step_damping: 0.1  # Levenberg-Marquardt term on the RTI's step in the input
                     # runs 4 % longer in all; on the shipped courses the closed-loop cost is 3-8 % higher on square,
                     # uturn, zigzag and 2-3 % lower on behind, close. It damps the step only: a converged SQP solves
                     # the same NLP (tested)
+preparation_iterations: 2  # advanced-step RTI: after a feedback whose QP moved the plan's inputs by sqp_step_tol rate
+                    # limits or more, up to this many more Gauss-Newton iterations in the preparation phase, on the
+                    # problem of the state the plan predicts for the next sample (0: plain RTI). The feedback stays one
+                    # QP. With one iteration a sample the RTI stalled where a turn's yaw ran on into the pumps' current:
+                    # it cut the wave to hold the cross-track error and lost the yaw authority it needed (f^2) to turn
+                    # back. Tank campaign (100 runs): 87 clean with 0, 98 with 2 (99 when every sample iterates twice,
+                    # 98 at sqp_step_tol 0.05); the misses left count a waypoint on the estimate that the true path missed
+sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
+                    # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
 qp_solver: osqp     # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): osqp, hpipm, daqp, qpoases, piqp,
                     # clarabel, proxqp. Measured in closed loop (README, "The QP solver"): OSQP has the shortest
-                    # whole step and feedback phase; daqp (on the condensed QP) and hpipm solve exactly but
-                    # their steps are longer (the condensing, CasADi's interface)
+                    # whole step; daqp (on the condensed QP) and hpipm (called directly) solve exactly, daqp with
+                    # the shortest feedback, but their steps are longer (the condensing; HPIPM's generic BLASFEO)
 qp_backoff: 0.01    # for osqp and proxqp (first-order: they stop at a tolerance), the QP's input bounds and rate
                     # limits drawn in by this fraction of one sample's rate limit, and by at least 2 osqp_eps, so
                     # their tolerance-level excursions stay inside the true bounds (the applied input is projected

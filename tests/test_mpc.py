@@ -217,6 +217,8 @@ def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
     ("rti_step_damping: fast\n", "'rti_step_damping'"),
     ("horizon_s: 10\n", "unknown key 'horizon_s'"),
     ("solver: magic\n", "'solver'"),
+    ("preparation_iterations: -1\n", "'preparation_iterations'"),
+    ("preparation_iterations: 1.5\n", "'preparation_iterations'"),
 ])
 def test_bad_mpc_settings_are_refused(tmp_path, text, fragment):
     from kbctrl.errors import ConfigError
@@ -302,6 +304,63 @@ def test_feedback_on_a_prepared_qp_equals_the_whole_iteration(params, settings):
         split.feedback(np.r_[s_meas, mpc.a_prev], P_pred)
 
 
+def test_preparation_iterations_converge_on_the_predicted_state(params, settings):
+    # The advanced-step preparation iterates on the problem of the predicted state; iterated far
+    # enough it reaches the NLP's solution there (IPOPT's, at the same state and warm start), and
+    # the QP it leaves prepared is linearised at that point.
+    st = settings.replace(osqp_eps=1e-6, osqp_max_iter=50000, guidance="los", sqp_step_tol=0.0)
+    mpc = PathMPC(params, st, load_course(PATHS / "square.yaml"))
+    s = np.array([5.0, 0.4, math.radians(-10), 0.14, 0.0, 0.0])
+    mpc.a_prev = np.array([1.7, 0.04, 0.05])
+    w = mpc._initial_plan(s)
+    o = mpc.ocp
+    xy = np.array([w[iz[:2]] for iz in o.iz])
+    P = o.parameters(np.r_[s, mpc.a_prev], mpc.guidance.stage_params(xy, s[:2], s[2]))
+    w_ip, info = IpoptSolver(o).solve(w, P)
+    assert info.ok
+    rti = RTISolver(o)
+    rti.prepare(w, P)
+    w_adv = rti.advance(w, P, 40)
+    assert float(o.cost(w_adv, P)) == pytest.approx(float(o.cost(w_ip, P)), rel=1e-4)
+    np.testing.assert_allclose(w_adv[o.ia[0]], w_ip[o.ia[0]], atol=1e-3)
+    # the feedback on the measured state equal to the predicted one moves it no further
+    w_fb, info = rti.feedback(np.r_[s, mpc.a_prev], P)
+    assert info.ok
+    np.testing.assert_allclose(w_fb[o.ia[0]], w_adv[o.ia[0]], atol=1e-4)
+
+
+def test_preparation_iterations_run_in_the_preparation_phase_alone(params, settings):
+    # The feedback phase is one QP whatever preparation_iterations says; the preparation
+    # iterates only after a feedback step of at least sqp_step_tol rate limits.
+    st = settings.replace(guidance="los", preparation_iterations=2, sqp_step_tol=0.1, cost_gap_every=0)
+    mpc = PathMPC(params, st, load_course(PATHS / "uturn.yaml"))
+    calls = {"feedback": 0, "prepare": 0}
+    phase = {"now": "feedback"}
+    inner = mpc.solver._embed_and_solve
+
+    def counted(*a, **k):
+        calls[phase["now"]] += 1
+        return inner(*a, **k)
+    mpc.solver._embed_and_solve = counted
+    s = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    big = 0
+    for k in range(30):
+        phase["now"] = "feedback"
+        before = calls["feedback"]
+        a = mpc.feedback(k * st.dt_s, s)
+        if mpc.logs[-1].prepared:   # (the first sample, with nothing prepared, prepares in its feedback)
+            assert calls["feedback"] - before == 1
+        big += mpc.last_step >= st.sqp_step_tol
+        phase["now"] = "prepare"
+        before = calls["prepare"]
+        mpc.prepare()
+        n = calls["prepare"] - before
+        assert n <= 2 and (n == 0) == (mpc.last_step < st.sqp_step_tol)
+        s = np.asarray(mpc.w[mpc.ocp.iz[0]][:6])   # the plant is the model: the prediction comes true
+        assert np.all(np.isfinite(a))
+    assert 0 < big < 30   # both branches were exercised
+
+
 def test_phases_are_timed_and_a_budget_overrun_applies_the_shifted_plan(params, settings):
     course = load_course(PATHS / "uturn.yaml")
     res = run_mission(params, course, settings, t_max_s=30.0)
@@ -311,15 +370,21 @@ def test_phases_are_timed_and_a_budget_overrun_applies_the_shifted_plan(params, 
     # Only the first step and waypoint changes lack a prepared QP.
     assert 1 <= s["unprepared_steps"] <= 1 + course.n
     # A budget no solve can meet: every step overruns, the shifted plan's input is applied, nothing stalls.
-    tight = settings.replace(budget_ms=1e-6)
-    mpc = PathMPC(params, tight, course)
-    res = run_mission(params, course, tight, t_max_s=30.0, mpc=mpc)
-    s = res.summary()
-    assert s["n_steps"] == 75 and s["budget_overruns"] == s["n_steps"] == mpc.budget_overruns
-    assert s["solver_failures"] == 0
-    check_logged_inputs(res, tight, params)
-    # The shifted plan of a plan that never moved is the initial input held.
-    np.testing.assert_allclose(res.log_inputs, np.tile(mpc.logs[0].a_prev, (75, 1)))
+    for iterations in (0, 2):
+        tight = settings.replace(budget_ms=1e-6, preparation_iterations=iterations, sqp_step_tol=0.0)
+        mpc = PathMPC(params, tight, course)
+        res = run_mission(params, course, tight, t_max_s=30.0, mpc=mpc)
+        s = res.summary()
+        assert s["n_steps"] == 75 and s["budget_overruns"] == s["n_steps"] == mpc.budget_overruns
+        assert s["solver_failures"] == 0
+        check_logged_inputs(res, tight, params)
+        held = np.tile(mpc.logs[0].a_prev, (75, 1))
+        if iterations == 0:
+            # The shifted plan of a plan that never moved is the initial input held.
+            np.testing.assert_allclose(res.log_inputs, held)
+        else:
+            # The preparation's own iterations still move the plan whose input an overrun applies.
+            assert np.max(np.abs(res.log_inputs - held)) > 0.1
 
 
 def test_f_steps_quantise_the_applied_wave_and_the_course_is_still_finished(params, settings):

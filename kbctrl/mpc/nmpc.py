@@ -108,7 +108,8 @@ class MPCSettings:
     qp_solver: str = "osqp"
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
-    sqp_step_tol: float = 0.0
+    sqp_step_tol: float = 0.1
+    preparation_iterations: int = 2
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
     waypoint_rule: str = "circle"
@@ -164,7 +165,7 @@ class MPCSettings:
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
 _BOOL_FIELDS = {"plan_reverse", "osqp_polish", "plan_in_current", "plan_replan_on_current"}
 GUIDANCES = ("plan", "los")
-_NONNEG_INT_FIELDS = {"cost_gap_every"}
+_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations"}
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
@@ -422,6 +423,12 @@ def build_ocp(settings: MPCSettings, params: VesselParams, fidelity: str = "pape
 
 # --------------------------------------------------------------------------- solvers
 
+def input_step(ocp: OCP, w: np.ndarray, w_bar: np.ndarray) -> float:
+    """The largest change of any planned input from ``w_bar`` to ``w``, in one sample's rate limits."""
+    ia = ocp.ia_all
+    return float(np.max(np.abs(w[ia] - w_bar[ia]).reshape(-1, NU) / ocp.settings.rates))
+
+
 @dataclass
 class SolveInfo:
     ok: bool
@@ -523,17 +530,36 @@ class RTISolver:
         self.prepare(w_bar, P)
         return self._embed_and_solve(P[:NZ])
 
+    def advance(self, w_bar: np.ndarray, P: np.ndarray, iterations: int) -> np.ndarray:
+        """Up to ``iterations`` SQP iterations on the prepared QP with ``P``'s own initial state (the
+        predicted one), each linearised anew; returns the point the QP is prepared at for the feedback.
+
+        The advanced-step RTI's preparation: the plan converges on the problem of the predicted
+        state while the vessel swims, and the feedback's one QP starts from there. Stops early
+        once the inputs move by less than ``sqp_step_tol`` of a rate limit, or on a failed solve
+        (the QP is then prepared at the last good point).
+        """
+        for _ in range(iterations):
+            w, info = self._embed_and_solve(P[:NZ])
+            if not info.ok:
+                self.prepare(w_bar, P)
+                return w_bar
+            step = input_step(self.ocp, w, w_bar)
+            self.prepare(w, P)
+            w_bar = w
+            if step < self.ocp.settings.sqp_step_tol:
+                break
+        return w_bar
+
     # ---- inside
     def _further_iterations(self, w_bar: np.ndarray, w: np.ndarray, P: np.ndarray,
                             first: SolveInfo) -> tuple[np.ndarray, SolveInfo]:
         s = self.ocp.settings
-        ia = self.ocp.ia_all
         iters, inaccurate, info = first.iterations, first.inaccurate, first
         for _ in range(s.sqp_iterations - 1):
             # Another iteration only while the plan's inputs still move by more than the tolerance
             # (a fraction of one sample's rate limit): after a reference switch, not in steady tracking.
-            step = np.max(np.abs(w[ia] - w_bar[ia]).reshape(-1, NU) / s.rates)
-            if step < s.sqp_step_tol:
+            if input_step(self.ocp, w, w_bar) < s.sqp_step_tol:
                 break
             self.prepare(w, P)
             w_bar = w
@@ -763,6 +789,8 @@ class PathMPC(FollowsProgress):
         self._shift_dst, self._shift_src = np.concatenate(dst), np.concatenate(src)
         self._prepared: tuple[np.ndarray, tuple[int, int], np.ndarray] | None = None
         self._t_next: float | None = None
+        self.last_step = math.inf
+        """How far the last feedback's QP moved the plan's inputs, in rate limits (inf before the first)."""
         self.budget_overruns = 0
         """Feedback phases that overran ``budget_ms`` (the shifted plan's input was applied)."""
 
@@ -857,6 +885,9 @@ class PathMPC(FollowsProgress):
         a_plan = w_new[o.ia[0]].copy()
         a = self.project(a_plan)
         feedback_s = time.perf_counter() - t0 - planning_s
+        # How far this sample's QP moved the plan (after the input is out): the advanced-step
+        # preparation iterates further only after a large step.
+        self.last_step = input_step(o, w_new, w_bar)
         self.logs.append(StepLog(feedback_s, info.status, info.ok, info.iterations, a_plan, self.a_prev.copy(),
                                  info.inaccurate, feedback_s=feedback_s, overrun=overrun, prepared=prepared))
         if overrun:
@@ -911,6 +942,9 @@ class PathMPC(FollowsProgress):
         planning_s = sum(e.plan_s for e in plans[n_plans:])
         P = o.parameters(np.concatenate((s, self.a_prev)), stage, current=self.current)
         self.solver.prepare(w_bar, P)
+        n_iter = self.settings.preparation_iterations
+        if n_iter and isinstance(self.solver, RTISolver) and self.last_step >= self.settings.sqp_step_tol:
+            self.w = self.solver.advance(w_bar, P, n_iter)
         self._prepared = (P, self._guidance_token(), stage)
         return planning_s
 
