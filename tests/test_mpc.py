@@ -108,13 +108,10 @@ def test_time_limit_ends_an_unfinished_run(params, settings):
     assert s["time_s"] == pytest.approx(20.0) and s["n_steps"] == math.ceil(20.0 / settings.dt_s)
 
 
-def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
-    # Two methods on the same NLP: repeated Gauss-Newton SQP steps (the RTI's QP, iterated)
-    # reach the KKT point IPOPT finds, from the same state and warm start. The step damping
-    # (rti_step_damping) slows the iterations down but leaves their fixed point where it is.
-    assert settings.rti_step_damping > 0
-    course = load_course(PATHS / "square.yaml")
-    mpc = PathMPC(params, settings.replace(osqp_eps=1e-6, osqp_max_iter=50000, guidance="los"), course)
+def _square_nlp(params, settings):
+    """One NLP on the square course: its OCP, the initial plan, the parameters and IPOPT's solution."""
+    st = settings.replace(osqp_eps=1e-6, osqp_max_iter=50000, guidance="los", sqp_step_tol=0.0)
+    mpc = PathMPC(params, st, load_course(PATHS / "square.yaml"))
     s = np.array([5.0, 0.4, math.radians(-10), 0.14, 0.0, 0.0])
     mpc.a_prev = np.array([1.7, 0.04, 0.05])
     w = mpc._initial_plan(s)
@@ -123,6 +120,15 @@ def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
     P = o.parameters(np.r_[s, mpc.a_prev], mpc.guidance.stage_params(xy, s[:2], s[2]))
     w_ip, info = IpoptSolver(o).solve(w, P)
     assert info.ok
+    return o, w, P, w_ip
+
+
+def test_sqp_iterations_converge_to_the_ipopt_solution(params, settings):
+    # Two methods on the same NLP: repeated Gauss-Newton SQP steps (the RTI's QP, iterated)
+    # reach the KKT point IPOPT finds, from the same state and warm start. The step damping
+    # (rti_step_damping) slows the iterations down but leaves their fixed point where it is.
+    assert settings.rti_step_damping > 0
+    o, w, P, w_ip = _square_nlp(params, settings)
     rti = RTISolver(o)
     costs = []
     for _ in range(40):
@@ -308,23 +314,14 @@ def test_preparation_iterations_converge_on_the_predicted_state(params, settings
     # The advanced-step preparation iterates on the problem of the predicted state; iterated far
     # enough it reaches the NLP's solution there (IPOPT's, at the same state and warm start), and
     # the QP it leaves prepared is linearised at that point.
-    st = settings.replace(osqp_eps=1e-6, osqp_max_iter=50000, guidance="los", sqp_step_tol=0.0)
-    mpc = PathMPC(params, st, load_course(PATHS / "square.yaml"))
-    s = np.array([5.0, 0.4, math.radians(-10), 0.14, 0.0, 0.0])
-    mpc.a_prev = np.array([1.7, 0.04, 0.05])
-    w = mpc._initial_plan(s)
-    o = mpc.ocp
-    xy = np.array([w[iz[:2]] for iz in o.iz])
-    P = o.parameters(np.r_[s, mpc.a_prev], mpc.guidance.stage_params(xy, s[:2], s[2]))
-    w_ip, info = IpoptSolver(o).solve(w, P)
-    assert info.ok
+    o, w, P, w_ip = _square_nlp(params, settings)
     rti = RTISolver(o)
     rti.prepare(w, P)
     w_adv = rti.advance(w, P, 40)
     assert float(o.cost(w_adv, P)) == pytest.approx(float(o.cost(w_ip, P)), rel=1e-4)
     np.testing.assert_allclose(w_adv[o.ia[0]], w_ip[o.ia[0]], atol=1e-3)
     # the feedback on the measured state equal to the predicted one moves it no further
-    w_fb, info = rti.feedback(np.r_[s, mpc.a_prev], P)
+    w_fb, info = rti.feedback(P[:o.iz[0].size], P)
     assert info.ok
     np.testing.assert_allclose(w_fb[o.ia[0]], w_adv[o.ia[0]], atol=1e-4)
 
