@@ -118,10 +118,11 @@ preparation_iterations: 2  # advanced-step RTI: after a feedback whose QP moved 
                     # 98 at sqp_step_tol 0.05); the misses left count a waypoint on the estimate that the true path missed
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
                     # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
-qp_solver: osqp     # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): osqp, hpipm, daqp, qpoases, piqp,
-                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"): OSQP has the shortest
-                    # whole step; daqp (on the condensed QP) and hpipm (called directly) solve exactly, daqp with
-                    # the shortest feedback, but their steps are longer (the condensing; HPIPM's generic BLASFEO)
+qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): hpipm, osqp, daqp, qpoases, piqp,
+                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"; 4 courses, 1833 steps):
+                    # HPIPM (Riccati interior point, called directly) whole step median 0.99 ms, p99 3.2, exact;
+                    # OSQP 1.02 and 6.0 with the shorter feedback (0.47 against 0.66 ms) but solutions at its
+                    # tolerance; daqp (condensed) has the shortest feedback (0.24 ms) and a 2.6 ms step
 qp_backoff: 0.01    # for osqp and proxqp (first-order: they stop at a tolerance), the QP's input bounds and rate
                     # limits drawn in by this fraction of one sample's rate limit, and by at least 2 osqp_eps, so
                     # their tolerance-level excursions stay inside the true bounds (the applied input is projected

@@ -394,23 +394,26 @@ def test_f_steps_quantise_the_applied_wave_and_the_course_is_still_finished(para
     check_logged_inputs(res, st, params)
 
 
-@pytest.mark.parametrize("qp", ["daqp", "hpipm"])
-def test_an_exact_qp_solver_steers_the_same_course_inside_its_bounds(params, settings, runs, qp):
+@pytest.mark.parametrize("qp", ["daqp", "osqp"])
+def test_another_qp_solver_steers_the_same_course_inside_its_bounds(params, settings, runs, qp):
     if qp == "daqp":
         pytest.importorskip("daqp")
+    assert settings.qp_solver == "hpipm"
     st = settings.replace(qp_solver=qp)
     res = run_mission(params, load_course(PATHS / "uturn.yaml"), st)
     s = res.summary()
     assert s["finished"] and s["solver_failures"] == 0
-    # An active-set or interior-point solution meets the hard bounds to round-off, with no back-off.
+    # An active-set solution meets the hard bounds to round-off with no back-off; OSQP's, which
+    # stops at its tolerance, meets them because its QP's bounds are drawn in.
     assert s["max_constraint_violation"] <= 1e-7
     check_logged_inputs(res, st, params)
-    # The same course as with OSQP, to within a few samples.
+    # The same course as with HPIPM (the default), to within a few samples.
     assert s["time_s"] == pytest.approx(runs("uturn").summary()["time_s"], abs=4 * settings.dt_s)
 
 
 def test_osqp_solves_a_qp_whose_input_bounds_are_drawn_in(params, settings):
     from kbctrl.mpc.nmpc import NS, NU, NZ, build_ocp
+    settings = settings.replace(qp_solver="osqp")
     o = build_ocp(settings, params)
     backed, plain = RTISolver(o), RTISolver(build_ocp(settings.replace(qp_backoff=0.0), params))
     delta = np.maximum(settings.qp_backoff * settings.rates, 2 * settings.osqp_eps)

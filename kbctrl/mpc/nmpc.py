@@ -105,7 +105,7 @@ class MPCSettings:
     osqp_eps: float = 1e-3
     osqp_max_iter: int = 400
     osqp_polish: bool = False
-    qp_solver: str = "osqp"
+    qp_solver: str = "hpipm"
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1

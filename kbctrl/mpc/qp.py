@@ -5,7 +5,7 @@ takes it (P upper-triangular CSC, A CSC, ``l == u`` for equalities), is set up
 once and updated in place with new nonzeros in the setup pattern's CSC order,
 and warm-starts from its previous solution where the solver can:
 
-* ``osqp``: ADMM, sparse (the solver before the backends; settings as RTISolver's);
+* ``osqp``: ADMM, sparse (the default before HPIPM was called directly; settings as RTISolver's);
 * ``hpipm``: HPIPM's Riccati-recursion interior point on the OCP's stages, called
   directly through a small C driver built once against the HPIPM in the casadi
   wheel (through CasADi's conic interface where no C compiler is found);
@@ -42,7 +42,7 @@ import scipy.sparse as sp
 from kbctrl.errors import UserError
 
 QP_SOLVERS = ("osqp", "hpipm", "daqp", "qpoases", "piqp", "clarabel", "proxqp")
-DEFAULT_QP = "osqp"
+DEFAULT_QP = "hpipm"
 _PACKAGES = {"daqp": "daqp", "piqp": "piqp", "clarabel": "clarabel", "proxqp": "proxsuite"}
 _INF = 1e20   # bounds beyond this are no bounds
 
