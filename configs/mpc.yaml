@@ -7,7 +7,7 @@ horizon: 25         # stages: 25 x 0.4 s = 10 s of prediction. A 90 deg turn tak
                     # a 6 s horizon the MPC turned myopic (it slowed down in a turn downstream of a current, where
                     # every metre swum first takes it further off), with 10 s it completes its turns (measured)
 rk4_substeps: 1     # RK4 steps per stage in the prediction: at 0.4 s the fastest mode (surge, ~1 /s) is resolved
-solver: rti         # rti: SQP real-time iteration with OSQP (default); ipopt: the full NLP to convergence (reference)
+solver: rti         # rti: SQP real-time iteration, its QP by qp_solver (default); ipopt: the full NLP to convergence (reference)
 
 # Input limits (the vessel's own f_max, x_br <= L_fin and the x_br-alpha coupling come from configs/knifebot.yaml)
 f_min_hz: -1.0      # a reversed wave up to 1 Hz may brake and back; set 0 to forbid reversing
@@ -97,7 +97,8 @@ f_step_hz: 0.0      # quantise f to the firmware's steps (the robot takes 0.5 Hz
 
 # Solver options
 budget_ms: 0.0      # hard time budget of the feedback phase (ms; 0: none). On an overrun the shifted plan's input is
-                    # applied and counted (budget_overruns); OSQP is told to stop at the budget
+                    # applied and counted (budget_overruns); OSQP is told to stop at the budget, the other QP
+                    # solvers are judged after their solve
 rti_step_damping: 0.1  # Levenberg-Marquardt term on the RTI's step in the inputs (a step of one sample's rate limit in one
                     # input costs 0.05): the full-step SQP has no line search, and on the coupled fidelity (directionally
                     # unstable) its undamped steps chattered x_br along the coupling and let turns run on. 5 courses x 16

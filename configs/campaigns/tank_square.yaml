@@ -21,8 +21,9 @@ start_offset:
 solver: rti
 mpc_settings:                     # the planned-path guidance, planned in the water's frame for the pumps' current
   guidance: plan                  # known beforehand (the EKF starts from it); each later plan takes the EKF's
-  plan_in_current: true           # estimate, but a moving estimate alone does not replan. 100 runs: 87 clean,
-  plan_replan_on_current: false   # 93 finished. Without the prior (40 runs): 28 clean, 37 finished
+  plan_in_current: true           # estimate, but a moving estimate alone does not replan. 100 runs: 99 clean,
+  plan_replan_on_current: false   # 100 finished (OSQP with one iteration a sample: 87, 93). Without the prior (40
+                                  # runs, OSQP, one iteration a sample): 28 clean, 37 finished
   current_prior_east_m_s: 0.05
 success:
   missed_approaches: 0

@@ -18,7 +18,7 @@ def add_setting_flags(ap) -> None:
                     help="circle: a waypoint counts inside its acceptance circle; gate: on crossing its gate "
                          "(default: the MPC config's, circle)")
     ap.add_argument("--qp", choices=QP_SOLVERS,
-                    help="the real-time iteration's QP solver (default: the MPC config's qp_solver, osqp)")
+                    help="the real-time iteration's QP solver (default: the MPC config's qp_solver, hpipm)")
     ap.add_argument("--budget-ms", type=float, metavar="MS",
                     help="hard time budget of the feedback phase in ms: on an overrun the shifted plan's input is "
                          "applied and counted (default: the MPC config's budget_ms, 0 = none)")
