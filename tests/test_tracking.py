@@ -168,6 +168,15 @@ def test_a_vessel_falling_behind_its_plan_is_replanned_and_then_planned_forwards
     assert np.all(gaps >= 8.0 - 1e-9) and gaps[0] < g.settings.stall_s      # one window each, before the stall rule
     # the first two replans may back again; from the third stuck replan on, only forwards
     assert g.plans[3].path.reverse_length_m == 0.0 and g.plans[4].path.reverse_length_m == 0.0
+    # and for the rest of the course: past the first waypoint, the next one straight astern is
+    # still planned forwards (a fresh guidance there backs straight to it)
+    g.progress.update(t, p, t + 0.4, np.array([-2.0, 0.0]))
+    assert g.active == 1
+    g.replan(t + 0.4, np.array([-2.0, 0.0, 0.0]), "off the path")
+    assert g.plan.path.reverse_length_m == 0.0
+    fresh = _guidance([[-2.0, 0.0]], start=(0.0, 0.0))
+    fresh.replan(0.0, np.array([0.0, 0.0, 0.0]), "start")
+    assert fresh.plan.path.reverse_length_m == pytest.approx(2.0, abs=1e-6)
     # moving at the plan's speed trips nothing
     h = _guidance([[4.0, 0.0]], lag_fraction=0.25, lag_s=8.0)
     for k in range(60):

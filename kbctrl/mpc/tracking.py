@@ -81,8 +81,9 @@ class TrackingSettings:
     of what the plan's speed there would have carried it (0: off). A vessel hovering off its
     backing leg creeps along it and never trips the stall rule."""
     forward_after: int = 3
-    """After this many replans for being stuck (stall or lag) towards one waypoint, plan forwards only:
-    a backing manoeuvre the vessel failed to sail twice is not offered a third time (0: never)."""
+    """After this many replans for being stuck (stall or lag) towards one waypoint, plan forwards only,
+    for the rest of the course: backing the vessel failed to sail, in these conditions, is not offered
+    again (0: never)."""
     window_m: float = 3.0
     """How far ahead of the last projection a position may project (m): more than a stage's travel."""
 
@@ -138,6 +139,7 @@ class PlanGuidance(FollowsProgress):
         self._progress_t: float | None = None
         self._stuck = (0, 0)
         """(waypoint, replans for being stuck on the way to it)."""
+        self._forwards_only = False
         self.limits = self.base_limits
         self._span = int(math.ceil(self.settings.window_m / self.settings.sample_m))
         """Samples in the projection's window."""
@@ -158,7 +160,10 @@ class PlanGuidance(FollowsProgress):
         if reason.startswith(("no progress", "behind the plan")):
             self._stuck = (i, self._stuck[1] + 1)
         after = self.settings.forward_after
-        reverse = self.settings.reverse and not (after and self._stuck[1] >= after)
+        if after and self._stuck[1] >= after:
+            # The vessel has not followed its plans' backing here: forwards only, for the rest of the course.
+            self._forwards_only = True
+        reverse = self.settings.reverse and not self._forwards_only
         self.plan = plan_course_in_current(pose, self.course.waypoints_m[i:], self.limits, c,
                                            headings=self.settings.headings, reverse=reverse,
                                            pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s)
