@@ -444,7 +444,9 @@ class RTISolver:
 
     * :meth:`prepare` (after the input is sent): linearise at the shifted plan,
       evaluate the QP's matrices, gradient and bounds, and hand them to the QP
-      solver (OSQP factors its KKT matrix here, DAQP condenses the states out);
+      solver (HPIPM takes its stage blocks, OSQP factors its KKT matrix, DAQP
+      condenses the states out); :meth:`advance` iterates there further on the
+      predicted initial state (the advanced-step preparation);
     * :meth:`feedback` (when the measurement arrives): embed the measured initial
       state in the bounds of the initial-value rows, which is all of the QP that
       depends on it, and solve.
@@ -539,26 +541,22 @@ class RTISolver:
         once the inputs move by less than ``sqp_step_tol`` of a rate limit, or on a failed solve
         (the QP is then prepared at the last good point).
         """
-        for _ in range(iterations):
-            w, info = self._embed_and_solve(P[:NZ])
-            if not info.ok:
-                self.prepare(w_bar, P)
-                return w_bar
-            step = input_step(self.ocp, w, w_bar)
-            self.prepare(w, P)
-            w_bar = w
-            if step < self.ocp.settings.sqp_step_tol:
-                break
-        return w_bar
+        w, info = self._embed_and_solve(P[:NZ])
+        if info.ok:
+            w, info = self._further_iterations(w_bar, w, P, info, iterations - 1)
+        self.prepare(w, P)
+        return w
 
     # ---- inside
-    def _further_iterations(self, w_bar: np.ndarray, w: np.ndarray, P: np.ndarray,
-                            first: SolveInfo) -> tuple[np.ndarray, SolveInfo]:
+    def _further_iterations(self, w_bar: np.ndarray, w: np.ndarray, P: np.ndarray, first: SolveInfo,
+                            more: int | None = None) -> tuple[np.ndarray, SolveInfo]:
+        """Up to ``more`` (default ``sqp_iterations - 1``) iterations after the QP linearised at
+        ``w_bar`` gave ``w``, while the plan's inputs still move by ``sqp_step_tol`` rate limits or
+        more: after a reference switch, not in steady tracking. On a failed solve, the last point
+        linearised at and a failed SolveInfo."""
         s = self.ocp.settings
         iters, inaccurate, info = first.iterations, first.inaccurate, first
-        for _ in range(s.sqp_iterations - 1):
-            # Another iteration only while the plan's inputs still move by more than the tolerance
-            # (a fraction of one sample's rate limit): after a reference switch, not in steady tracking.
+        for _ in range(s.sqp_iterations - 1 if more is None else more):
             if input_step(self.ocp, w, w_bar) < s.sqp_step_tol:
                 break
             self.prepare(w, P)
@@ -627,6 +625,10 @@ class IpoptSolver:
 
     def prepare(self, w_bar: np.ndarray, P: np.ndarray) -> None:
         self._w_bar = w_bar
+
+    def advance(self, w_bar: np.ndarray, P: np.ndarray, iterations: int) -> np.ndarray:
+        """Nothing to iterate in the preparation: the feedback solves the NLP to convergence."""
+        return w_bar
 
     def feedback(self, z_init: np.ndarray, P: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
         assert self._w_bar is not None
@@ -943,7 +945,7 @@ class PathMPC(FollowsProgress):
         P = o.parameters(np.concatenate((s, self.a_prev)), stage, current=self.current)
         self.solver.prepare(w_bar, P)
         n_iter = self.settings.preparation_iterations
-        if n_iter and isinstance(self.solver, RTISolver) and self.last_step >= self.settings.sqp_step_tol:
+        if n_iter and self.last_step >= self.settings.sqp_step_tol:
             self.w = self.solver.advance(w_bar, P, n_iter)
         self._prepared = (P, self._guidance_token(), stage)
         return planning_s

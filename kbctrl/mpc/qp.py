@@ -32,6 +32,7 @@ phase is ``update(l=..., u=...)`` and ``solve()``.
 """
 from __future__ import annotations
 
+import ctypes
 import functools
 from dataclasses import dataclass
 from typing import Any
@@ -283,7 +284,6 @@ def _hpipm_library():
                                                    f"-Wl,-rpath,{home}", "-lm"])
     if path is None:
         return None
-    import ctypes
     lib = ctypes.CDLL(str(path))
     vp, ip, dp = ctypes.c_void_p, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)
     lib.kb_new.restype = vp
@@ -324,7 +324,6 @@ class HPIPMBackend(QPBackend):
         self._h = None
 
     def _setup(self) -> None:
-        import ctypes
         st = self._need_structure()
         N, n, m = st.N, self.n, self.m
         xs = [np.asarray(x, dtype=int) for x in st.x_idx]
@@ -537,7 +536,6 @@ class HPIPMBackend(QPBackend):
         self._u_seen[:] = self.u
 
     def solve(self) -> QPResult:
-        import ctypes
         o_l = self._o[2]
         self._x0[:] = self.l[self._x0_src - o_l] / self.A.data[self._x0_div - self._o[0]]
         status = self._lib.kb_solve(self._h, self._x0.ctypes.data, self._ux.ctypes.data,
