@@ -42,7 +42,13 @@ plan_cross_track_scale: 2.0  # factor on the cross-track residual on the planned
                              # horizon then starts each turn before its arc, as the yaw rate needs ~10 s to build up; at
                              # 1.0 the narrow U-turn and the waypoints inside the turning circle failed, at 2.0 all 11
                              # courses finish, at 4.0 too but slower (lawnmower 195 s against 171 s)
-plan_lookahead_m: 0.8   # LOS lookahead on the planned path's tangent: well below the radius, so arcs are followed
+plan_lookahead_m: 2.5   # LOS lookahead on the planned path's tangent (a stage parameter, so both guidances share one
+                        # compiled OCP). Until 2026-12-16 the OCP used lookahead_m whatever this said (0.8 then), so
+                        # every plan figure before was measured at 2.5. Measured on the 11 courses (ratio to the
+                        # reference, paper max / slalom / coupled max): 0.8: 1.45 / 1.37 / 3.65; 1.2: 1.49 / 1.34 /
+                        # 3.71; 1.6: 1.51 / 1.34 / 3.89; 2.5: 1.61 / 1.26 / 3.77. Shorter ones follow the arcs more
+                        # tightly but overshoot the slalom's gates (a replan); 2.5 keeps every paper course but one
+                        # within 1.26
 plan_sample_m: 0.05     # spacing of the path samples the predicted positions are projected onto
 plan_cusp_tolerance_m: 0.2  # a cusp counts as reached this far short of it (twice that once the vessel has stopped)
 plan_cusp_brake_m: 0.0  # taper the speed reference over this distance before a cusp (0: none; the horizon brakes)
@@ -82,7 +88,9 @@ w_cross_track: 2.0
 w_heading: 1.0      # on |h(psi) - h_ref|^2, h the unit heading vector (chordal, no angle wrapping). Heavier heading
                     # weights made the one-iteration RTI slow down in sharp turns where the converged NLP speeds up
 w_speed: 50.0
-w_f: 0.01           # regularisation of f towards its cruise value
+w_f: 0.01           # regularisation of f towards the steady wave of the stage's speed reference (the cruise f
+                    # forwards, about f_min backing: before, f_min was pulled towards the forward cruise value,
+                    # which made hovering cheaper than backing; waypoints inside the turning circle 1.98 -> 1.61)
 w_x_br: 1.0         # weak regularisation of x_br towards x_br_nominal_m, leaving the MPC free to move the break
 x_br_nominal_m: 0.04
 w_alpha: 0.2

@@ -46,10 +46,11 @@ from kbctrl.mpc.progress import FollowsProgress, WaypointProgress
 
 # Layout of one stage's parameter vector: the tangent line (P0, T) whose LOS gives the course, the
 # waypoint pursued (W), the mode weights (LOS, pursuit, fixed heading H), the cross-track weight,
-# the speed through the water as a multiple of u_ref (negative when reversing) and the direction
-# the vessel points relative to its course over ground (+1 forwards, -1 reversing).
-P0X, P0Y, TX, TY, WX, WY, M_LOS, M_PUR, M_FIX, HX, HY, W_CTE, U_SCALE, DIR = range(14)
-N_STAGE_PARAMS = 14
+# the speed through the water as a multiple of u_ref (negative when reversing), the direction
+# the vessel points relative to its course over ground (+1 forwards, -1 reversing) and the LOS
+# lookahead (m): each guidance's own (lookahead_m for the waypoint LOS, plan_lookahead_m on a plan).
+P0X, P0Y, TX, TY, WX, WY, M_LOS, M_PUR, M_FIX, HX, HY, W_CTE, U_SCALE, DIR, LOOK = range(15)
+N_STAGE_PARAMS = 15
 TURN_ROUND_DEG = 100.0
 
 
@@ -90,7 +91,7 @@ class Guidance(FollowsProgress):
 
     def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float,
                      psi_pred: np.ndarray | None = None, t_s: float = 0.0) -> np.ndarray:
-        """Parameters of each stage (len(xy_pred), 13) from the predicted positions of the previous plan.
+        """Parameters of each stage (len(xy_pred), N_STAGE_PARAMS) from the predicted positions of the previous plan.
 
         ``psi_pred`` are the previous plan's predicted headings (default: the
         present heading at every stage); a turn round uses them to end the turn.
@@ -102,6 +103,7 @@ class Guidance(FollowsProgress):
         out = np.zeros((n, N_STAGE_PARAMS))
         out[:, U_SCALE] = 1.0
         out[:, DIR] = 1.0
+        out[:, LOOK] = self.lookahead_m
         last = self.course.n - 1
         i = min(self.active, last)
         escape = self.inside_turning_circle(xy0, psi0, self.course.waypoints_m[i])

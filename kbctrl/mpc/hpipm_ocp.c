@@ -97,6 +97,13 @@ kb_hpipm *kb_new(int N, const int *nx, const int *nu, const int *nbu, const int 
     d_ocp_qp_ipm_arg_set_tol_eq(&tol, &h->arg);
     d_ocp_qp_ipm_arg_set_tol_ineq(&tol, &h->arg);
     d_ocp_qp_ipm_arg_set_tol_comp(&tol, &h->arg);
+    if (mode == SPEED_ABS) {
+        /* The absolute form stops on complementarity alone and skips every residual; ask for
+         * the residuals once, at the exit, so that the caller can judge the solution. */
+        int one = 1;
+        d_ocp_qp_ipm_arg_set_comp_dual_sol_eq(&one, &h->arg);
+        d_ocp_qp_ipm_arg_set_comp_res_exit(&one, &h->arg);
+    }
     h->mem_ws = malloc(d_ocp_qp_ipm_ws_memsize(&h->dim, &h->arg));
     d_ocp_qp_ipm_ws_create(&h->dim, &h->arg, &h->ws, h->mem_ws);
     for (int k = 0; k < N; k++)

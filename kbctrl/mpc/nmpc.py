@@ -118,7 +118,7 @@ class MPCSettings:
     guidance: str = "los"
     plan_headings: int = 36
     plan_reverse: bool = True
-    plan_lookahead_m: float = 0.8
+    plan_lookahead_m: float = 2.5
     plan_sample_m: float = 0.05
     plan_cusp_tolerance_m: float = 0.2
     plan_cusp_brake_m: float = 0.0
@@ -375,7 +375,7 @@ class OCP:
         c = ca.SX.sym("c", NC)
         x, y, psi, u = z[0], z[1], z[2], z[3]
         a_prev = z[NX:]
-        los_n, los_e, e = G.los_direction(sp_[G.P0X], sp_[G.P0Y], sp_[G.TX], sp_[G.TY], x, y, s.lookahead_m)
+        los_n, los_e, e = G.los_direction(sp_[G.P0X], sp_[G.P0Y], sp_[G.TX], sp_[G.TY], x, y, sp_[G.LOOK])
         los = ca.vertcat(los_n, los_e)
         los = los / ca.sqrt(ca.sumsqr(los))
         to_wp = ca.vertcat(sp_[G.WX] - x, sp_[G.WY] - y)
@@ -394,7 +394,9 @@ class OCP:
             math.sqrt(s.w_heading) * (h - h_ref),
             # Speed through the water, which is what gives the fin its authority.
             math.sqrt(s.w_speed) * (u - (c[0] * ca.cos(psi) + c[1] * ca.sin(psi)) - sp_[G.U_SCALE] * s.u_ref_m_s),
-            math.sqrt(s.w_f) * (a[0] - f_cruise),
+            # f towards the steady wave of the stage's speed reference (u is linear in f): the cruise
+            # value forwards, its reversed counterpart when backing, so backing is not pulled forwards.
+            math.sqrt(s.w_f) * (a[0] - f_cruise * sp_[G.U_SCALE]),
             math.sqrt(s.w_x_br) * (a[1] - s.x_br_nominal_m),
             math.sqrt(s.w_alpha) * a[2],
             math.sqrt(s.w_rate_f) * (a[0] - a_prev[0]) / s.dt_s,
@@ -405,7 +407,7 @@ class OCP:
 
     def parameters(self, z_init: np.ndarray, stage: np.ndarray, p_vessel: np.ndarray | None = None,
                    current: np.ndarray | None = None) -> np.ndarray:
-        """The parameter vector P; ``stage`` is (N + 1, 13), one row per stage; ``current`` (north, east) m/s."""
+        """The parameter vector P; ``stage`` is (N + 1, N_STAGE_PARAMS), one row per stage; ``current`` (north, east) m/s."""
         pv = self.p_vessel if p_vessel is None else p_vessel
         c = np.zeros(NC) if current is None else np.asarray(current, dtype=float)
         return np.concatenate([z_init, stage.ravel(order="C"), pv, c])

@@ -10,8 +10,8 @@ same parameter layout as the waypoint LOS of :mod:`kbctrl.mpc.guidance`:
   prediction has come within ``cusp_tolerance_m`` of the cusp (or passed it), so
   that a stage is on the leg it will really sail;
 * reference: line of sight on the path's tangent at the projection, with the
-  lookahead ``plan_lookahead_m`` (a fraction of the turning radius, so the
-  heading follows the arcs), the cross-track error measured from that tangent
+  lookahead ``plan_lookahead_m`` (a stage parameter of the OCP; about twice the
+  turning radius, as the yaw rate takes ~10 s to build up), the cross-track error measured from that tangent
   (the distance to the path to second order), and the direction of the leg:
   reversing, the vessel points against its course and the speed reference is
   the plan's reverse speed;
@@ -52,7 +52,7 @@ WAYPOINT_CUSP_TOL_M = 0.02
 class TrackingSettings:
     """How the MPC follows a plan (the ``plan_*`` keys of mpc.yaml)."""
 
-    lookahead_m: float = 0.8
+    lookahead_m: float = 2.5
     sample_m: float = 0.05
     cusp_tolerance_m: float = 0.2
     cusp_brake_m: float = 0.0
@@ -315,6 +315,7 @@ class PlanGuidance(FollowsProgress):
         out[:, G.TX:G.TY + 1] = self._t[js]
         out[:, G.WX:G.WY + 1] = self.course.waypoints_m[min(self.active, self.course.n - 1)]
         out[:, G.M_LOS] = 1.0
+        out[:, G.LOOK] = self.settings.lookahead_m
         out[:, G.W_CTE] = self.settings.cross_track_scale
         k_wp = self.active - self._first_wp
         if 0 <= k_wp < len(self._wp_j) and self.settings.waypoint_focus > 1.0:
