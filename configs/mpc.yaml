@@ -25,13 +25,13 @@ lookahead_m: 2.5    # LOS lookahead: about twice the minimum turning radius (1.3
 turn_margin: 1.15   # los guidance: a waypoint inside 1.15 x the minimum turning circle is treated as unreachable by turning
 
 # Planned-path guidance (kbctrl/mpc/tracking.py, the planner in kbctrl/plan/)
-guidance: los       # los: line of sight on the straight legs between waypoints (default); plan: the MPC tracks a
-                    # Dubins / Reeds-Shepp path planned through all waypoints (dynamic programming over the
-                    # headings at the waypoints; in a current, planned in the water's frame), replanning when off
-                    # it. Measured (benchmarks/bench_manoeuvre.py, paper fidelity): plan finished all 11 courses
-                    # (los 9), faster on every tank course; los is faster on the wide courses with 1 m circles,
-                    # which it cuts. But on the coupled fidelity plan finished 8 of 11, and in the noisy tank_square
-                    # campaign 44 of 50 runs finished and only 19 without a missed approach: los stays the default
+guidance: plan      # plan (default): the MPC tracks a Dubins / Reeds-Shepp path planned through all waypoints (dynamic
+                    # programming over the headings at the waypoints; in a current, planned in the water's frame),
+                    # replanning when off it; los: line of sight on the straight legs between waypoints. Measured
+                    # (benchmarks/bench_manoeuvre.py, 11 courses x 2 fidelities): plan finishes all 22 (los 20: not
+                    # the slalom, not the waypoints inside the turning circle, paper fidelity) and is faster on every
+                    # tank course; the tank_square campaign (noisy, in a current) is run with it. LOS is faster on
+                    # the wide courses with 1 m circles, which it cuts (the planner goes through the centres)
 plan_headings: 36   # headings searched at each waypoint (10 deg), besides the headings of the lines between waypoints
 plan_reverse: true  # allow the reversed wave on the plan (Reeds-Shepp legs) where backing is faster
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes

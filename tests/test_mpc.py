@@ -153,9 +153,9 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
     assert data["finished"] is True and data["waypoints_reached"] == data["waypoints_total"] == 3
     assert data["fidelity"] == data["plant_fidelity"] == "paper" and data["plant_terms"] is None
     # the honest figures: the solver's own input, the applied one, inaccurate solves, the RTI's gap,
-    # and the planner's time for the same course (LOS guidance: for comparison only)
+    # and the planner's own time (the planned guidance is the default)
     assert 0.0 <= data["max_constraint_violation"] <= 1e-4 and data["applied_constraint_violation"] == 0.0
-    assert data["solver_inaccurate"] == 0 and data["guidance"] == "los" and data["replans"] == 0
+    assert data["solver_inaccurate"] == 0 and data["guidance"] == "plan" and data["replans"] == 0
     assert set(data["rti_cost_gap"]) >= {"median", "p95", "max", "samples"}
     assert data["planned_time_s"] > 0.9 * 20.0 / 0.14   # 20 m of legs at cruise, at the least
     assert set(data["solve_ms"]) == {"median", "p95", "p99", "max"}

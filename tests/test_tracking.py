@@ -8,7 +8,7 @@ from kbctrl.model.geometry import cross_track
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.course import Course, load_course
 from kbctrl.mpc.mission import run_mission
-from kbctrl.mpc.nmpc import PathMPC, load_mpc_settings
+from kbctrl.mpc.nmpc import MPCSettings, PathMPC, load_mpc_settings
 from kbctrl.mpc.tracking import PlanGuidance, TrackingSettings
 from kbctrl.plan.turning import TurnLimits
 
@@ -114,11 +114,12 @@ def test_astern_course_backs_up_with_the_mpc(params):
     assert s["max_constraint_violation"] <= 1e-4
 
 
-def test_los_guidance_is_the_default_and_plan_selectable(params):
+def test_planned_guidance_is_the_default_and_los_selectable(params):
     settings = load_mpc_settings(params=params)
     course = load_course("square")
-    assert isinstance(PathMPC(params, settings, course).guidance, G.Guidance)
-    assert isinstance(PathMPC(params, settings.replace(guidance="plan"), course).guidance, PlanGuidance)
+    assert settings.guidance == "plan" == MPCSettings().guidance
+    assert isinstance(PathMPC(params, settings, course).guidance, PlanGuidance)
+    assert isinstance(PathMPC(params, settings.replace(guidance="los"), course).guidance, G.Guidance)
 
 
 def test_a_plan_in_a_current_meets_the_waypoints_over_ground():

@@ -13,7 +13,7 @@ def add_setting_flags(ap) -> None:
     """``--guidance``, ``--waypoint-rule``, ``--qp``, ``--budget-ms`` and ``--f-step``."""
     ap.add_argument("--guidance", choices=GUIDANCES,
                     help="los: line of sight on the legs between waypoints; plan: track a planned Dubins / "
-                         "Reeds-Shepp path (default: the MPC config's, los)")
+                         "Reeds-Shepp path (default: the MPC config's, plan)")
     ap.add_argument("--waypoint-rule", choices=RULES,
                     help="circle: a waypoint counts inside its acceptance circle; gate: on crossing its gate "
                          "(default: the MPC config's, circle)")

@@ -115,7 +115,7 @@ class MPCSettings:
     waypoint_rule: str = "circle"
     waypoint_margin_sigma: float = 1.0
     cost_gap_every: int = 10
-    guidance: str = "los"
+    guidance: str = "plan"
     plan_headings: int = 36
     plan_reverse: bool = True
     plan_lookahead_m: float = 2.5
