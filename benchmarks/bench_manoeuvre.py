@@ -1,6 +1,7 @@
 """Benchmark: precision manoeuvring on tank courses, against the reference planner.
 
-``python benchmarks/bench_manoeuvre.py [--fidelity paper|coupled|both] [--guidance plan|los|both] [COURSE ...]``
+``python benchmarks/bench_manoeuvre.py [--fidelity paper|coupled|both] [--guidance plan|los|both]
+[--random N [--seed S]] [COURSE ...]``
 
 For each course: finished or not, the time sailed, the reference time (the fastest Dubins or
 Reeds-Shepp path through the waypoints' centres at the model's minimum turning radii with no
@@ -9,8 +10,13 @@ ratio (the target is at most 1.25), the MPC's own planned time, replans, missed 
 (re-approaches of a waypoint whose circle the vessel missed: a loop-back), the solver's own
 largest bound/rate violation before projection, inaccurate solves, the RTI's open-loop cost
 gap to the converged NLP (median, p95) and the MPC step time (median, p99).
+
+``--random N`` runs N tank courses drawn from ``--seed`` instead of the shipped ones, as a check on
+courses nobody tuned for: 3 to 5 waypoints, each 0.7 to 2.5 m on from the last at a heading that
+turns by up to 160 deg, acceptance circles of 0.25, 0.3 or 0.4 m, the start heading uniform.
 """
 import argparse
+import math
 import os
 import tempfile
 
@@ -19,7 +25,7 @@ os.environ.setdefault("KBCTRL_CACHE", tempfile.mkdtemp(prefix="kbctrl-bench-"))
 import numpy as np  # noqa: E402
 
 from kbctrl.model.params import load_params  # noqa: E402
-from kbctrl.mpc.course import load_course  # noqa: E402
+from kbctrl.mpc.course import Course, load_course  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
 from kbctrl.mpc.nmpc import load_mpc_settings  # noqa: E402
 from kbctrl.plan.planner import plan_course  # noqa: E402
@@ -31,12 +37,30 @@ WIDE = ["square", "zigzag", "uturn", "behind", "close"]
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--fidelity", choices=("paper", "coupled", "both"), default="paper")
 ap.add_argument("--guidance", choices=("plan", "los", "both"), default="both")
+ap.add_argument("--random", type=int, default=0, metavar="N", help="N random tank courses instead of the shipped ones")
+ap.add_argument("--seed", type=int, default=0, help="seed of the random courses (default 0)")
 ap.add_argument("courses", nargs="*", default=TANK + WIDE)
 args = ap.parse_args()
 params = load_params()
 base = load_mpc_settings(params=params)
 fids = ("paper", "coupled") if args.fidelity == "both" else (args.fidelity,)
 guid = ("plan", "los") if args.guidance == "both" else (args.guidance,)
+
+
+def random_course(seed: int, i: int) -> Course:
+    """Tank course i of the seed: a random walk of 3-5 waypoints (see the module's docstring)."""
+    rng = np.random.default_rng([seed, i])
+    heading, xy, pts = rng.uniform(-math.pi, math.pi), np.zeros(2), []
+    for _ in range(int(rng.integers(3, 6))):
+        heading += rng.uniform(-math.radians(160), math.radians(160))
+        xy = xy + rng.uniform(0.7, 2.5) * np.array([math.cos(heading), math.sin(heading)])
+        pts.append(xy.tolist())
+    return Course.from_waypoints(pts, start=(0.0, 0.0), start_psi_deg=float(rng.uniform(-180.0, 180.0)),
+                                 acceptance_radius_m=float(rng.choice([0.25, 0.3, 0.4])), name=f"rand{seed}-{i}")
+
+
+courses = ([random_course(args.seed, i) for i in range(args.random)] if args.random > 0
+           else [load_course(name) for name in args.courses])
 
 
 def reference_time(course, fid) -> float:
@@ -53,8 +77,8 @@ print(head)
 print("-" * len(head))
 for fid in fids:
     ratios: dict[str, list[float]] = {g: [] for g in guid}
-    for name in args.courses:
-        course = load_course(name)
+    for course in courses:
+        name = course.name
         ref = reference_time(course, fid)
         for g in guid:
             res = run_mission(params, course, base.replace(guidance=g), fidelity=fid)
@@ -70,5 +94,7 @@ for fid in fids:
                   f"{100 * gap['p95']:7.1f}% {s['solve_ms']['median']:6.2f} {s['solve_ms']['p99']:6.2f}", flush=True)
     for g in guid:
         r = ratios[g]
-        print(f"{fid} {g}: finished {len(r)}/{len(args.courses)}; time / reference over the finished: "
-              f"median {np.median(r) if r else float('nan'):.2f}, max {max(r) if r else float('nan'):.2f}")
+        over = sum(x > 1.25 for x in r)
+        print(f"{fid} {g}: finished {len(r)}/{len(courses)}; time / reference over the finished: "
+              f"median {np.median(r) if r else float('nan'):.2f}, max {max(r) if r else float('nan'):.2f}; "
+              f"over 1.25: {over}")
