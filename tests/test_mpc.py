@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from kbctrl.errors import ConfigError
 from kbctrl.model.fin import ray_positions
 from kbctrl.mpc.course import load_course
 from kbctrl.mpc.mission import run_mission
@@ -275,12 +276,30 @@ def test_gate_rule_counts_a_crossing_within_the_radius():
 
 
 def test_planned_guidance_backs_the_coupled_vessel_astern(params, settings):
-    # The directionally unstable vessel, swimming backwards along its plan: finished, no replan.
-    res = run_mission(params, load_course("astern"), settings.replace(guidance="plan"), fidelity="coupled")
+    # The directionally unstable vessel, told to back (plan_reverse: true; auto plans it forwards
+    # only), swimming backwards along its straight plan: finished, no replan.
+    res = run_mission(params, load_course("astern"), settings.replace(guidance="plan", plan_reverse=True),
+                      fidelity="coupled")
     s = res.summary()
     assert s["finished"] and s["replans"] == 0 and s["solver_failures"] == 0
     assert s["time_s"] < 1.1 * s["planned_time_s"] + 5.0
     assert np.mean(res.log_inputs[10:, 0] < 0) > 0.95
+
+
+def test_auto_reversing_follows_whether_the_fin_steers_astern(params, settings):
+    from kbctrl.plan.turning import steers_astern
+    # paper: the fin's own moment and the steady turn astern agree; coupled: the Munk mode reverses the turn
+    assert steers_astern(params, settings.f_min_hz, settings.alpha_max_deg, "paper")
+    assert not steers_astern(params, settings.f_min_hz, settings.alpha_max_deg, "coupled")
+    assert not steers_astern(params, 0.0, settings.alpha_max_deg, "paper")      # no reversed wave at all
+    course = load_course("astern")
+    auto = settings.replace(guidance="plan", plan_reverse="auto")
+    assert PathMPC(params, auto, course).guidance.settings.reverse
+    assert not PathMPC(params, auto, course, fidelity="coupled").guidance.settings.reverse
+    assert PathMPC(params, auto.replace(plan_reverse=True), course, fidelity="coupled").guidance.settings.reverse
+    assert not PathMPC(params, auto.replace(plan_reverse=False), course).guidance.settings.reverse
+    with pytest.raises(ConfigError, match="'plan_reverse': expected true or false or auto, got 'sometimes'"):
+        load_mpc_settings(params=params, overrides={"plan_reverse": "sometimes"})
 
 
 def test_feedback_on_a_prepared_qp_equals_the_whole_iteration(params, settings):

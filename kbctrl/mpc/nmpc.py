@@ -117,7 +117,7 @@ class MPCSettings:
     cost_gap_every: int = 10
     guidance: str = "plan"
     plan_headings: int = 36
-    plan_reverse: bool = True
+    plan_reverse: bool | str = "auto"
     plan_lookahead_m: float = 2.5
     plan_sample_m: float = 0.05
     plan_cusp_tolerance_m: float = 0.2
@@ -139,13 +139,30 @@ class MPCSettings:
     budget_ms: float = 0.0
     f_step_hz: float = 0.0
 
-    def tracking(self):
-        """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`)."""
+    def plans_reverse(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None) -> bool:
+        """Whether the planner may use the reversed wave: ``plan_reverse``, with ``auto`` resolved.
+
+        ``auto`` backs where the model steers astern with its fin
+        (:func:`kbctrl.plan.turning.steers_astern`: the paper fidelity) and plans forwards only
+        where it does not (the coupled fidelity, whose backing turn an unstable yaw mode decides).
+        """
+        if self.plan_reverse != "auto":
+            return bool(self.plan_reverse)
+        from kbctrl.plan.turning import steers_astern
+        return steers_astern(params, self.f_min_hz, self.alpha_max_deg, fidelity, terms)
+
+    def tracking(self, reverse: bool | None = None):
+        """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`).
+
+        ``reverse``: the resolved :meth:`plans_reverse` (default ``plan_reverse``, ``auto`` as true).
+        """
         from kbctrl.mpc.tracking import TrackingSettings
+        if reverse is None:
+            reverse = self.plan_reverse is True or self.plan_reverse == "auto"
         return TrackingSettings(lookahead_m=self.plan_lookahead_m, sample_m=self.plan_sample_m,
                                 cusp_tolerance_m=self.plan_cusp_tolerance_m, cusp_brake_m=self.plan_cusp_brake_m,
                                 replan_distance_m=self.plan_replan_distance_m, headings=self.plan_headings,
-                                reverse=self.plan_reverse, cross_track_scale=self.plan_cross_track_scale,
+                                reverse=reverse, cross_track_scale=self.plan_cross_track_scale,
                                 pass_straight_m=self.plan_pass_straight_m, cusp_s=self.plan_cusp_s,
                                 current_replan_s=self.plan_current_replan_s,
                                 lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
@@ -163,7 +180,7 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"plan_reverse", "osqp_polish", "plan_in_current", "plan_replan_on_current"}
+_BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations"}
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS}
@@ -212,9 +229,10 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
             if raw not in _CHOICES[name]:
                 raise ConfigError(f"{at}: expected one of {', '.join(_CHOICES[name])}, got {raw!r}")
             values[name] = raw
-        elif name in _BOOL_FIELDS:
-            if not isinstance(raw, bool):
-                raise ConfigError(f"{at}: expected true or false, got {raw!r}")
+        elif name in _BOOL_FIELDS or name == "plan_reverse":
+            if not (isinstance(raw, bool) or (name == "plan_reverse" and raw == "auto")):
+                raise ConfigError(f"{at}: expected true or false{' or auto' if name == 'plan_reverse' else ''}, "
+                                  f"got {raw!r}")
             values[name] = raw
         elif name in _NONNEG_INT_FIELDS:
             values[name] = int(number(raw, at, integer=True, nonneg=True))
@@ -766,7 +784,8 @@ class PathMPC(FollowsProgress):
                                  margin=settings.plan_turn_margin)
             # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
             limits = dataclasses.replace(limits, v_reverse_m_s=settings.plan_reverse_speed * limits.v_reverse_m_s)
-            self.guidance = PlanGuidance(course, limits, settings.u_ref_m_s, settings.tracking(),
+            self.guidance = PlanGuidance(course, limits, settings.u_ref_m_s,
+                                         settings.tracking(settings.plans_reverse(params, fidelity, terms)),
                                          settings.waypoint_rule)
         else:
             r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)

@@ -101,6 +101,39 @@ def _reverse_radius_and_speed(params: VesselParams, f_min_hz: float, alpha_max_d
 _forward_radius = functools.lru_cache(maxsize=32)(min_turn_radius)
 
 
+@functools.lru_cache(maxsize=32)
+def steers_astern(params: VesselParams, f_min_hz: float, alpha_max_deg: float, fidelity: str = "paper",
+                  terms: CoupledTerms | None = None) -> bool:
+    """Whether the fin steers the vessel when it backs: its steady turn astern goes the fin's way.
+
+    Backing straight at ``f_min_hz`` (< 0), the trailing segment deflected to ``+alpha`` at each
+    ray first yaws the vessel one way (the sign of ``r_dot`` at ``v = r = 0``: the fin's own
+    moment). Where the steady turn at that input has the same sign at every ray, the fin sets
+    the turn and a controller can steer astern along an arc. Where it has the other sign, an
+    unstable yaw mode, not the fin, decides the turn (the coupled fidelity's Munk moment: from
+    rest the yaw first goes the fin's way, then reverses and settles on the other side after
+    about 30 s), so a backing arc cannot be steered. False where reversing is unavailable.
+    """
+    import numpy as np
+
+    from kbctrl.model.dynamics import model_for, param_vector
+    if not f_min_hz < 0.0:
+        return False
+    model = model_for(params, fidelity, terms)
+    p = param_vector(params)
+    u_back = steady_state(params, (f_min_hz, 0.0, 0.0), fidelity, terms).u
+    for x_br in ray_positions(params):
+        alpha = 0.5 * min(float(alpha_max(x_br, params)), math.radians(alpha_max_deg))
+        a = (f_min_hz, x_br, alpha)
+        r_dot = float(np.asarray(model.dynamics([0.0, 0.0, 0.0, u_back, 0.0, 0.0], a, p, [0.0, 0.0]))[5, 0])
+        r_steady = steady_state(params, a, fidelity, terms).r
+        if abs(r_dot) < 1e-12 or abs(r_steady) < 1e-9:
+            continue        # a segment centred on midship exerts no moment
+        if (r_dot > 0.0) != (r_steady > 0.0):
+            return False
+    return True
+
+
 def turn_limits(params: VesselParams, *, u_ref_m_s: float, f_min_hz: float, alpha_max_deg: float,
                 fidelity: str = "paper", terms: CoupledTerms | None = None, margin: float = 1.0) -> TurnLimits:
     """The turning limits of the model at the MPC's input limits.
