@@ -321,4 +321,5 @@ def _reference_plan_time(mpc: PathMPC, course: Course) -> float | None:
     limits = turn_limits(mpc.params, u_ref_m_s=st.u_ref_m_s, f_min_hz=st.f_min_hz, alpha_max_deg=st.alpha_max_deg,
                          fidelity=mpc.fidelity, terms=mpc.terms, margin=st.plan_turn_margin)
     start = (*course.start_xy_m, course.start_psi_rad)
-    return plan_course(start, course.waypoints_m, limits, headings=st.plan_headings, reverse=st.plans_reverse(mpc.params, mpc.fidelity, mpc.terms)).time_s
+    reverse = st.plans_reverse(mpc.params, mpc.fidelity, mpc.terms)
+    return plan_course(start, course.waypoints_m, limits, headings=st.plan_headings, reverse=reverse).time_s

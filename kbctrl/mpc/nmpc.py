@@ -425,7 +425,10 @@ class OCP:
 
     def parameters(self, z_init: np.ndarray, stage: np.ndarray, p_vessel: np.ndarray | None = None,
                    current: np.ndarray | None = None) -> np.ndarray:
-        """The parameter vector P; ``stage`` is (N + 1, N_STAGE_PARAMS), one row per stage; ``current`` (north, east) m/s."""
+        """The parameter vector P; ``stage`` is (N + 1, N_STAGE_PARAMS), one row per stage.
+
+        ``current``: (north, east) m/s.
+        """
         pv = self.p_vessel if p_vessel is None else p_vessel
         c = np.zeros(NC) if current is None else np.asarray(current, dtype=float)
         return np.concatenate([z_init, stage.ravel(order="C"), pv, c])
