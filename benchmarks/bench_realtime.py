@@ -59,8 +59,8 @@ regularisation at a_{N-1}. kbctrl's RTI adds a Levenberg-Marquardt term on its s
 (rti_step_damping) and solves one QP per step, where IPOPT solves the NLP (exact Hessian,
 not Gauss-Newton) to convergence. kbctrl projects its applied input onto the bounds, rate
 limits and coupling exactly; the do-mpc loop clips to the bounds and rate limits only (its
-coupling is soft). kbctrl's whole step includes its guidance (the LOS references on the
-predicted positions), do-mpc's make_step its own Python bookkeeping (the time-varying
+coupling is soft). kbctrl's whole step includes its guidance (the default planned path's
+references on the predicted positions), do-mpc's make_step its own Python bookkeeping (the time-varying
 parameters, its data log). The cost is comparable, not identical.
 
 OpenBLAS, OpenMP and MKL are held to one thread (before numpy is imported): the daqp
