@@ -38,7 +38,7 @@ plan_reverse: auto  # allow the reversed wave on the plan (Reeds-Shepp legs) whe
                     # it does not (the coupled fidelity: backing from straight, the fin's +alpha first yaws it one
                     # way and the unstable Munk mode settles it on the other after ~30 s, so no backing arc can be
                     # steered). Coupled fidelity, forwards only against backing: the 11 courses 11/11 with no
-                    # replan (ratio median 1.14, max 2.52) against 11/11 with 15 lag replans (1.12, 3.77); 20
+                    # replan (ratio median 1.14, max 2.52) against 11/11 with 12 replans (1.12, 3.77); 20
                     # random tank courses 20/20 (median 2.33) against 17/20 (2.53)
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
