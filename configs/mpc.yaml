@@ -39,7 +39,7 @@ plan_reverse: auto  # allow the reversed wave on the plan (Reeds-Shepp legs) whe
                     # way and the unstable Munk mode settles it on the other after ~30 s, so no backing arc can be
                     # steered). Coupled fidelity, forwards only against backing: the 11 courses 11/11 with no
                     # replan (ratio median 1.14, max 2.52) against 11/11 with 12 replans (1.12, 3.77); 20
-                    # random tank courses 20/20 (median 2.33) against 17/20 (2.53)
+                    # random tank courses (bench_manoeuvre.py --random 20) 20/20 (median 2.10) against 18/20 (2.76)
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
@@ -95,7 +95,7 @@ w_heading: 1.0      # on |h(psi) - h_ref|^2, h the unit heading vector (chordal,
                     # weights made the one-iteration RTI slow down in sharp turns where the converged NLP speeds up
 w_speed: 50.0
 w_f: 0.01           # regularisation of f towards the steady wave of the stage's speed reference (the cruise f
-                    # forwards, about f_min backing: before, f_min was pulled towards the forward cruise value,
+                    # forwards, about f_min backing: before, a backing f was pulled towards the forward cruise f,
                     # which made hovering cheaper than backing; waypoints inside the turning circle 1.98 -> 1.61)
 w_x_br: 1.0         # weak regularisation of x_br towards x_br_nominal_m, leaving the MPC free to move the break
 x_br_nominal_m: 0.04
