@@ -151,14 +151,11 @@ class MPCSettings:
         from kbctrl.plan.turning import steers_astern
         return steers_astern(params, self.f_min_hz, self.alpha_max_deg, fidelity, terms)
 
-    def tracking(self, reverse: bool | None = None):
-        """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`).
-
-        ``reverse``: the resolved :meth:`plans_reverse` (default ``plan_reverse``, ``auto`` as true).
-        """
+    def tracking(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None):
+        """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`) for this
+        model, ``plan_reverse`` resolved by :meth:`plans_reverse`."""
         from kbctrl.mpc.tracking import TrackingSettings
-        if reverse is None:
-            reverse = self.plan_reverse is True or self.plan_reverse == "auto"
+        reverse = self.plans_reverse(params, fidelity, terms)
         return TrackingSettings(lookahead_m=self.plan_lookahead_m, sample_m=self.plan_sample_m,
                                 cusp_tolerance_m=self.plan_cusp_tolerance_m, cusp_brake_m=self.plan_cusp_brake_m,
                                 replan_distance_m=self.plan_replan_distance_m, headings=self.plan_headings,
@@ -229,10 +226,13 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
             if raw not in _CHOICES[name]:
                 raise ConfigError(f"{at}: expected one of {', '.join(_CHOICES[name])}, got {raw!r}")
             values[name] = raw
-        elif name in _BOOL_FIELDS or name == "plan_reverse":
-            if not (isinstance(raw, bool) or (name == "plan_reverse" and raw == "auto")):
-                raise ConfigError(f"{at}: expected true or false{' or auto' if name == 'plan_reverse' else ''}, "
-                                  f"got {raw!r}")
+        elif name in _BOOL_FIELDS:
+            if not isinstance(raw, bool):
+                raise ConfigError(f"{at}: expected true or false, got {raw!r}")
+            values[name] = raw
+        elif name == "plan_reverse":
+            if not (isinstance(raw, bool) or raw == "auto"):
+                raise ConfigError(f"{at}: expected true or false or auto, got {raw!r}")
             values[name] = raw
         elif name in _NONNEG_INT_FIELDS:
             values[name] = int(number(raw, at, integer=True, nonneg=True))
@@ -788,7 +788,7 @@ class PathMPC(FollowsProgress):
             # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
             limits = dataclasses.replace(limits, v_reverse_m_s=settings.plan_reverse_speed * limits.v_reverse_m_s)
             self.guidance = PlanGuidance(course, limits, settings.u_ref_m_s,
-                                         settings.tracking(settings.plans_reverse(params, fidelity, terms)),
+                                         settings.tracking(params, fidelity, terms),
                                          settings.waypoint_rule)
         else:
             r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)
