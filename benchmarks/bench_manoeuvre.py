@@ -5,8 +5,8 @@
 
 For each course: finished or not, the time sailed, the reference time (the fastest Dubins or
 Reeds-Shepp path through the waypoints' centres at the model's minimum turning radii with no
-margin, 0.14 m/s forwards and the speed at f_min backwards, 72 headings per waypoint), their
-ratio (the target is at most 1.25), the MPC's own planned time, replans, missed approaches
+margin, 0.14 m/s forwards whatever the MPC's own speeds, the speed at f_min backwards, 72
+headings per waypoint), their ratio (the target is at most 1.25), the MPC's own planned time, replans, missed approaches
 (re-approaches of a waypoint whose circle the vessel missed: a loop-back), the solver's own
 largest bound/rate violation before projection, inaccurate solves, the RTI's open-loop cost
 gap to the converged NLP (median, p95) and the MPC step time (median, p99).
@@ -63,8 +63,13 @@ courses = ([random_course(args.seed, i) for i in range(args.random)] if args.ran
            else [load_course(name) for name in args.courses])
 
 
+# The reference planner's forward speed, fixed (not the MPC's settings): the issue's 0.14 m/s, the
+# steady speed at f = 1.7 Hz. The MPC's plan may be sailed faster (plan_speed_m_s).
+REFERENCE_SPEED_M_S = 0.14
+
+
 def reference_time(course, fid) -> float:
-    lim = turn_limits(params, u_ref_m_s=base.u_ref_m_s, f_min_hz=base.f_min_hz, alpha_max_deg=base.alpha_max_deg,
+    lim = turn_limits(params, u_ref_m_s=REFERENCE_SPEED_M_S, f_min_hz=base.f_min_hz, alpha_max_deg=base.alpha_max_deg,
                       fidelity=fid)
     start = (*course.start_xy_m, course.start_psi_rad)
     return min(plan_course(start, course.waypoints_m, lim, headings=72, reverse=rev).time_s for rev in (False, True))

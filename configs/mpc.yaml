@@ -19,7 +19,7 @@ rate_alpha_deg_s: 60.0  # trailing-segment slew: the ray motors move the mean an
                         # the fin's mean shape quasi-steady, as the force model assumes
 
 # Guidance (line of sight on the active segment, see kbctrl/mpc/guidance.py)
-u_ref_m_s: 0.14     # cruise surge speed: steady at f = 1.7 Hz, leaving the wave up to 3 Hz as margin to steer and recover
+u_ref_m_s: 0.14     # cruise surge speed (the LOS guidance's; the planned path has its own below): steady at f = 1.7 Hz
 lookahead_m: 2.5    # LOS lookahead: about twice the minimum turning radius (1.32 m paper, 0.87 m coupled fidelity), so the
                     # heading loop converges without overshoot
 turn_margin: 1.15   # los guidance: a waypoint inside 1.15 x the minimum turning circle is treated as unreachable by turning
@@ -44,6 +44,18 @@ plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
 plan_reverse_speed: 1.0 # the planned backing speed as a fraction of the speed at f_min
+plan_speed_m_s: 0.20    # the planned path's forward speed through the water (f about 2.4 Hz, 0.6 Hz below f_max). The
+                        # turning radius does not depend on f in this model, so a faster plan is shorter in time on
+                        # arcs and straights alike. Measured on the 11 courses, plan_approach_speed_m_s 0 (time / the
+                        # reference planner's at 0.14 m/s; paper median, max / coupled median, max): 0.14: 1.07,
+                        # 1.61 / 1.14, 2.52; 0.18: 0.90, 1.54 / 0.90, 2.02; 0.20: 0.82, 1.46 / 0.81, 1.84; 0.22:
+                        # 0.75, 1.19 / 0.74, 1.70. Faster, the noisy tank campaign missed more circles (100 runs:
+                        # 99 succeed at 0.14, 96 at 0.18, 98 at 0.20): hence the approach speed below
+plan_approach_speed_m_s: 0.14  # forward speed near the active waypoint: along the path within its acceptance radius
+                               # + 0.35 m of it (0.6 m at least, where the cross-track error weighs twice), so the
+                               # circle is entered and crossed slower (0: the plan's speed throughout).
+                               # tank_square campaign at plan_speed 0.20: 100/100 succeed with it (95.9 s median),
+                               # 98/100 without (91.8 s); the 11 courses: paper 0.85 / 1.50, coupled 0.83 / 1.92
 plan_cross_track_scale: 2.0  # factor on the cross-track residual on the planned path (4 x w_cross_track as weight): the
                              # horizon then starts each turn before its arc, as the yaw rate needs ~10 s to build up; at
                              # 1.0 the narrow U-turn and the waypoints inside the turning circle failed, at 2.0 all 11

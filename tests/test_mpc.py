@@ -76,9 +76,11 @@ def test_constraints_hold_in_every_logged_step(runs, settings, params, name):
     assert s["applied_constraint_violation"] <= TOL
     assert s["max_constraint_violation"] <= 1e-4
     assert s["solver_inaccurate"] == 0
-    # the controller does use all three inputs
+    # the controller does use all three inputs (alpha's peak is the run's: 19.8 deg on square at the
+    # plan's 0.2 m/s, 20+ at 0.14; the plan's arcs, at 1.5 times the minimum radius, need well under
+    # the largest deflection)
     assert np.ptp(res.log_inputs[:, 0]) > 0.5 and np.ptp(res.log_inputs[:, 1]) > 0.01
-    assert np.max(np.abs(res.log_inputs[:, 2])) > math.radians(20)
+    assert np.max(np.abs(res.log_inputs[:, 2])) > math.radians(12)
 
 
 def test_rays_keep_x_br_on_a_ray(runs, settings, params):
@@ -158,7 +160,8 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
     assert 0.0 <= data["max_constraint_violation"] <= 1e-4 and data["applied_constraint_violation"] == 0.0
     assert data["solver_inaccurate"] == 0 and data["guidance"] == "plan" and data["replans"] == 0
     assert set(data["rti_cost_gap"]) >= {"median", "p95", "max", "samples"}
-    assert data["planned_time_s"] > 0.9 * 20.0 / 0.14   # 20 m of legs at cruise, at the least
+    speed = load_mpc_settings().plan_speed_m_s
+    assert data["planned_time_s"] > 0.9 * 20.0 / speed   # 20 m of legs at the plan's speed, at the least
     assert set(data["solve_ms"]) == {"median", "p95", "p99", "max"}
     assert all(isinstance(v, float) and v > 0 for v in data["solve_ms"].values())
     assert data["horizon"] * data["dt_s"] >= 5.0
@@ -277,9 +280,12 @@ def test_gate_rule_counts_a_crossing_within_the_radius():
 
 def test_planned_guidance_backs_the_coupled_vessel_astern(params, settings):
     # The directionally unstable vessel, told to back (plan_reverse: true; auto plans it forwards
-    # only), swimming backwards along its straight plan: finished, no replan.
-    res = run_mission(params, load_course("astern"), settings.replace(guidance="plan", plan_reverse=True),
-                      fidelity="coupled")
+    # only), swimming backwards along its straight plan: finished, no replan. Planned at 0.14 m/s
+    # forwards, where backing the 4 m straight is the fastest plan (at the default 0.2 m/s a turn
+    # round forwards with a shorter backing leg is, and the coupled vessel cannot steer that).
+    res = run_mission(params, load_course("astern"),
+                      settings.replace(guidance="plan", plan_reverse=True, plan_speed_m_s=0.14), fidelity="coupled")
+    assert res.summary()["plan_events"][0]["reverse_length_m"] == pytest.approx(4.0, abs=0.05)
     s = res.summary()
     assert s["finished"] and s["replans"] == 0 and s["solver_failures"] == 0
     assert s["time_s"] < 1.1 * s["planned_time_s"] + 5.0

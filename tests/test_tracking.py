@@ -49,6 +49,34 @@ def test_straight_astern_backs_up():
     np.testing.assert_allclose(st[:, G.U_SCALE], -0.084 / 0.14)
 
 
+def test_speed_references_are_the_plan_s_own_and_slow_to_the_approach_speed_near_the_waypoint():
+    fast = TurnLimits(r_forward_m=1.5, r_reverse_m=1.5, v_forward_m_s=0.20, v_reverse_m_s=0.084)
+    course = Course.from_waypoints([[3.0, 0.0], [6.0, 0.0]], start=(0.0, 0.0), acceptance_radius_m=0.3)
+    g = PlanGuidance(course, fast, 0.14, TrackingSettings(approach_speed_m_s=0.14, waypoint_focus_m=0.6))
+    xs = np.arange(0.0, 4.01, 0.2)                      # stages along the straight, through waypoint 0 at x = 3
+    st = g.stage_params(np.column_stack([xs, np.zeros_like(xs)]), np.zeros(2), 0.0)
+    near = np.abs(xs - 3.0) < 0.65 - 0.03   # within the approach zone, radius 0.3 + 0.35 m (to the sample spacing)
+    far = np.abs(xs - 3.0) > 0.65 + 0.03
+    np.testing.assert_allclose(st[near, G.U_SCALE], 1.0)           # 0.14 / u_ref
+    np.testing.assert_allclose(st[far, G.U_SCALE], 0.20 / 0.14)    # the plan's speed / u_ref
+    # no approach speed: the plan's speed throughout
+    g0 = PlanGuidance(course, fast, 0.14, TrackingSettings())
+    st0 = g0.stage_params(np.column_stack([xs, np.zeros_like(xs)]), np.zeros(2), 0.0)
+    np.testing.assert_allclose(st0[:, G.U_SCALE], 0.20 / 0.14)
+
+
+def test_plan_limits_sail_at_the_plan_speed_and_refuse_one_beyond_f_max(params):
+    from kbctrl.errors import UserError
+    from kbctrl.sim.steady import steady_state
+    st = load_mpc_settings(params=params)
+    lim = st.plan_limits(params)
+    assert lim.v_forward_m_s == st.plan_speed_m_s
+    top = st.f_max_hz * steady_state(params, (1.0, 0.0, 0.0), "paper").u
+    assert st.plan_speed_m_s < top
+    with pytest.raises(UserError, match="plan_speed_m_s"):
+        st.replace(plan_speed_m_s=1.05 * top).plan_limits(params)
+
+
 def test_stages_cross_a_cusp_only_when_they_reach_it():
     g = _guidance([[-2.0, 0.0], [-4.0, 0.0]])
     g.stage_params(np.zeros((2, 2)), np.zeros(2), 0.0)

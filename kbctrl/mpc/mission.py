@@ -316,10 +316,8 @@ def _reference_plan_time(mpc: PathMPC, course: Course) -> float | None:
     if mpc.plan_events:
         return None
     from kbctrl.plan.planner import plan_course
-    from kbctrl.plan.turning import turn_limits
     st = mpc.settings
-    limits = turn_limits(mpc.params, u_ref_m_s=st.u_ref_m_s, f_min_hz=st.f_min_hz, alpha_max_deg=st.alpha_max_deg,
-                         fidelity=mpc.fidelity, terms=mpc.terms, margin=st.plan_turn_margin)
+    limits = st.plan_limits(mpc.params, mpc.fidelity, mpc.terms)
     start = (*course.start_xy_m, course.start_psi_rad)
     reverse = st.plans_reverse(mpc.params, mpc.fidelity, mpc.terms)
     return plan_course(start, course.waypoints_m, limits, headings=st.plan_headings, reverse=reverse).time_s

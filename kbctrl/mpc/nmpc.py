@@ -125,6 +125,8 @@ class MPCSettings:
     plan_replan_distance_m: float = 0.6
     plan_turn_margin: float = 1.5
     plan_reverse_speed: float = 1.0
+    plan_speed_m_s: float = 0.20
+    plan_approach_speed_m_s: float = 0.14
     plan_cross_track_scale: float = 2.0
     plan_in_current: bool = False
     current_prior_north_m_s: float = 0.0
@@ -151,6 +153,20 @@ class MPCSettings:
         from kbctrl.plan.turning import steers_astern
         return steers_astern(params, self.f_min_hz, self.alpha_max_deg, fidelity, terms)
 
+    def plan_limits(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None):
+        """The planner's turning limits (:class:`kbctrl.plan.turning.TurnLimits`): the model's minimum
+        radii times ``plan_turn_margin``, forwards at ``plan_speed_m_s``, backwards at
+        ``plan_reverse_speed`` times the speed at f_min."""
+        top = self.f_max_hz * steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u   # u is linear in f
+        if self.plan_speed_m_s > top:
+            raise UserError(f"MPC settings: 'plan_speed_m_s' ({self.plan_speed_m_s:g} m/s) exceeds the {fidelity} "
+                            f"model's straight speed at f_max_hz = {self.f_max_hz:g} Hz ({top:.3f} m/s)")
+        limits = turn_limits(params, u_ref_m_s=self.plan_speed_m_s, f_min_hz=self.f_min_hz,
+                             alpha_max_deg=self.alpha_max_deg, fidelity=fidelity, terms=terms,
+                             margin=self.plan_turn_margin)
+        # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
+        return dataclasses.replace(limits, v_reverse_m_s=self.plan_reverse_speed * limits.v_reverse_m_s)
+
     def tracking(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None):
         """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`) for this
         model, ``plan_reverse`` resolved by :meth:`plans_reverse`."""
@@ -164,6 +180,7 @@ class MPCSettings:
                                 current_replan_s=self.plan_current_replan_s,
                                 lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
                                 waypoint_focus=self.plan_waypoint_focus,
+                                approach_speed_m_s=self.plan_approach_speed_m_s,
                                 current_change_m_s=0.02 if self.plan_replan_on_current else math.inf)
 
     @property
@@ -184,7 +201,8 @@ _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "q
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
-                    "plan_pass_straight_m", "plan_cusp_s", "plan_lag_fraction", "budget_ms", "f_step_hz", "qp_backoff"})
+                    "plan_pass_straight_m", "plan_cusp_s", "plan_approach_speed_m_s", "plan_lag_fraction", "budget_ms",
+                    "f_step_hz", "qp_backoff"})
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None,
@@ -782,12 +800,7 @@ class PathMPC(FollowsProgress):
         self.rays = ray_positions(params) if rays else None
         self.guidance: G.Guidance | PlanGuidance
         if settings.guidance == "plan":
-            limits = turn_limits(params, u_ref_m_s=settings.u_ref_m_s, f_min_hz=settings.f_min_hz,
-                                 alpha_max_deg=settings.alpha_max_deg, fidelity=fidelity, terms=terms,
-                                 margin=settings.plan_turn_margin)
-            # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
-            limits = dataclasses.replace(limits, v_reverse_m_s=settings.plan_reverse_speed * limits.v_reverse_m_s)
-            self.guidance = PlanGuidance(course, limits, settings.u_ref_m_s,
+            self.guidance = PlanGuidance(course, settings.plan_limits(params, fidelity, terms), settings.u_ref_m_s,
                                          settings.tracking(params, fidelity, terms),
                                          settings.waypoint_rule)
         else:

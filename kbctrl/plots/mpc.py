@@ -68,7 +68,10 @@ def plot_states(res, path: str | Path) -> Path:
     fig, axes = subplots(4, 1, figsize=(9, 9), sharex=True)
     axes[0].plot(tr.t_s, tr.states[:, 3], label="surge u")
     axes[0].plot(tr.t_s, tr.states[:, 4], label="sway v")
-    axes[0].axhline(res.settings.u_ref_m_s, color="0.5", ls=":", label="u_ref")
+    if res.settings.guidance == "plan":
+        axes[0].axhline(res.settings.plan_speed_m_s, color="0.5", ls=":", label="plan speed (forwards)")
+    else:
+        axes[0].axhline(res.settings.u_ref_m_s, color="0.5", ls=":", label="u_ref")
     axes[0].set_ylabel("velocity [m/s]")
     axes[1].plot(tr.t_s, np.degrees(tr.states[:, 5]), label="yaw rate r")
     axes[1].set_ylabel("yaw rate [deg/s]")
