@@ -9,7 +9,9 @@ median at most 0.02 of do-mpc's step in the same run.
 Printed, after an environment line (versions, cores, machine load from os.getloadavg(),
 BLAS threads) so that readers can judge the noise:
 
-1. For each QP solver (``--qp``, default osqp, daqp and hpipm, those installed) and each
+1. For each QP solver (``--qp``, default osqp, daqp, hpipm and hpipm-sens, those installed;
+   hpipm-sens is HPIPM with ``rti_feedback: sensitivity``: the QP solved in the preparation
+   at the predicted state, the feedback its tangential predictor) and each
    course (default square, uturn, slalom, tank_square; ``--fidelity`` of the MPC's model
    and the plant alike, default paper) one closed-loop run (``run_mission``, the shipped
    settings with ``qp_solver`` set and ``cost_gap_every: 0``, so that no IPOPT reference
@@ -17,7 +19,8 @@ BLAS threads) so that readers can judge the noise:
    preparation's median / p99, the whole step's median / p99 / max (ms, all over the steps
    after the first, which includes the warm-up), steps, finished, the largest violation of
    the hard input constraints by the solver's own first inputs (``max_constraint_violation``),
-   solver failures and unprepared steps. Under each solver a pooled line: medians and p99 of
+   solver failures, unprepared steps and (sens) the feedbacks that were the predictor's
+   (``sensitivity_feedbacks``). Under each solver a pooled line: medians and p99 of
    all its runs' per-step times (``log_feedback_s``, ``log_preparation_s``, ``log_solve_s``
    of the MissionResult, each run's first step left out), PASS/FAIL against each target.
 2. do-mpc (if importable; it is not a dependency of kbctrl) in the same process right
@@ -98,8 +101,12 @@ DOMPC_RATIO = 0.02
 LEG_S = 40.0   # do-mpc's heading reference: straight this long, then 90 deg to starboard
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-ap.add_argument("--qp", nargs="+", choices=QP_SOLVERS, default=["osqp", "daqp", "hpipm"],
-                help="the RTI's QP solvers (default osqp daqp hpipm)")
+# hpipm-sens: HPIPM with rti_feedback: sensitivity (the QP solved in the preparation, the feedback its predictor)
+VARIANTS = {"hpipm-sens": ("hpipm", {"rti_feedback": "sensitivity"})}
+ap.add_argument("--qp", nargs="+", choices=QP_SOLVERS + tuple(VARIANTS),
+                default=["osqp", "daqp", "hpipm", "hpipm-sens"],
+                help="the RTI's QP solvers (default osqp daqp hpipm hpipm-sens; hpipm-sens: HPIPM with "
+                     "rti_feedback: sensitivity)")
 ap.add_argument("--fidelity", choices=("paper", "coupled"), default="paper")
 ap.add_argument("--dompc-steps", type=int, default=0,
                 help="do-mpc closed-loop steps (default: the largest pooled step count of the kbctrl runs)")
@@ -117,9 +124,9 @@ print(f"python {platform.python_version()}, numpy {np.__version__}, casadi {ca._
       f"{platform.machine()}, {os.cpu_count()} cores, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
       f"(1/5/15 min); OPENBLAS/OMP/MKL_NUM_THREADS=1", flush=True)
 installed = available_qp_solvers()
-solvers = [q for q in args.qp if q in installed]
+solvers = [q for q in args.qp if VARIANTS.get(q, (q,))[0] in installed]
 for q in args.qp:
-    if q not in installed:
+    if VARIANTS.get(q, (q,))[0] not in installed:
         print(f"qp solver {q}: its package is not installed, skipped", flush=True)
 settings0 = load_mpc_settings(params=params)
 print(f"fidelity {fid}; horizon {settings0.horizon} x {settings0.dt_s} s; targets: feedback median <= "
@@ -127,14 +134,15 @@ print(f"fidelity {fid}; horizon {settings0.horizon} x {settings0.dt_s} s; target
       f"p99 <= {STEP_P99_MS} ms; <= {DOMPC_RATIO} of do-mpc")
 print("times in ms over each run's steps after the first (warm-up); viol = max_constraint_violation\n")
 
-head = (f"{'qp':6s} {'course':11s} | {'fb med':>6s} {'p95':>6s} {'p99':>6s} {'max':>6s} | {'prep med':>8s} "
+head = (f"{'qp':10s} {'course':11s} | {'fb med':>6s} {'p95':>6s} {'p99':>6s} {'max':>6s} | {'prep med':>8s} "
         f"{'p99':>6s} | {'step med':>8s} {'p99':>6s} {'max':>6s} | {'steps':>5s} {'done':>5s} {'time s':>6s} "
-        f"{'viol':>8s} {'fail':>4s} {'unprep':>6s}")
+        f"{'viol':>8s} {'fail':>4s} {'unprep':>6s} {'sens':>5s}")
 print(head)
 print("-" * len(head), flush=True)
 pooled: dict[str, dict[str, np.ndarray]] = {}
 for qp in solvers:
-    settings = load_mpc_settings(params=params, overrides={"qp_solver": qp, "cost_gap_every": 0})
+    qp_name, extra = VARIANTS.get(qp, (qp, {}))
+    settings = load_mpc_settings(params=params, overrides={"qp_solver": qp_name, "cost_gap_every": 0, **extra})
     logs: dict[str, list[np.ndarray]] = {"fb": [], "prep": [], "step": []}
     for name in args.courses:
         res = run_mission(params, load_course(name), settings, solver="rti", fidelity=fid)
@@ -143,16 +151,16 @@ for qp in solvers:
         logs["fb"].append(fb)
         logs["prep"].append(prep)
         logs["step"].append(step)
-        print(f"{qp:6s} {name:11s} | {np.median(fb):6.3f} {np.percentile(fb, 95):6.3f} {np.percentile(fb, 99):6.3f} "
+        print(f"{qp:10s} {name:11s} | {np.median(fb):6.3f} {np.percentile(fb, 95):6.3f} {np.percentile(fb, 99):6.3f} "
               f"{fb.max():6.3f} | {np.median(prep):8.3f} {np.percentile(prep, 99):6.3f} | {np.median(step):8.3f} "
               f"{np.percentile(step, 99):6.3f} {step.max():6.3f} | {s['n_steps']:5d} {str(s['finished']):>5s} "
               f"{s['time_s']:6.1f} {s['max_constraint_violation']:8.1e} {s['solver_failures']:4d} "
-              f"{s['unprepared_steps']:6d}", flush=True)
+              f"{s['unprepared_steps']:6d} {s['sensitivity_feedbacks']:5d}", flush=True)
     pooled[qp] = {k: np.concatenate(v) for k, v in logs.items()}
     p = pooled[qp]
     fb_med, fb_p99 = float(np.median(p["fb"])), float(np.percentile(p["fb"], 99))
     st_med, st_p99 = float(np.median(p["step"])), float(np.percentile(p["step"], 99))
-    print(f"{qp:6s} pooled over {len(p['step'])} steps: feedback median {fb_med:.3f} "
+    print(f"{qp:10s} pooled over {len(p['step'])} steps: feedback median {fb_med:.3f} "
           f"{verdict(fb_med, FEEDBACK_MEDIAN_MS)}, p99 {fb_p99:.3f} {verdict(fb_p99, FEEDBACK_P99_MS)}; "
           f"preparation median {np.median(p['prep']):.3f}, p99 {np.percentile(p['prep'], 99):.3f}; "
           f"whole step median {st_med:.3f} {verdict(st_med, STEP_MEDIAN_MS)}, p99 {st_p99:.3f} "
@@ -268,5 +276,5 @@ print(f"do-mpc make_step: median {dompc_med:.2f}, p95 {np.percentile(ms, 95):.2f
 for qp in solvers:
     med = float(np.median(pooled[qp]["step"]))
     ratio = med / dompc_med
-    print(f"{qp:6s} whole-step median / do-mpc median: {med:.3f} / {dompc_med:.2f} = {ratio:.4f} "
+    print(f"{qp:10s} whole-step median / do-mpc median: {med:.3f} / {dompc_med:.2f} = {ratio:.4f} "
           f"{verdict(ratio, DOMPC_RATIO)} (<= {DOMPC_RATIO}; {1 / ratio:.0f}x faster)", flush=True)

@@ -143,6 +143,14 @@ preparation_iterations: 2  # advanced-step RTI: after a feedback whose QP moved 
                     # it cut the wave to hold the cross-track error and lost the yaw authority it needed (f^2) to turn
                     # back. Tank campaign (100 runs): 87 clean with 0, 98 with 2 (99 when every sample iterates twice,
                     # 98 at sqp_step_tol 0.05); the misses left count a waypoint on the estimate that the true path missed
+rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at the measured state; sensitivity
+                   # solves it in the preparation at the predicted state and keeps the solution's derivative with
+                   # respect to the initial state (HPIPM's forward sensitivities on its last KKT factorisation, a
+                   # tangential predictor), so the feedback is one matrix-vector product; where the predicted first
+                   # input leaves the QP's rows on it (an active set that changes) the QP is solved after all
+                   # (counted: sensitivity_feedbacks is the rest). The feedback then never re-prepares: a QP prepared
+                   # before the active waypoint or the plan changed gives that sample's input. Needs qp_solver hpipm
+                   # and sqp_iterations 1. The preparation grows by a QP solve and 9 sensitivity solves
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
                     # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
 qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): hpipm, osqp, daqp, qpoases, piqp,

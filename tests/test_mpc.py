@@ -451,3 +451,45 @@ def test_osqp_solves_a_qp_whose_input_bounds_are_drawn_in(params, settings):
     assert len(changed) == 2 * NU * o.N                         # the rate rows and the input bounds, nothing else
     # An exact solver gets the true bounds.
     assert RTISolver(build_ocp(settings.replace(qp_solver="hpipm"), params)).backoff == 0.0
+
+
+def test_sensitivity_feedback_is_the_qp_s_solution_near_the_prediction(params, settings):
+    # rti_feedback: sensitivity. The QP is linear-quadratic in the initial state, so while its active
+    # set holds the tangential predictor is its solution: two methods, one answer. Moved further
+    # (an active set that changes), the predictor is refused and the feedback solves the QP.
+    st = settings.replace(rti_feedback="sensitivity", cost_gap_every=0)
+    course = load_course("uturn")
+    mpc = PathMPC(params, st, course)
+    run_mission(params, course, st, mpc=mpc, t_max_s=40.0)
+    sol, ia = mpc.solver, mpc.ocp.ia[0]
+    s_pred = mpc.w[mpc.ocp.iz[0]][:6]
+    prepared = sol._prepared
+    for scale, holds in ((0.1, True), (1.0, False)):
+        z = np.concatenate([s_pred + scale * np.array([0.03, -0.02, 0.01, 0.002, 0.0, 0.0]), mpc.a_prev])
+        w_pred = sol._predicted(z)
+        w_qp, info = sol._embed_and_solve(z)
+        sol._prepared = prepared
+        assert info.ok
+        if holds:
+            assert w_pred is not None
+            np.testing.assert_allclose(w_pred[ia], w_qp[ia], atol=1e-6)
+        else:
+            assert w_pred is None
+
+
+def test_sensitivity_feedback_steers_a_course_with_a_feedback_of_a_product(params, settings, runs):
+    st = settings.replace(rti_feedback="sensitivity")
+    res = run_mission(params, load_course(PATHS / "uturn.yaml"), st)
+    s, ref = res.summary(), runs("uturn").summary()
+    assert s["finished"] and s["solver_failures"] == 0 and s["rti_feedback"] == "sensitivity"
+    assert s["max_constraint_violation"] <= 1e-4 and s["applied_constraint_violation"] <= TOL
+    # in still water the plant is the model: nearly every feedback is the predictor's, and the run the QP's
+    assert s["sensitivity_feedbacks"] >= 0.95 * s["n_steps"]
+    assert ref["sensitivity_feedbacks"] == 0 and ref["rti_feedback"] == "qp"
+    assert s["time_s"] == pytest.approx(ref["time_s"], rel=0.01)
+
+
+def test_sensitivity_feedback_needs_hpipm_and_one_iteration(params):
+    for bad in ({"qp_solver": "osqp"}, {"sqp_iterations": 2}):
+        with pytest.raises(ConfigError, match="'rti_feedback: sensitivity' needs qp_solver hpipm"):
+            load_mpc_settings(params=params, overrides={"rti_feedback": "sensitivity", **bad})

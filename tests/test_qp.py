@@ -247,3 +247,40 @@ def test_hpipm_rejects_a_qp_that_is_not_stagewise():
     H[st.x_idx[0][0], st.x_idx[2][0]] = 0.1     # a Hessian entry between stages 0 and 2
     with pytest.raises(UserError, match="not a stage-wise OCP"):
         Q.make_qp("hpipm").setup(sp.csc_matrix(H), q, A, lo, hi, st)
+
+
+@pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
+@pytest.mark.parametrize("active", [False, True])
+def test_hpipm_sensitivities_match_finite_differences(active):
+    # d(solution)/d(x_0) from HPIPM's last KKT factorisation against re-solving with x_0 moved:
+    # the QP's solution is affine in x_0 while its active set holds, so the two agree to the tolerance.
+    rng = np.random.default_rng(7 if active else 3)
+    P, q, A, lo, hi, st = random_ocp_qp(rng, N=5, active=active)
+    be = Q.make_qp("hpipm", eps=1e-10, mode="robust", max_iter=100)
+    be.enable_sensitivities()
+    be.setup(P, q, A, lo, hi, st)
+    r0 = be.solve()
+    assert r0.ok
+    S = be.sensitivities()
+    assert S.shape == (len(q), len(st.init_rows))
+    if active:
+        assert np.any(np.isclose(np.abs(r0.x[st.bound_var]), 0.5, atol=1e-6))   # some bound holds
+    delta = 1e-5
+    for j, row in enumerate(st.init_rows):
+        lo_j, hi_j = lo.copy(), hi.copy()
+        lo_j[row] += delta
+        hi_j[row] += delta
+        be.update(l=lo_j, u=hi_j)
+        r = be.solve()
+        assert r.ok
+        np.testing.assert_allclose((r.x - r0.x) / delta, S[:, j], atol=1e-4 * max(1.0, np.abs(S).max()))
+
+
+@pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
+def test_sensitivities_need_enabling():
+    P, q, A, lo, hi, st = random_ocp_qp(np.random.default_rng(1))
+    be = Q.make_qp("hpipm")
+    be.setup(P, q, A, lo, hi, st)
+    be.solve()
+    with pytest.raises(RuntimeError, match="enable_sensitivities"):
+        be.sensitivities()

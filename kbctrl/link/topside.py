@@ -1,7 +1,8 @@
 """The topside: the planner, the MPC and the estimator at their sample time, against a robot on a link.
 
-The loop runs on the robot's clock. The mission starts at the robot time of the first
-state message; sample k is due at mission time k dt (the MPC's sample time). At each
+The loop runs on the robot's clock. The mission starts at the robot time of the newest
+state message once the first plan and the first QP are prepared (the robot holds its stop at
+the start until then); sample k is due at mission time k dt (the MPC's sample time). At each
 sample the topside waits for the robot's state of that instant (the robot sends its
 state every 0.1 s, on its own integration grid), runs the estimator when the state
 messages do not carry the whole state (an EKF on the measured position, heading and
@@ -456,6 +457,15 @@ class Topside:
             self.observer = EKFObserver(self.params, dt, self._sensor, estimate_current=False,
                                         fidelity=self.fidelity)
         planned = mpc.planned_time_s(s0)
+        # The first plan and the first QP before the mission's clock starts (at time scale 20 the
+        # planning's wall time is seconds of the robot's): the robot holds its stop at the start
+        # meanwhile; the mission then starts at the newest state message.
+        mpc.prepare_at(0.0, s0)
+        self._poll(0.0)
+        assert self.newest is not None
+        first = self.newest
+        t0 = first.msg.t_s
+        s0, _ = self._measured(first)
         t_max = self.t_max_s if self.t_max_s is not None else default_t_max_s(self.course, st, planned)
         steps: list[dict] = []
         k = 0

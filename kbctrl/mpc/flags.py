@@ -4,13 +4,13 @@ from __future__ import annotations
 import math
 
 from kbctrl.errors import UserError
-from kbctrl.mpc.nmpc import GUIDANCES
+from kbctrl.mpc.nmpc import FEEDBACKS, GUIDANCES
 from kbctrl.mpc.progress import RULES
 from kbctrl.mpc.qp import QP_SOLVERS
 
 
 def add_setting_flags(ap) -> None:
-    """``--guidance``, ``--waypoint-rule``, ``--qp``, ``--budget-ms`` and ``--f-step``."""
+    """``--guidance``, ``--waypoint-rule``, ``--qp``, ``--rti-feedback``, ``--budget-ms`` and ``--f-step``."""
     ap.add_argument("--guidance", choices=GUIDANCES,
                     help="los: line of sight on the legs between waypoints; plan: track a planned Dubins / "
                          "Reeds-Shepp path (default: the MPC config's, plan)")
@@ -19,6 +19,10 @@ def add_setting_flags(ap) -> None:
                          "(default: the MPC config's, circle)")
     ap.add_argument("--qp", choices=QP_SOLVERS,
                     help="the real-time iteration's QP solver (default: the MPC config's qp_solver, hpipm)")
+    ap.add_argument("--rti-feedback", choices=FEEDBACKS,
+                    help="qp: the feedback solves the prepared QP; sensitivity: the preparation solves it at the "
+                         "predicted state and the feedback applies its derivative (hpipm only; default: the MPC "
+                         "config's rti_feedback, qp)")
     ap.add_argument("--budget-ms", type=float, metavar="MS",
                     help="hard time budget of the feedback phase in ms: on an overrun the shifted plan's input is "
                          "applied and counted (default: the MPC config's budget_ms, 0 = none)")
@@ -36,6 +40,8 @@ def setting_flags(args) -> dict:
         out["waypoint_rule"] = args.waypoint_rule
     if args.qp:
         out["qp_solver"] = args.qp
+    if args.rti_feedback:
+        out["rti_feedback"] = args.rti_feedback
     for flag, key in (("budget_ms", "budget_ms"), ("f_step", "f_step_hz")):
         value = getattr(args, flag)
         if value is None:

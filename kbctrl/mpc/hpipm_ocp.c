@@ -22,6 +22,7 @@
 #include "hpipm_d_ocp_qp.h"
 #include "hpipm_d_ocp_qp_dim.h"
 #include "hpipm_d_ocp_qp_ipm.h"
+#include "hpipm_d_ocp_qp_seed.h"
 #include "hpipm_d_ocp_qp_sol.h"
 
 typedef struct {
@@ -38,6 +39,12 @@ typedef struct {
     struct d_ocp_qp_ipm_arg arg;
     struct d_ocp_qp_ipm_ws ws;
     void *mem_dim, *mem_qp, *mem_sol, *mem_arg, *mem_ws;
+    /* The solution's sensitivities to x0 (kb_sensitivities; allocated by kb_enable_sensitivities). */
+    int sens;
+    struct d_ocp_qp_seed seed;
+    struct d_ocp_qp_sol dsol;
+    void *mem_seed, *mem_dsol;
+    double *db0, *dr0, *dlg0, *dug0;
 } kb_hpipm;
 
 static int stage_size(const kb_hpipm *h, int k) {
@@ -118,6 +125,7 @@ void kb_free(kb_hpipm *h) {
     free(h->nx); free(h->nu); free(h->nbu); free(h->ng); free(h->hnx); free(h->hnbx); free(h->hns);
     free(h->offset); free(h->data); free(h->b0); free(h->r0); free(h->lg0); free(h->ug0);
     free(h->mem_dim); free(h->mem_qp); free(h->mem_sol); free(h->mem_arg); free(h->mem_ws);
+    free(h->mem_seed); free(h->mem_dsol); free(h->db0); free(h->dr0); free(h->dlg0); free(h->dug0);
     free(h);
 }
 
@@ -226,4 +234,56 @@ int kb_solve(kb_hpipm *h, const double *x0, double *ux, int *iter, double *res) 
         if (k < h->N) { d_ocp_qp_sol_get_u(k, &h->sol, p); p += h->nu[k]; }
     }
     return status;
+}
+
+/* Ask the interior point for the factorisation at its exit, which kb_sensitivities reuses.
+ * It costs one more factorisation per solve, so it is off until asked for; and it must be
+ * asked for before the workspace sizes it: here the workspace is made anew. */
+void kb_enable_sensitivities(kb_hpipm *h) {
+    if (h->sens) return;
+    int one = 1;
+    d_ocp_qp_ipm_arg_set_update_fact_exit(&one, &h->arg);
+    free(h->mem_ws);
+    h->mem_ws = malloc(d_ocp_qp_ipm_ws_memsize(&h->dim, &h->arg));
+    d_ocp_qp_ipm_ws_create(&h->dim, &h->arg, &h->ws, h->mem_ws);
+    h->mem_seed = malloc(d_ocp_qp_seed_memsize(&h->dim));
+    d_ocp_qp_seed_create(&h->dim, &h->seed, h->mem_seed);
+    h->mem_dsol = malloc(d_ocp_qp_sol_memsize(&h->dim));
+    d_ocp_qp_sol_create(&h->dim, &h->dsol, h->mem_dsol);
+    h->db0 = calloc(h->nx[1] + 1, sizeof(double));
+    h->dr0 = calloc(h->nu[0] + 1, sizeof(double));
+    h->dlg0 = calloc(h->ng[0] + 1, sizeof(double));
+    h->dug0 = calloc(h->ng[0] + 1, sizeof(double));
+    h->sens = 1;
+}
+
+/* After kb_solve: the derivative of the solution (u_0, x_1, ..., x_N, as kb_solve writes it)
+ * with respect to each entry j of x0, column-major into S (one column of the solution's
+ * length per entry). x0 enters stage 0 as b_0 + A_0 x0, r_0 + S_0 x0 and the general rows'
+ * bounds minus C_0 x0, so the seed of direction j is A_0 e_j, S_0 e_j, -C_0 e_j; HPIPM's
+ * forward sensitivity solves the interior point's last KKT system with it. Returns 0, or
+ * -1 when sensitivities were not enabled. */
+int kb_sensitivities(kb_hpipm *h, double *S) {
+    if (!h->sens) return -1;
+    blocks s = stage_blocks(h, 0);
+    int nx = h->nx[0], nx1 = h->nx[1], nu = h->nu[0], ng = h->ng[0];
+    double *p = S;
+    for (int j = 0; j < nx; j++) {
+        d_ocp_qp_seed_set_zero(&h->seed);
+        for (int i = 0; i < nx1; i++) h->db0[i] = s.A[i + j * nx1];
+        for (int i = 0; i < nu; i++) h->dr0[i] = s.S[i + j * nu];
+        for (int i = 0; i < ng; i++) { h->dlg0[i] = -s.C[i + j * ng]; h->dug0[i] = -s.C[i + j * ng]; }
+        d_ocp_qp_seed_set_seed_b(0, h->db0, &h->seed);
+        d_ocp_qp_seed_set_seed_r(0, h->dr0, &h->seed);
+        if (ng) {
+            d_ocp_qp_seed_set_seed_lg(0, h->dlg0, &h->seed);
+            d_ocp_qp_seed_set_seed_ug(0, h->dug0, &h->seed);
+        }
+        d_ocp_qp_ipm_sens_frw(&h->qp, &h->seed, &h->dsol, &h->arg, &h->ws);
+        for (int k = 0; k <= h->N; k++) {
+            if (k > 0) { d_ocp_qp_sol_get_x(k, &h->dsol, p); p += h->nx[k]; }
+            if (k < h->N) { d_ocp_qp_sol_get_u(k, &h->dsol, p); p += h->nu[k]; }
+        }
+    }
+    return 0;
 }

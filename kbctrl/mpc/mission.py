@@ -121,6 +121,8 @@ class MissionResult:
             "feedback_ms": stats(1e3 * self.log_feedback_s),
             "preparation_ms": stats(1e3 * self.log_preparation_s),
             "unprepared_steps": int(np.sum(~self.log_prepared)),
+            "rti_feedback": self.settings.rti_feedback,
+            "sensitivity_feedbacks": int(sum(st == "sensitivity" for st in self.log_status)),
             "budget_ms": self.settings.budget_ms or None,
             "budget_overruns": int(np.sum(self.log_overrun)),
             "solver_failures": int(np.sum(~self.log_ok)),

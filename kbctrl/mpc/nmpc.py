@@ -110,6 +110,7 @@ class MPCSettings:
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
     preparation_iterations: int = 2
+    rti_feedback: str = "qp"
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
     waypoint_rule: str = "circle"
@@ -197,7 +198,9 @@ _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sq
 _BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations"}
-_CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS}
+FEEDBACKS = ("qp", "sensitivity")
+_CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS,
+            "rti_feedback": FEEDBACKS}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
@@ -271,6 +274,9 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
         raise ConfigError(f"{where}: horizon x dt_s = {s.horizon * s.dt_s:g} s is too short to steer (need >= 1 s)")
     if abs(round(s.dt_s / 0.01) * 0.01 - s.dt_s) > 1e-9:
         raise ConfigError(f"{where}: 'dt_s' ({s.dt_s:g}) must be a multiple of the plant step 0.01 s")
+    if s.rti_feedback == "sensitivity" and (s.qp_solver != "hpipm" or s.sqp_iterations != 1):
+        raise ConfigError(f"{where}: 'rti_feedback: sensitivity' needs qp_solver hpipm and sqp_iterations 1 "
+                          f"(got {s.qp_solver}, {s.sqp_iterations})")
     if s.f_step_hz > s.rates[0] + 1e-12:
         raise ConfigError(f"{where}: 'f_step_hz' ({s.f_step_hz:g}) exceeds one sample's rate limit "
                           f"rate_f_hz_s x dt_s = {s.rates[0]:g} Hz: f could never leave a step")
@@ -519,6 +525,18 @@ class RTISolver:
         self._A = _csc(ocp.A_sp, len(self.lb_all), n)
         self._iz0 = ocp.iz[0]
         self._prepared: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.sensitivity = s.rti_feedback == "sensitivity"
+        if self.sensitivity:
+            if not hasattr(self._backend, "enable_sensitivities"):
+                raise UserError("rti_feedback: sensitivity needs HPIPM's direct driver (a C compiler), "
+                                "not its casadi.conic fallback")
+            self._backend.enable_sensitivities()
+        self._predictor: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        # The predictor must keep every inequality row of the QP (the bounds, rate limits and the
+        # coupling of all stages: an active set that changes anywhere moves the first input).
+        self._ineq = np.flatnonzero(self.lb_all < self.ub_all)
+        self._A_ineq: sp.csr_matrix | None = None
+        self._Ax: np.ndarray | None = None
 
     def _back_off(self, delta: np.ndarray) -> None:
         """Tighten the QP's input bounds and rate limits by ``delta`` (per input) for an inexact QP solver.
@@ -547,13 +565,64 @@ class RTISolver:
         lin = np.concatenate([g, w_bar[self.ocp.bound_idx]])
         lo, hi = self.lb_all - lin, self.ub_all - lin
         self._load(Hx, q, Ax, lo, hi)
+        self._Ax = Ax
         self._prepared = (w_bar, lo, hi)
+
+    def predict(self, P: np.ndarray) -> None:
+        """With ``rti_feedback: sensitivity``, the end of the preparation: solve the prepared QP at the
+        predicted initial state ``P[:NZ]`` and keep its solution's derivative with respect to the
+        initial state (HPIPM's forward sensitivities on its last KKT factorisation), so that the
+        feedback is one matrix-vector product. Without it, nothing."""
+        self._predictor = None
+        if not self.sensitivity or self._prepared is None or self.solver is None:
+            return
+        w_bar, lo, hi = self._prepared
+        d = P[:NZ] - w_bar[self._iz0]
+        lo, hi = lo.copy(), hi.copy()
+        lo[:NZ] = d
+        hi[:NZ] = d
+        self.solver.update(l=lo, u=hi)
+        res = self.solver.solve()
+        self._A_ineq = None
+        if res.ok and not res.inaccurate and bool(np.all(np.isfinite(res.x))):
+            sens = self.solver.sensitivities()  # type: ignore[attr-defined]  # HPIPMBackend's (checked at init)
+            self._predictor = (w_bar + res.x, sens, d)
+            A = self._A.copy()
+            A.data = self._Ax
+            self._A_ineq = A.tocsr()[self._ineq]
+
+    def _predicted(self, z_init: np.ndarray) -> np.ndarray | None:
+        """The tangential predictor's plan for the measured ``z_init``, or None where it does not hold:
+        no predictor, or its step outside the QP's inequality rows (an active set that changes).
+
+        The interior point's sensitivities are its barrier problem's: a row active at the
+        prediction moves off its bound by ~1e-5 of the state's change, so rows may be passed by
+        ``1e-6`` (the projection enforces them exactly)."""
+        if self._predictor is None or self._prepared is None or self._A_ineq is None:
+            return None
+        w_hat, S, d_hat = self._predictor
+        w_bar, lo, hi = self._prepared
+        w = w_hat + S @ (z_init - w_bar[self._iz0] - d_hat)
+        g = self._A_ineq @ (w - w_bar)
+        tol = 1e-6
+        if np.any(g < lo[self._ineq] - tol) or np.any(g > hi[self._ineq] + tol):
+            return None
+        return w
 
     def feedback(self, z_init: np.ndarray, P: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
         """Embed ``z_init`` in the prepared QP and solve it; then the further SQP iterations, if any.
 
-        With a budget (s), OSQP is told to stop there; the caller judges the overrun.
+        With ``rti_feedback: sensitivity`` and a predictor from :meth:`predict` whose first input
+        keeps to the QP's rows on it, the plan is the predictor's (status ``sensitivity``, no
+        solve); else the QP is solved. With a budget (s), OSQP is told to stop there; the caller
+        judges the overrun.
         """
+        if self.sensitivity:
+            w = self._predicted(z_init)
+            self._predictor = None
+            if w is not None:
+                self._prepared = None
+                return w, SolveInfo(True, "sensitivity", 0)
         w_bar = self._prepared[0] if self._prepared is not None else None
         w, info = self._embed_and_solve(z_init, budget_s)
         if not info.ok or self.ocp.settings.sqp_iterations == 1:
@@ -670,6 +739,9 @@ class IpoptSolver:
     def advance(self, w_bar: np.ndarray, P: np.ndarray, iterations: int) -> np.ndarray:
         """Nothing to iterate in the preparation: the feedback solves the NLP to convergence."""
         return w_bar
+
+    def predict(self, P: np.ndarray) -> None:
+        """No tangential predictor: the feedback solves the NLP."""
 
     def feedback(self, z_init: np.ndarray, P: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
         assert self._w_bar is not None
@@ -892,7 +964,10 @@ class PathMPC(FollowsProgress):
 
         The waypoint progress is advanced on the measurement first. When no QP was
         prepared for this sample, or the preparation assumed another active waypoint
-        or plan, the preparation is redone here on the measurement (and timed here).
+        or plan, the preparation is redone here on the measurement (and timed here);
+        with ``rti_feedback: sensitivity`` only when none was prepared: a QP prepared
+        before the waypoint or the plan changed gives this sample's input (its
+        references one sample old), and the next preparation takes the change.
         """
         s = np.asarray(s, dtype=float)
         t0 = time.perf_counter()
@@ -900,7 +975,8 @@ class PathMPC(FollowsProgress):
         t_last, xy_last = self._last if self._last is not None else (t, s[:2])
         self.progress.update(t_last, xy_last, t, s[:2])
         self._last = (t, s[:2].copy())
-        prepared = self._prepared is not None and self._prepared[1] == self._guidance_token()
+        prepared = self._prepared is not None and (self._prepared[1] == self._guidance_token()
+                                                   or self.settings.rti_feedback == "sensitivity")
         planning_s = 0.0
         if not prepared:
             planning_s = self._prepare(t, s)
@@ -960,6 +1036,11 @@ class PathMPC(FollowsProgress):
             lg.preparation_s = time.perf_counter() - t0 - planning_s
             lg.solve_s = lg.feedback_s + lg.preparation_s
 
+    def prepare_at(self, t: float, s: np.ndarray) -> None:
+        """Prepare the QP of the sample at time ``t`` for the state ``s`` now, ahead of its feedback:
+        the first sample's (the start plan included) while a robot waits at its start."""
+        self._prepare(t, np.asarray(s, dtype=float))
+
     def _guidance_token(self) -> tuple[int, int]:
         """What a prepared QP depends on besides the state: the active waypoint and the plan."""
         return self.active, len(self.plan_events)
@@ -984,6 +1065,7 @@ class PathMPC(FollowsProgress):
         n_iter = self.settings.preparation_iterations
         if n_iter and self.last_step >= self.settings.sqp_step_tol:
             self.w = self.solver.advance(w_bar, P, n_iter)
+        self.solver.predict(P)
         self._prepared = (P, self._guidance_token(), stage)
         return planning_s
 

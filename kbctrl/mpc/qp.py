@@ -296,6 +296,9 @@ def _hpipm_library():
     lib.kb_load.argtypes = [vp]
     lib.kb_solve.restype = ctypes.c_int
     lib.kb_solve.argtypes = [vp, vp, vp, vp, vp]
+    lib.kb_enable_sensitivities.argtypes = [vp]
+    lib.kb_sensitivities.restype = ctypes.c_int
+    lib.kb_sensitivities.argtypes = [vp, vp]
     return lib
 
 
@@ -506,6 +509,8 @@ class HPIPMBackend(QPBackend):
         self._l_seen = np.full(m, np.nan)
         self._u_seen = np.full(m, np.nan)
         self._other_rows = np.setdiff1d(np.arange(m), np.asarray(st.init_rows, dtype=int))
+        if getattr(self, "_need_sens", False):
+            self._lib.kb_enable_sensitivities(self._h)
         self._pack()
 
     def _update(self, P, A, q, bounds) -> None:
@@ -549,6 +554,28 @@ class HPIPMBackend(QPBackend):
         inaccurate = ok and status != 0
         name = {0: "solved", 1: "max iterations", 2: "minimum step", 3: "nan"}.get(status, str(status))
         return QPResult(x, None, ok, inaccurate, name, int(self._iter.value))
+
+    def enable_sensitivities(self) -> None:
+        """Keep the interior point's factorisation at its exit, for :meth:`sensitivities` (one more
+        factorisation per solve)."""
+        self._need_sens = True
+        if self._h is not None:
+            self._lib.kb_enable_sensitivities(self._h)
+
+    def sensitivities(self) -> np.ndarray:
+        """After :meth:`solve`: the derivative of its solution with respect to ``x_0`` (the values its
+        initial-state rows fix), shape (n, len(x_0)), from the interior point's last KKT system (the
+        barrier's: at the solver's tolerance, near the active set's)."""
+        if self._h is None or not getattr(self, "_need_sens", False):
+            raise RuntimeError("hpipm backend: sensitivities need enable_sensitivities() and a solve")
+        n0 = len(self._x0_var)
+        cols = np.empty((n0, len(self._sol_var)))
+        if self._lib.kb_sensitivities(self._h, cols.ctypes.data) != 0:
+            raise RuntimeError("hpipm backend: sensitivities were not enabled")
+        S = np.zeros((self.n, n0))
+        S[self._sol_var] = cols.T
+        S[self._x0_var, np.arange(n0)] = 1.0
+        return S
 
     def __del__(self) -> None:
         if getattr(self, "_h", None) is not None and self._lib is not None:
