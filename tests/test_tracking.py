@@ -234,3 +234,22 @@ def test_the_vessel_turns_its_wave_at_a_cusp_on_a_waypoint_only_once_it_has_the_
     g.progress.update(1.0, p, 2.0, q)
     st = g.stage_params(np.array([q, q]), q, 0.0, t_s=2.0)
     assert g.active == 1 and st[0, G.DIR] == -1.0
+
+
+def test_a_finished_course_is_not_replanned():
+    # Once the last waypoint is reached nothing is left to plan for: no replan (counted in
+    # `replans`) on the way out of the mission's last sample, however far off the path.
+    g = _guidance([[2.0, 0.0], [4.0, 0.0]])
+    xy = np.array([[0.0, 0.0], [0.3, 0.0], [0.6, 0.0]])
+    g.stage_params(xy, xy[0], 0.0, t_s=0.0)
+    g.progress.update(0.0, (0.0, 0.0), 30.0, (4.0, 0.0))
+    assert g.progress.finished
+    far = xy + np.array([0.0, 3.0])
+    for t in (30.0, 30.4, 60.0):
+        g.stage_params(far, far[0], 0.0, t_s=t)
+    assert [e.reason for e in g.events] == ["start"]
+    # unfinished, the same position replans
+    g2 = _guidance([[2.0, 0.0], [4.0, 0.0]])
+    g2.stage_params(xy, xy[0], 0.0, t_s=0.0)
+    g2.stage_params(far, far[0], 0.0, t_s=0.4)
+    assert len(g2.events) == 2 and g2.events[1].reason.startswith("off the path")

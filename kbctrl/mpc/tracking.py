@@ -246,6 +246,8 @@ class PlanGuidance(FollowsProgress):
         if j > self._j or self._progress_t is None:
             self._progress_t = t_s
         self._j = j
+        if self.progress.finished:
+            return   # the course is done: nothing to replan for (the mission ends at this sample)
         if t_s - self._progress_t > self.settings.stall_s:
             self.replan(t_s, np.r_[xy0, psi0], f"no progress along the path for {self.settings.stall_s:g} s")
             return
