@@ -535,6 +535,11 @@ class RTISolver:
         # The predictor must keep every inequality row of the QP (the bounds, rate limits and the
         # coupling of all stages: an active set that changes anywhere moves the first input).
         self._ineq = np.flatnonzero(self.lb_all < self.ub_all)
+        # Those rows as a CSR matrix whose nonzeros are gathered from the QP's (CSC order) by one map.
+        order = self._A.copy()
+        order.data = np.arange(1.0, order.nnz + 1.0)
+        self._A_ineq_all = order.tocsr()[self._ineq]
+        self._A_ineq_src = self._A_ineq_all.data.astype(np.intp) - 1
         self._A_ineq: sp.csr_matrix | None = None
         self._Ax: np.ndarray | None = None
 
@@ -587,9 +592,9 @@ class RTISolver:
         if res.ok and not res.inaccurate and bool(np.all(np.isfinite(res.x))):
             sens = self.solver.sensitivities()  # type: ignore[attr-defined]  # HPIPMBackend's (checked at init)
             self._predictor = (w_bar + res.x, sens, d)
-            A = self._A.copy()
-            A.data = self._Ax
-            self._A_ineq = A.tocsr()[self._ineq]
+            assert self._Ax is not None
+            np.take(self._Ax, self._A_ineq_src, out=self._A_ineq_all.data)
+            self._A_ineq = self._A_ineq_all
 
     def _predicted(self, z_init: np.ndarray) -> np.ndarray | None:
         """The tangential predictor's plan for the measured ``z_init``, or None where it does not hold:
