@@ -146,9 +146,10 @@ preparation_iterations: 2  # advanced-step RTI: after a feedback whose QP moved 
 rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at the measured state; sensitivity
                    # solves it in the preparation at the predicted state and keeps the solution's derivative with
                    # respect to the initial state (HPIPM's forward sensitivities on its last KKT factorisation, a
-                   # tangential predictor), so the feedback is one matrix-vector product; where the predicted first
-                   # input leaves the QP's rows on it (an active set that changes) the QP is solved after all
-                   # (counted: sensitivity_feedbacks is the rest). The feedback then never re-prepares: a QP prepared
+                   # tangential predictor), so the feedback is one matrix-vector product; where the predicted
+                   # step leaves one of the QP's inequality rows or would release an active one (its multiplier
+                   # changing sign: an active set that changes) the QP is solved after all (sensitivity_feedbacks
+                   # counts the others). The feedback then never re-prepares: a QP prepared
                    # before the active waypoint or the plan changed gives that sample's input. Needs qp_solver hpipm
                    # and sqp_iterations 1. The preparation grows by a QP solve and 9 sensitivity solves
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further

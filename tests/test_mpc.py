@@ -475,6 +475,20 @@ def test_sensitivity_feedback_is_the_qp_s_solution_near_the_prediction(params, s
             np.testing.assert_allclose(w_pred[ia], w_qp[ia], atol=1e-6)
         else:
             assert w_pred is None
+    # Moved at random by up to a few centimetres and degrees: where the predictor is taken (its rows
+    # and its active rows' multipliers checked), it is the QP's first input; where not, it is refused.
+    rng = np.random.default_rng(0)
+    taken = 0
+    for _ in range(40):
+        dz = rng.normal(size=6) * np.array([0.03, 0.03, 0.03, 0.005, 0.005, 0.005])
+        z = np.concatenate([s_pred + dz, mpc.a_prev])
+        w_pred = sol._predicted(z)
+        w_qp, info = sol._embed_and_solve(z)
+        sol._prepared = prepared
+        if w_pred is not None:
+            taken += 1
+            np.testing.assert_allclose(w_pred[ia], w_qp[ia], atol=2e-3 * st.rates.min())
+    assert 0 < taken < 40
 
 
 def test_sensitivity_feedback_steers_a_course_with_a_feedback_of_a_product(params, settings, runs):

@@ -261,10 +261,13 @@ def test_hpipm_sensitivities_match_finite_differences(active):
     be.setup(P, q, A, lo, hi, st)
     r0 = be.solve()
     assert r0.ok
-    S = be.sensitivities()
-    assert S.shape == (len(q), len(st.init_rows))
+    S, lam0, dlam = be.sensitivities_with_multipliers()
+    np.testing.assert_array_equal(S, be.sensitivities())
+    assert S.shape == (len(q), len(st.init_rows)) and dlam.shape == (len(lam0), len(st.init_rows))
+    assert lam0.min() > -1e-9   # HPIPM's multipliers are those of one-sided rows: never negative
     if active:
         assert np.any(np.isclose(np.abs(r0.x[st.bound_var]), 0.5, atol=1e-6))   # some bound holds
+        assert lam0.max() > 1e-3                                                 # with its multiplier
     delta = 1e-5
     for j, row in enumerate(st.init_rows):
         lo_j, hi_j = lo.copy(), hi.copy()
@@ -274,6 +277,8 @@ def test_hpipm_sensitivities_match_finite_differences(active):
         r = be.solve()
         assert r.ok
         np.testing.assert_allclose((r.x - r0.x) / delta, S[:, j], atol=1e-4 * max(1.0, np.abs(S).max()))
+        _, lam, _ = be.sensitivities_with_multipliers()
+        np.testing.assert_allclose((lam - lam0) / delta, dlam[:, j], atol=1e-4 * max(1.0, np.abs(dlam).max()))
 
 
 @pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")

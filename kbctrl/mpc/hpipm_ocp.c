@@ -259,12 +259,39 @@ void kb_enable_sensitivities(kb_hpipm *h) {
 
 /* After kb_solve: the derivative of the solution (u_0, x_1, ..., x_N, as kb_solve writes it)
  * with respect to each entry j of x0, column-major into S (one column of the solution's
- * length per entry). x0 enters stage 0 as b_0 + A_0 x0, r_0 + S_0 x0 and the general rows'
+ * length per entry), and where dlam is not NULL that of the inequality multipliers
+ * (kb_multipliers' order, one column of kb_nlam per entry). x0 enters stage 0 as b_0 + A_0 x0, r_0 + S_0 x0 and the general rows'
  * bounds minus C_0 x0, so the seed of direction j is A_0 e_j, S_0 e_j, -C_0 e_j; HPIPM's
  * forward sensitivity solves the interior point's last KKT system with it. Returns 0, or
  * -1 when sensitivities were not enabled. */
-int kb_sensitivities(kb_hpipm *h, double *S) {
+/* The inequality multipliers of a solution, stage by stage: lam_lbu, lam_ubu (nbu each), lam_lg,
+ * lam_ug (ng each); kb_nlam is their count. */
+int kb_nlam(kb_hpipm *h) {
+    int n = 0;
+    for (int k = 0; k <= h->N; k++) n += 2 * h->nbu[k] + 2 * h->ng[k];
+    return n;
+}
+
+static double *get_lam(const kb_hpipm *h, struct d_ocp_qp_sol *sol, double *p) {
+    for (int k = 0; k <= h->N; k++) {
+        if (h->nbu[k]) {
+            d_ocp_qp_sol_get_lam_lbu(k, sol, p); p += h->nbu[k];
+            d_ocp_qp_sol_get_lam_ubu(k, sol, p); p += h->nbu[k];
+        }
+        if (h->ng[k]) {
+            d_ocp_qp_sol_get_lam_lg(k, sol, p); p += h->ng[k];
+            d_ocp_qp_sol_get_lam_ug(k, sol, p); p += h->ng[k];
+        }
+    }
+    return p;
+}
+
+/* After kb_solve: the solution's inequality multipliers (kb_nlam of them). */
+void kb_multipliers(kb_hpipm *h, double *lam) { get_lam(h, &h->sol, lam); }
+
+int kb_sensitivities(kb_hpipm *h, double *S, double *dlam) {
     if (!h->sens) return -1;
+    double *q = dlam;
     blocks s = stage_blocks(h, 0);
     int nx = h->nx[0], nx1 = h->nx[1], nu = h->nu[0], ng = h->ng[0];
     double *p = S;
@@ -284,6 +311,7 @@ int kb_sensitivities(kb_hpipm *h, double *S) {
             if (k > 0) { d_ocp_qp_sol_get_x(k, &h->dsol, p); p += h->nx[k]; }
             if (k < h->N) { d_ocp_qp_sol_get_u(k, &h->dsol, p); p += h->nu[k]; }
         }
+        if (q) q = get_lam(h, &h->dsol, q);
     }
     return 0;
 }

@@ -532,6 +532,7 @@ class RTISolver:
                                 "not its casadi.conic fallback")
             self._backend.enable_sensitivities()
         self._predictor: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._multipliers: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros((0, NZ)))
         # The predictor must keep every inequality row of the QP (the bounds, rate limits and the
         # coupling of all stages: an active set that changes anywhere moves the first input).
         self._ineq = np.flatnonzero(self.lb_all < self.ub_all)
@@ -590,15 +591,18 @@ class RTISolver:
         res = self.solver.solve()
         self._A_ineq = None
         if res.ok and not res.inaccurate and bool(np.all(np.isfinite(res.x))):
-            sens = self.solver.sensitivities()  # type: ignore[attr-defined]  # HPIPMBackend's (checked at init)
+            # HPIPMBackend's (checked at init)
+            sens, lam, dlam = self.solver.sensitivities_with_multipliers()  # type: ignore[attr-defined]
             self._predictor = (w_bar + res.x, sens, d)
+            self._multipliers = (lam, dlam)
             assert self._Ax is not None
             np.take(self._Ax, self._A_ineq_src, out=self._A_ineq_all.data)
             self._A_ineq = self._A_ineq_all
 
     def _predicted(self, z_init: np.ndarray) -> np.ndarray | None:
         """The tangential predictor's plan for the measured ``z_init``, or None where it does not hold:
-        no predictor, or its step outside the QP's inequality rows (an active set that changes).
+        no predictor, its step outside the QP's inequality rows, or a multiplier of an active row
+        changing sign (an active set that changes, either way).
 
         The interior point's sensitivities are its barrier problem's: a row active at the
         prediction moves off its bound by ~1e-5 of the state's change, so rows may be passed by
@@ -607,10 +611,16 @@ class RTISolver:
             return None
         w_hat, S, d_hat = self._predictor
         w_bar, lo, hi = self._prepared
-        w = w_hat + S @ (z_init - w_bar[self._iz0] - d_hat)
+        dd = z_init - w_bar[self._iz0] - d_hat
+        w = w_hat + S @ dd
         g = self._A_ineq @ (w - w_bar)
         tol = 1e-6
         if np.any(g < lo[self._ineq] - tol) or np.any(g > hi[self._ineq] + tol):
+            return None
+        # and no active row that the moved state would release: a multiplier above the interior
+        # point's level of an inactive row (1e-6) predicted to change sign
+        lam, dlam = self._multipliers
+        if np.any((lam > tol) & (lam + dlam @ dd < 0.0)):
             return None
         return w
 

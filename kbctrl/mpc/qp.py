@@ -298,7 +298,10 @@ def _hpipm_library():
     lib.kb_solve.argtypes = [vp, vp, vp, vp, vp]
     lib.kb_enable_sensitivities.argtypes = [vp]
     lib.kb_sensitivities.restype = ctypes.c_int
-    lib.kb_sensitivities.argtypes = [vp, vp]
+    lib.kb_sensitivities.argtypes = [vp, vp, vp]
+    lib.kb_nlam.restype = ctypes.c_int
+    lib.kb_nlam.argtypes = [vp]
+    lib.kb_multipliers.argtypes = [vp, vp]
     return lib
 
 
@@ -568,14 +571,27 @@ class HPIPMBackend(QPBackend):
         barrier's: at the solver's tolerance, near the active set's)."""
         if self._h is None or not getattr(self, "_need_sens", False):
             raise RuntimeError("hpipm backend: sensitivities need enable_sensitivities() and a solve")
+        S, _, _ = self.sensitivities_with_multipliers()
+        return S
+
+    def sensitivities_with_multipliers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sensitivities`, and the solution's inequality multipliers (HPIPM's, >= 0: each
+        bound's and general row's lower and upper side, stage by stage) with their derivatives
+        with respect to ``x_0``, shapes (m,) and (m, len(x_0))."""
+        if self._h is None or not getattr(self, "_need_sens", False):
+            raise RuntimeError("hpipm backend: sensitivities need enable_sensitivities() and a solve")
         n0 = len(self._x0_var)
         cols = np.empty((n0, len(self._sol_var)))
-        if self._lib.kb_sensitivities(self._h, cols.ctypes.data) != 0:
+        m = self._lib.kb_nlam(self._h)
+        dlam = np.empty((n0, m))
+        if self._lib.kb_sensitivities(self._h, cols.ctypes.data, dlam.ctypes.data) != 0:
             raise RuntimeError("hpipm backend: sensitivities were not enabled")
+        lam = np.empty(m)
+        self._lib.kb_multipliers(self._h, lam.ctypes.data)
         S = np.zeros((self.n, n0))
         S[self._sol_var] = cols.T
         S[self._x0_var, np.arange(n0)] = 1.0
-        return S
+        return S, lam, dlam.T
 
     def __del__(self) -> None:
         if getattr(self, "_h", None) is not None and self._lib is not None:
