@@ -895,6 +895,7 @@ class PathMPC(FollowsProgress):
             self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin,
                                        rule=settings.waypoint_rule)
         self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
+        self._rates = tuple(float(r) for r in settings.rates)
         if self.rays is not None:
             self.a_prev[1] = self.rays[np.argmin(np.abs(self.rays - settings.x_br_nominal_m))]
         self.w: np.ndarray | None = None
@@ -1121,29 +1122,31 @@ class PathMPC(FollowsProgress):
         nearest reachable step (the OCP relaxes both; this rounds).
         """
         s, p = self.settings, self.params
-        lo_rate, hi_rate = self.a_prev - s.rates, self.a_prev + s.rates
-        f_lo, f_hi = max(s.f_min_hz, lo_rate[0]), min(s.f_max_hz, hi_rate[0])
-        f = float(np.clip(a[0], f_lo, f_hi))
+        # Plain floats: three numbers, where numpy's per-call overhead would be most of the time.
+        f_prev, x_prev, alpha_prev = (float(v) for v in self.a_prev)
+        r_f, r_x, r_alpha = self._rates
+        f_lo, f_hi = max(s.f_min_hz, f_prev - r_f), min(s.f_max_hz, f_prev + r_f)
+        f = min(max(float(a[0]), f_lo), f_hi)
         if s.f_step_hz > 0:
             # The firmware's steps: the nearest step the bounds and the rate limit allow (the previous
             # input is on a step, so one always is).
             k_lo, k_hi = math.ceil(f_lo / s.f_step_hz - 1e-9), math.floor(f_hi / s.f_step_hz + 1e-9)
             if k_lo <= k_hi:
-                f = float(np.clip(round(f / s.f_step_hz), k_lo, k_hi) * s.f_step_hz)
+                f = float(min(max(round(f / s.f_step_hz), k_lo), k_hi) * s.f_step_hz)
         a_lim = math.radians(s.alpha_max_deg)
-        alpha_lo, alpha_hi = max(-a_lim, lo_rate[2]), min(a_lim, hi_rate[2])
+        alpha_lo, alpha_hi = max(-a_lim, alpha_prev - r_alpha), min(a_lim, alpha_prev + r_alpha)
         # The smallest |alpha| the rate limit allows bounds x_br through the coupling; the
         # previous input was feasible, so this bound is never below the previous x_br.
         least = min(abs(alpha_lo), abs(alpha_hi)) if alpha_lo * alpha_hi > 0 else 0.0
-        x_hi = min(p.l_fin_m, hi_rate[1])
+        x_hi = min(p.l_fin_m, x_prev + r_x)
         if least > 0:
             x_hi = min(x_hi, p.coupling_limit_m / math.tan(least))
-        x_lo = max(0.0, lo_rate[1])
-        x_br = float(np.clip(a[1], x_lo, x_hi))
+        x_lo = max(0.0, x_prev - r_x)
+        x_br = min(max(float(a[1]), x_lo), x_hi)
         if self.rays is not None:
             reachable = self.rays[(self.rays >= x_lo - 1e-12) & (self.rays <= x_hi + 1e-12)]
             if reachable.size:
                 x_br = float(reachable[np.argmin(np.abs(reachable - x_br))])
         bound = math.atan2(p.coupling_limit_m, x_br)
-        alpha = float(np.clip(a[2], max(alpha_lo, -bound), min(alpha_hi, bound)))
+        alpha = min(max(float(a[2]), max(alpha_lo, -bound)), min(alpha_hi, bound))
         return np.array([f, x_br, alpha])
