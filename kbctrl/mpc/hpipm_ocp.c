@@ -257,13 +257,6 @@ void kb_enable_sensitivities(kb_hpipm *h) {
     h->sens = 1;
 }
 
-/* After kb_solve: the derivative of the solution (u_0, x_1, ..., x_N, as kb_solve writes it)
- * with respect to each entry j of x0, column-major into S (one column of the solution's
- * length per entry), and where dlam is not NULL that of the inequality multipliers
- * (kb_multipliers' order, one column of kb_nlam per entry). x0 enters stage 0 as b_0 + A_0 x0, r_0 + S_0 x0 and the general rows'
- * bounds minus C_0 x0, so the seed of direction j is A_0 e_j, S_0 e_j, -C_0 e_j; HPIPM's
- * forward sensitivity solves the interior point's last KKT system with it. Returns 0, or
- * -1 when sensitivities were not enabled. */
 /* The inequality multipliers of a solution, stage by stage: lam_lbu, lam_ubu (nbu each), lam_lg,
  * lam_ug (ng each); kb_nlam is their count. */
 int kb_nlam(kb_hpipm *h) {
@@ -289,6 +282,13 @@ static double *get_lam(const kb_hpipm *h, struct d_ocp_qp_sol *sol, double *p) {
 /* After kb_solve: the solution's inequality multipliers (kb_nlam of them). */
 void kb_multipliers(kb_hpipm *h, double *lam) { get_lam(h, &h->sol, lam); }
 
+/* After kb_solve: the derivative of the solution (u_0, x_1, ..., x_N, as kb_solve writes it)
+ * with respect to each entry j of x0, column-major into S (one column of the solution's
+ * length per entry), and where dlam is not NULL that of the inequality multipliers
+ * (kb_multipliers' order, one column of kb_nlam per entry). x0 enters stage 0 as b_0 + A_0 x0,
+ * r_0 + S_0 x0 and the general rows' bounds minus C_0 x0, so the seed of direction j is
+ * A_0 e_j, S_0 e_j, -C_0 e_j; HPIPM's forward sensitivity solves the interior point's last
+ * KKT system with it. Returns 0, or -1 when sensitivities were not enabled. */
 int kb_sensitivities(kb_hpipm *h, double *S, double *dlam) {
     if (!h->sens) return -1;
     double *q = dlam;

@@ -533,16 +533,16 @@ class RTISolver:
             self._backend.enable_sensitivities()
         self._predictor: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._multipliers: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros((0, NZ)))
-        # The predictor must keep every inequality row of the QP (the bounds, rate limits and the
-        # coupling of all stages: an active set that changes anywhere moves the first input).
-        self._ineq = np.flatnonzero(self.lb_all < self.ub_all)
-        # Those rows as a CSR matrix whose nonzeros are gathered from the QP's (CSC order) by one map.
-        order = self._A.copy()
-        order.data = np.arange(1.0, order.nnz + 1.0)
-        self._A_ineq_all = order.tocsr()[self._ineq]
-        self._A_ineq_src = self._A_ineq_all.data.astype(np.intp) - 1
-        self._A_ineq: sp.csr_matrix | None = None
         self._Ax: np.ndarray | None = None
+        if self.sensitivity:
+            # The predictor must keep every inequality row of the QP (the bounds, rate limits and the
+            # coupling of all stages: an active set that changes anywhere moves the first input):
+            # those rows as a CSR matrix whose nonzeros are gathered from the QP's (CSC order) by one map.
+            self._ineq = np.flatnonzero(self.lb_all < self.ub_all)
+            order = self._A.copy()
+            order.data = np.arange(1.0, order.nnz + 1.0)
+            self._A_ineq = order.tocsr()[self._ineq]
+            self._A_ineq_src = self._A_ineq.data.astype(np.intp) - 1
 
     def _back_off(self, delta: np.ndarray) -> None:
         """Tighten the QP's input bounds and rate limits by ``delta`` (per input) for an inexact QP solver.
@@ -582,22 +582,14 @@ class RTISolver:
         self._predictor = None
         if not self.sensitivity or self._prepared is None or self.solver is None:
             return
-        w_bar, lo, hi = self._prepared
-        d = P[:NZ] - w_bar[self._iz0]
-        lo, hi = lo.copy(), hi.copy()
-        lo[:NZ] = d
-        hi[:NZ] = d
-        self.solver.update(l=lo, u=hi)
-        res = self.solver.solve()
-        self._A_ineq = None
-        if res.ok and not res.inaccurate and bool(np.all(np.isfinite(res.x))):
+        w_hat, info = self._embed_and_solve(P[:NZ], keep=True)
+        if info.ok and not info.inaccurate:
             # HPIPMBackend's (checked at init)
             sens, lam, dlam = self.solver.sensitivities_with_multipliers()  # type: ignore[attr-defined]
-            self._predictor = (w_bar + res.x, sens, d)
+            self._predictor = (w_hat, sens, P[:NZ] - self._prepared[0][self._iz0])
             self._multipliers = (lam, dlam)
             assert self._Ax is not None
-            np.take(self._Ax, self._A_ineq_src, out=self._A_ineq_all.data)
-            self._A_ineq = self._A_ineq_all
+            np.take(self._Ax, self._A_ineq_src, out=self._A_ineq.data)
 
     def _predicted(self, z_init: np.ndarray) -> np.ndarray | None:
         """The tangential predictor's plan for the measured ``z_init``, or None where it does not hold:
@@ -607,7 +599,7 @@ class RTISolver:
         The interior point's sensitivities are its barrier problem's: a row active at the
         prediction moves off its bound by ~1e-5 of the state's change, so rows may be passed by
         ``1e-6`` (the projection enforces them exactly)."""
-        if self._predictor is None or self._prepared is None or self._A_ineq is None:
+        if self._predictor is None or self._prepared is None:
             return None
         w_hat, S, d_hat = self._predictor
         w_bar, lo, hi = self._prepared
@@ -693,11 +685,14 @@ class RTISolver:
                 return w_bar, SolveInfo(False, info.status, iters)
         return w, SolveInfo(True, info.status, iters, inaccurate)
 
-    def _embed_and_solve(self, z_init: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
+    def _embed_and_solve(self, z_init: np.ndarray, budget_s: float = 0.0,
+                         keep: bool = False) -> tuple[np.ndarray, SolveInfo]:
+        """Solve the prepared QP with its initial state ``z_init``; ``keep``: the preparation stays for another."""
         if self._prepared is None or self.solver is None:
             raise RuntimeError("feedback before any preparation")
         w_bar, lo, hi = self._prepared
-        self._prepared = None
+        if not keep:
+            self._prepared = None
         # The initial-value rows z_0 - z_init = 0, linearised at w_bar: the step of z_0 is fixed.
         d = z_init - w_bar[self._iz0]
         lo, hi = lo.copy(), hi.copy()

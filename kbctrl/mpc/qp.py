@@ -569,8 +569,6 @@ class HPIPMBackend(QPBackend):
         """After :meth:`solve`: the derivative of its solution with respect to ``x_0`` (the values its
         initial-state rows fix), shape (n, len(x_0)), from the interior point's last KKT system (the
         barrier's: at the solver's tolerance, near the active set's)."""
-        if self._h is None or not getattr(self, "_need_sens", False):
-            raise RuntimeError("hpipm backend: sensitivities need enable_sensitivities() and a solve")
         S, _, _ = self.sensitivities_with_multipliers()
         return S
 

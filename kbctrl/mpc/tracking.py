@@ -323,23 +323,21 @@ class PlanGuidance(FollowsProgress):
         out[:, G.LOOK] = self.settings.lookahead_m
         out[:, G.W_CTE] = self.settings.cross_track_scale
         k_wp = self.active - self._first_wp
-        near = np.zeros(n, dtype=bool)
+        forward = np.full(n, self.limits.v_forward_m_s)
         if 0 <= k_wp < len(self._wp_j):
-            # Around the active waypoint's place on the path the cross-track error weighs more:
-            # the acceptance circle is small and the path passes through its centre.
-            near = np.abs(sm.s_m[js] - sm.s_m[self._wp_j[k_wp]]) < self.settings.waypoint_focus_m
+            to_wp = np.abs(sm.s_m[js] - sm.s_m[self._wp_j[k_wp]])   # each stage's distance along the path
             if self.settings.waypoint_focus > 1.0:
-                out[near, G.W_CTE] *= self.settings.waypoint_focus
+                # Around the active waypoint's place on the path the cross-track error weighs more:
+                # the acceptance circle is small and the path passes through its centre.
+                out[to_wp < self.settings.waypoint_focus_m, G.W_CTE] *= self.settings.waypoint_focus
+            if self.settings.approach_speed_m_s > 0.0:
+                # Forwards at the approach speed from the acceptance circle's edge on (at least
+                # waypoint_focus_m out), along the path.
+                zone = max(self.settings.waypoint_focus_m, float(self.course.radii_m[self.active]) + 0.35)
+                forward[to_wp < zone] = self.settings.approach_speed_m_s
         direction = sm.direction[js].astype(float)
         out[:, G.DIR] = direction
-        # The plan's own speeds, forwards and backwards, as multiples of the OCP's u_ref; forwards
-        # near the active waypoint at the approach speed, where one is set.
-        forward = np.full(n, self.limits.v_forward_m_s)
-        if self.settings.approach_speed_m_s > 0.0 and 0 <= k_wp < len(self._wp_j):
-            # From the acceptance circle's edge on (at least waypoint_focus_m out), along the path.
-            zone = max(self.settings.waypoint_focus_m, float(self.course.radii_m[self.active]) + 0.35)
-            approach = np.abs(sm.s_m[js] - sm.s_m[self._wp_j[k_wp]]) < zone
-            forward[approach] = self.settings.approach_speed_m_s
+        # The plan's own speeds, forwards and backwards, as multiples of the OCP's u_ref.
         speed = np.where(direction > 0, forward, self.limits.v_reverse_m_s) / self.u_ref_m_s
         # Taper the speed before a cusp so the plan stops there.
         legs = sm.leg[js]
