@@ -12,7 +12,8 @@ import pytest
 from kbctrl.errors import UserError
 from kbctrl.model.fin import alpha_max, ray_positions
 from kbctrl.model.geometry import ssa
-from kbctrl.plan.dubins import dubins_candidates, dubins_length_m, dubins_path, reverse_dubins_candidates
+from kbctrl.plan.dubins import (backing_straight_candidates, dubins_candidates, dubins_length_m, dubins_path,
+                                reverse_dubins_candidates)
 from kbctrl.plan.path import Path, Segment
 from kbctrl.plan.planner import heading_sets, plan_course
 from kbctrl.plan.reeds_shepp import fastest_legs, reeds_shepp_candidates, reeds_shepp_path, shortest_reeds_shepp_m
@@ -186,7 +187,8 @@ def test_every_word_ends_on_the_goal_by_numerical_integration():
     starts, goals = random_poses(120, 1), random_poses(120, 2)
     sets = [("dubins", dubins_candidates(starts, goals, R)),
             ("reverse dubins", reverse_dubins_candidates(starts, goals, 0.9)),
-            ("reeds-shepp", reeds_shepp_candidates(starts, goals, R))]
+            ("reeds-shepp", reeds_shepp_candidates(starts, goals, R)),
+            ("backing straight", backing_straight_candidates(starts, goals, 0.9))]
     for name, ws in sets:
         seen = set()
         for w in range(len(ws.words)):
@@ -197,7 +199,46 @@ def test_every_word_ends_on_the_goal_by_numerical_integration():
                 assert np.allclose(end[:2], goals[n, :2], atol=1e-7), (name, ws.words[w])
                 assert abs(ssa(end[2] - goals[n, 2])) < 1e-7, (name, ws.words[w])
             seen.add(ws.words[w])
-        assert len(seen) == {"dubins": 6, "reverse dubins": 6, "reeds-shepp": 18}[name]
+        assert len(seen) == {"dubins": 6, "reverse dubins": 6, "reeds-shepp": 18, "backing straight": 4}[name]
+
+
+def test_backing_straight_words_recover_the_path_that_made_the_goal():
+    # Forwards round a circle, back along a line, forwards round another: integrate a random
+    # such path (independently, RK4) and the closed form must give back its lengths, as the
+    # tangent between the two circles is unique for each pair of turn signs.
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        w = str(rng.choice(["L", "R"])) + "S" + str(rng.choice(["L", "R"]))
+        lengths = np.array([rng.uniform(0.05, 1.9) * math.pi * 0.9, -rng.uniform(0.1, 3.0),
+                            rng.uniform(0.05, 1.9) * math.pi * 0.9])
+        start = random_poses(1, int(rng.integers(1 << 30)))[0]
+        goal = integrate(start, w, lengths, 0.9)
+        ws = backing_straight_candidates(start, goal, 0.9)
+        got = ws.lengths_m[ws.words.index(w), 0, :3]
+        assert np.allclose(got, lengths, atol=1e-6), (w, got, lengths)
+    # Straight behind: the straight alone, no turn (not two full circles).
+    ws = backing_straight_candidates(ORIGIN, (-2.0, 0.0, 0.0), 0.9)
+    assert np.allclose(ws.lengths_m[:, 0, :3], [0.0, -2.0, 0.0])
+
+
+def test_backing_along_straights_only():
+    # A vessel that cannot steer a backing turn (reverse_arcs False) still backs, but every
+    # backing segment of its plans is straight; a Reeds-Shepp shortest path is never beaten
+    # by these words (Reeds and Shepp's words are complete for the shortest path).
+    a, b = random_poses(300, 12), random_poses(300, 13)
+    straight = TurnLimits(R, R, 0.14, 0.084, reverse_arcs=False)
+    best = fastest_legs(a, b, straight)
+    kinds = np.array([[KAPPA[c] for c in w.ljust(5, "S")] for w in best.word])
+    assert not np.any((best.lengths_m < -1e-12) & (kinds != 0))
+    assert np.any(best.lengths_m < -1e-3)                                   # and it does back
+    t_fwd = dubins_length_m(a, b, R) / 0.14
+    assert np.all(best.time_s <= t_fwd + 1e-9) and np.all(best.time_s >= fastest_legs(a, b, KNIFEBOT).time_s - 1e-9)
+    unit_straight = TurnLimits(R, R, 1.0, 1.0, reverse_arcs=False)
+    assert np.all(fastest_legs(a, b, unit_straight).time_s >= shortest_reeds_shepp_m(a, b, R) - 1e-9)
+    plan = plan_course(ORIGIN, [(0.85, 0.0), (0.85, 0.85), (0.0, 0.85)], straight)
+    smp = plan.path.sample(0.02)
+    assert plan.reverse_length_m > 0.0 and np.all(np.abs(smp.curvature_1_m[smp.direction < 0]) < 1e-12)
+    assert plan.time_s < plan_course(ORIGIN, [(0.85, 0.0), (0.85, 0.85), (0.0, 0.85)], straight, reverse=False).time_s
 
 
 def test_dubins_invariance_and_mirror():

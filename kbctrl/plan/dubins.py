@@ -120,6 +120,55 @@ def reverse_dubins_candidates(start: ArrayLike, goal: ArrayLike, radius_m: float
     return WordSet(tuple(swap_sides(w) for w in fwd.words), -fwd.lengths_m, fwd.radius_m)
 
 
+def backing_straight_candidates(start: ArrayLike, goal: ArrayLike, radius_m: float) -> WordSet:
+    """The four words arc forwards, straight backwards, arc forwards (LSL, RSR, LSR, RSL; m).
+
+    For a vessel that can back along a line but cannot be steered along a backing arc (the
+    coupled fidelity, whose backing turn an unstable yaw mode decides), a cusp is only worth
+    having on a straight: forwards round a circle onto a line, back along it, forwards round
+    a second circle onto the goal. Worked in the NED frame itself (no letter exchange). With
+    turn signs k1, k2 (+1 starboard) the circles' centres are ``c = p + R k n(psi)``, ``n``
+    the starboard unit vector. On the line the heading is ``h``, the vessel backs by ``l``,
+    and ``c2 - c1 = -l h + R (k2 - k1) n(h)``: in the frame of ``h`` the centres' offset has
+    the components ``(-l, R (k2 - k1))``, which gives ``l`` and the line's heading in closed
+    form (an inner tangent, k1 != k2, needs the circles 2R apart). Each arc is the forward
+    turn of its sign onto or off that heading, in [0, 2 pi) radii.
+
+    Parameters
+    ----------
+    start, goal : (3,) or (N, 3) array_like
+        Poses (x_m, y_m, psi_rad).
+    radius_m : float
+        Turning radius of the forward arcs (m).
+
+    Returns
+    -------
+    WordSet
+        Lengths (arc, -straight, arc) in m, NaN where a word has no solution.
+    """
+    s, g = np.broadcast_arrays(as_poses(start), as_poses(goal))
+    R = float(radius_m)
+    words, lengths = [], []
+    for w1, k1 in (("L", -1.0), ("R", 1.0)):
+        c1 = s[:, :2] + R * k1 * np.c_[-np.sin(s[:, 2]), np.cos(s[:, 2])]
+        for w2, k2 in (("L", -1.0), ("R", 1.0)):
+            c2 = g[:, :2] + R * k2 * np.c_[-np.sin(g[:, 2]), np.cos(g[:, 2])]
+            d = c2 - c1
+            D2 = d[:, 0] ** 2 + d[:, 1] ** 2
+            b = R * (k2 - k1)
+            ok = D2 >= b * b - ROUND
+            line = np.sqrt(np.clip(D2 - b * b, 0.0, None))
+            h = np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(b, -line)
+            arcs = [_mod2pi(k1 * (h - s[:, 2])), _mod2pi(k2 * (g[:, 2] - h))]
+            # A turn of a rounding error is no turn (not a full circle).
+            arcs = [np.where(a > TWO_PI - 1e-9, 0.0, a) for a in arcs]
+            arr = np.stack([arcs[0], -line / R, arcs[1]], axis=-1)
+            arr[~ok] = np.nan
+            words.append(w1 + "S" + w2)
+            lengths.append(arr)
+    return WordSet.from_unit(words, lengths, R)
+
+
 def dubins_length_m(start: ArrayLike, goal: ArrayLike, radius_m: float) -> np.ndarray:
     """Length (m) of the shortest forward path for each pose pair ((N,) array)."""
     s, g = np.broadcast_arrays(as_poses(start), as_poses(goal))

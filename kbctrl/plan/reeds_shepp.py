@@ -30,7 +30,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from kbctrl.plan.dubins import dubins_candidates, reverse_dubins_candidates
+from kbctrl.plan.dubins import backing_straight_candidates, dubins_candidates, reverse_dubins_candidates
 from kbctrl.plan.path import Path
 from kbctrl.plan.turning import TurnLimits
 from kbctrl.plan.words import Fastest, WordSet, as_poses, fastest, swap_sides
@@ -195,14 +195,19 @@ def leg_candidates(start: ArrayLike, goal: ArrayLike, limits: TurnLimits, revers
     """Every candidate the planner weighs between pose pairs.
 
     Forwards only (``reverse=False`` or no reversing in the limits): the six Dubins words at
-    the forward radius. With reversing: those, the six Dubins words swum backwards at the
-    reverse radius, and the 48 Reeds-Shepp words at the radius serving both directions.
+    the forward radius. With reversing: those, the four words that back along a straight
+    between two forward arcs (:func:`kbctrl.plan.dubins.backing_straight_candidates`), and,
+    where the limits allow backing turns (``reverse_arcs``), the six Dubins words swum
+    backwards at the reverse radius and the 48 Reeds-Shepp words at the radius serving both
+    directions.
     """
     s, g = np.broadcast_arrays(as_poses(start), as_poses(goal))
     words = dubins_candidates(s, g, limits.r_forward_m)
     if reverse and limits.can_reverse:
-        words = words + reverse_dubins_candidates(s, g, limits.r_reverse_m) \
-            + reeds_shepp_candidates(s, g, limits.r_both_m)
+        words = words + backing_straight_candidates(s, g, limits.r_forward_m)
+        if limits.reverse_arcs:
+            words = words + reverse_dubins_candidates(s, g, limits.r_reverse_m) \
+                + reeds_shepp_candidates(s, g, limits.r_both_m)
     return words
 
 

@@ -40,6 +40,10 @@ class TurnLimits:
         ``v_reverse_m_s`` is 0 where reversing is unavailable.
     current_m_s : float
         The current speed the radii were widened for by :func:`with_current` (m/s); 0 for none.
+    reverse_arcs : bool
+        Whether a backing path may turn (True), or backs along straight lines only (False:
+        a vessel whose backing turn the fin cannot steer, :func:`steers_astern`); the planner's
+        words follow it (:func:`kbctrl.plan.reeds_shepp.leg_candidates`).
     """
 
     r_forward_m: float
@@ -47,6 +51,7 @@ class TurnLimits:
     v_forward_m_s: float
     v_reverse_m_s: float
     current_m_s: float = 0.0
+    reverse_arcs: bool = True
 
     def __post_init__(self) -> None:
         if not (0.0 < self.r_forward_m < math.inf and self.v_forward_m_s > 0.0):
@@ -76,12 +81,12 @@ class TurnLimits:
             raise UserError(f"turn limits: the radius margin must be positive, got {margin:g}")
         return replace(self, r_forward_m=self.r_forward_m * margin, r_reverse_m=self.r_reverse_m * margin)
 
-    def to_json(self) -> dict[str, float | None]:
+    def to_json(self) -> dict[str, float | bool | None]:
         """The limits as a small dict (``None`` for an infinite reverse radius)."""
         return {"r_forward_m": self.r_forward_m,
                 "r_reverse_m": self.r_reverse_m if math.isfinite(self.r_reverse_m) else None,
                 "v_forward_m_s": self.v_forward_m_s, "v_reverse_m_s": self.v_reverse_m_s,
-                "current_m_s": self.current_m_s}
+                "current_m_s": self.current_m_s, "reverse_arcs": self.reverse_arcs}
 
 
 @functools.lru_cache(maxsize=32)
