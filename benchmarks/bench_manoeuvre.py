@@ -5,8 +5,11 @@
 
 For each course: finished or not, the time sailed, the reference time (the fastest Dubins or
 Reeds-Shepp path through the waypoints' centres at the model's minimum turning radii with no
-margin, 0.14 m/s forwards whatever the MPC's own speeds, the speed at f_min backwards, 72
-headings per waypoint), their ratio (the target is at most 1.25), the MPC's own planned time, replans, missed approaches
+margin, the issue's 0.14 m/s forwards and 0.084 m/s backwards (the steady speed at f = -1 Hz)
+whatever the MPC's own speeds, 72 headings per waypoint), their ratio (the target is at most 1.25),
+the same planner's time at the MPC's own speeds (``own s``: plan_speed_m_s forwards, the speed at
+its f_min backwards; the bound a vessel with these limits could reach through the centres with an
+instant yaw rate), the MPC's own planned time, replans, missed approaches
 (re-approaches of a waypoint whose circle the vessel missed: a loop-back), the solver's own
 largest bound/rate violation before projection, inaccurate solves, the RTI's open-loop cost
 gap to the converged NLP (median, p95) and the MPC step time (median, p99).
@@ -63,38 +66,44 @@ courses = ([random_course(args.seed, i) for i in range(args.random)] if args.ran
            else [load_course(name) for name in args.courses])
 
 
-# The reference planner's forward speed, fixed (not the MPC's settings): the issue's 0.14 m/s, the
-# steady speed at f = 1.7 Hz. The MPC's plan may be sailed faster (plan_speed_m_s).
+# The reference planner's speeds, fixed (not the MPC's settings): the issue's 0.14 m/s forwards (the
+# steady speed at f = 1.7 Hz) and 0.084 m/s backwards (at f = -1 Hz). The MPC's plan may be sailed
+# faster (plan_speed_m_s) and back faster (f_min_hz); the "own" reference uses those.
 REFERENCE_SPEED_M_S = 0.14
+REFERENCE_F_REVERSE_HZ = -1.0
 
 
-def reference_time(course, fid) -> float:
-    lim = turn_limits(params, u_ref_m_s=REFERENCE_SPEED_M_S, f_min_hz=base.f_min_hz, alpha_max_deg=base.alpha_max_deg,
+def reference_time(course, fid, speed_m_s: float = REFERENCE_SPEED_M_S,
+                   f_reverse_hz: float = REFERENCE_F_REVERSE_HZ) -> float:
+    lim = turn_limits(params, u_ref_m_s=speed_m_s, f_min_hz=f_reverse_hz, alpha_max_deg=base.alpha_max_deg,
                       fidelity=fid)
     start = (*course.start_xy_m, course.start_psi_rad)
     return min(plan_course(start, course.waypoints_m, lim, headings=72, reverse=rev).time_s for rev in (False, True))
 
 
 head = (f"{'fidelity':8s} {'guidance':8s} {'course':11s} {'done':>5s} {'time s':>7s} {'ref s':>6s} {'ratio':>6s} "
-        f"{'plan s':>7s} {'replan':>6s} {'missed':>6s} {'viol':>8s} {'inacc':>5s} {'gap med':>8s} {'gap p95':>8s} "
+        f"{'own s':>6s} {'plan s':>7s} {'replan':>6s} {'missed':>6s} {'viol':>8s} {'inacc':>5s} {'gap med':>8s} {'gap p95':>8s} "
         f"{'ms med':>6s} {'ms p99':>6s}")
 print(head)
 print("-" * len(head))
 for fid in fids:
     ratios: dict[str, list[float]] = {g: [] for g in guid}
+    own_ratios: dict[str, list[float]] = {g: [] for g in guid}
     for course in courses:
         name = course.name
         ref = reference_time(course, fid)
+        own = reference_time(course, fid, base.plan_speed_m_s, base.f_min_hz)
         for g in guid:
             res = run_mission(params, course, base.replace(guidance=g), fidelity=fid)
             s = res.summary()
             ratio = s["time_s"] / ref
             if s["finished"]:
                 ratios[g].append(ratio)
+                own_ratios[g].append(s["time_s"] / own)
             gap = s["rti_cost_gap"] or {"median": float("nan"), "p95": float("nan")}
             plan = f"{s['planned_time_s']:7.1f}" if s["planned_time_s"] is not None else f"{'-':>7s}"
             print(f"{fid:8s} {g:8s} {name:11s} {'yes' if s['finished'] else 'NO':>5s} {s['time_s']:7.1f} {ref:6.1f} "
-                  f"{ratio:6.2f} {plan} {s['replans']:6d} {s['missed_approaches']:6d} "
+                  f"{ratio:6.2f} {own:6.1f} {plan} {s['replans']:6d} {s['missed_approaches']:6d} "
                   f"{s['max_constraint_violation']:8.1e} {s['solver_inaccurate']:5d} {100 * gap['median']:7.1f}% "
                   f"{100 * gap['p95']:7.1f}% {s['solve_ms']['median']:6.2f} {s['solve_ms']['p99']:6.2f}", flush=True)
     for g in guid:
@@ -102,4 +111,5 @@ for fid in fids:
         over = sum(x > 1.25 for x in r)
         print(f"{fid} {g}: finished {len(r)}/{len(courses)}; time / reference over the finished: "
               f"median {np.median(r) if r else float('nan'):.2f}, max {max(r) if r else float('nan'):.2f}; "
-              f"over 1.25: {over}")
+              f"over 1.25: {over}; time / own-speed reference: median "
+              f"{np.median(own_ratios[g]) if r else float('nan'):.2f}, max {max(own_ratios[g]) if r else float('nan'):.2f}")

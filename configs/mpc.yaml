@@ -10,7 +10,12 @@ rk4_substeps: 1     # RK4 steps per stage in the prediction: at 0.4 s the fastes
 solver: rti         # rti: SQP real-time iteration, its QP by qp_solver (default); ipopt: the full NLP to convergence (reference)
 
 # Input limits (the vessel's own f_max, x_br <= L_fin and the x_br-alpha coupling come from configs/knifebot.yaml)
-f_min_hz: -1.0      # a reversed wave up to 1 Hz may brake and back; set 0 to forbid reversing
+f_min_hz: -2.0      # a reversed wave up to 2 Hz may brake and back (0.17 m/s astern, below the plan's 0.20 forwards;
+                    # the paper tested |f| to 3 Hz, the sign only sets the wave's direction); 0 forbids reversing.
+                    # Measured (bench_manoeuvre.py, paper fidelity; time / the reference planner's, median, max):
+                    # 20 random tank courses -1 Hz 1.31, 1.81; -1.5: 0.91, 1.36; -2: 0.80, 1.09; -2.5: 0.70, 1.15;
+                    # -3: 0.64, 1.19 (backing then outruns the forward plan); the 6 tank courses -1: max 1.50
+                    # (waypoints inside the turning circle), -1.5: 0.93, -2: 1.03
 f_max_hz: 3.0       # the fastest wave the paper tested; must not exceed knifebot.yaml's f_max
 alpha_max_deg: 80.0 # box on |alpha| so tan(alpha) stays finite; the coupling is the real limit below this
 rate_f_hz_s: 1.5    # wave-frequency slew: the firmware ramps f smoothly, ~2 s from rest to full speed
@@ -33,13 +38,14 @@ guidance: plan      # plan (default): the MPC tracks a Dubins / Reeds-Shepp path
                     # tank course; the tank_square campaign (noisy, in a current) is run with it. LOS is faster on
                     # the wide courses with 1 m circles, which it cuts (the planner goes through the centres)
 plan_headings: 36   # headings searched at each waypoint (10 deg), besides the headings of the lines between waypoints
-plan_reverse: auto  # allow the reversed wave on the plan (Reeds-Shepp legs) where backing is faster: true, false, or
-                    # auto: where the model steers astern with its fin (the paper fidelity), and forwards only where
-                    # it does not (the coupled fidelity: backing from straight, the fin's +alpha first yaws it one
-                    # way and the unstable Munk mode settles it on the other after ~30 s, so no backing arc can be
-                    # steered). Coupled fidelity, forwards only against backing: the 11 courses 11/11 with no
-                    # replan (ratio median 1.14, max 2.52) against 11/11 with 12 replans (1.12, 3.77); 20
-                    # random tank courses (bench_manoeuvre.py --random 20) 20/20 (median 2.10) against 18/20 (2.76)
+plan_reverse: auto  # allow the reversed wave on the plan where backing is faster: true (backing along arcs and lines:
+                    # Reeds-Shepp legs), false (forwards only), or auto: backing arcs where the model steers astern
+                    # with its fin (the paper fidelity), backing along straight lines only where it does not (the
+                    # coupled fidelity: backing from straight, the fin's +alpha first yaws it one way and the
+                    # unstable Munk mode settles it on the other after ~30 s, so no backing arc can be steered, but
+                    # a line can be held). Coupled fidelity, 20 random tank courses (time / reference, median, max,
+                    # over 1.25): forwards only 1.56, 2.73, 20; straight backing 1.44, 2.21, 15; the 6 tank courses
+                    # max 1.92 (inside) against 1.49
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)

@@ -279,8 +279,8 @@ def test_gate_rule_counts_a_crossing_within_the_radius():
 
 
 def test_planned_guidance_backs_the_coupled_vessel_astern(params, settings):
-    # The directionally unstable vessel, told to back (plan_reverse: true; auto plans it forwards
-    # only), swimming backwards along its straight plan: finished, no replan. Planned at 0.14 m/s
+    # The directionally unstable vessel, told to back along arcs too (plan_reverse: true; auto
+    # backs it along straights only), swimming backwards along its straight plan: finished, no replan. Planned at 0.14 m/s
     # forwards, where backing the 4 m straight is the fastest plan (at the default 0.2 m/s a turn
     # round forwards with a shorter backing leg is, and the coupled vessel cannot steer that).
     res = run_mission(params, load_course("astern"),
@@ -300,10 +300,14 @@ def test_auto_reversing_follows_whether_the_fin_steers_astern(params, settings):
     assert not steers_astern(params, 0.0, settings.alpha_max_deg, "paper")      # no reversed wave at all
     course = load_course("astern")
     auto = settings.replace(guidance="plan", plan_reverse="auto")
-    assert PathMPC(params, auto, course).guidance.settings.reverse
-    assert not PathMPC(params, auto, course, fidelity="coupled").guidance.settings.reverse
-    assert PathMPC(params, auto.replace(plan_reverse=True), course, fidelity="coupled").guidance.settings.reverse
+    # auto: the paper vessel backs along arcs; the coupled one backs along straights only
+    paper, coupled = PathMPC(params, auto, course).guidance, PathMPC(params, auto, course, fidelity="coupled").guidance
+    assert paper.settings.reverse and paper.limits.reverse_arcs
+    assert coupled.settings.reverse and not coupled.limits.reverse_arcs
+    told = PathMPC(params, auto.replace(plan_reverse=True), course, fidelity="coupled").guidance
+    assert told.settings.reverse and told.limits.reverse_arcs
     assert not PathMPC(params, auto.replace(plan_reverse=False), course).guidance.settings.reverse
+    assert not PathMPC(params, auto.replace(f_min_hz=0.0), course).guidance.settings.reverse
     with pytest.raises(ConfigError, match="'plan_reverse': expected true or false or auto, got 'sometimes'"):
         load_mpc_settings(params=params, overrides={"plan_reverse": "sometimes"})
 

@@ -136,8 +136,9 @@ def test_astern_course_backs_up_with_the_mpc(params):
     f = res.log_inputs[:, 0]
     assert np.mean(f[10:] < 0) > 0.95
     assert np.max(np.abs(res.trajectory.states[:, 2])) < math.radians(15)
-    # the plan's own estimate and the sailed time agree to within the start-up
-    assert s["planned_time_s"] == pytest.approx(4.0 / 0.0839, rel=0.02)
+    # the plan's own estimate and the sailed time agree to within the start-up; the straight
+    # speed is linear in f (thrust and drag both go as the square), 0.0839 m/s per Hz backing
+    assert s["planned_time_s"] == pytest.approx(4.0 / (0.0839 * abs(settings.f_min_hz)), rel=0.02)
     assert s["time_s"] < 1.1 * s["planned_time_s"] + 5.0
     assert s["max_constraint_violation"] <= 1e-4
 

@@ -63,7 +63,7 @@ from kbctrl.mpc import guidance as G
 from kbctrl.mpc.progress import RULES, FollowsProgress, WaypointProgress
 from kbctrl.mpc.qp import QP_SOLVERS, OCPStructure, QPBackend, make_qp
 from kbctrl.mpc.tracking import PlanGuidance
-from kbctrl.plan.turning import turn_limits
+from kbctrl.plan.turning import steers_astern, turn_limits
 from kbctrl.resources import shipped
 from kbctrl.sim.steady import min_turn_radius, steady_state
 
@@ -81,7 +81,7 @@ class MPCSettings:
     horizon: int = 25
     rk4_substeps: int = 1
     solver: str = "rti"
-    f_min_hz: float = -1.0
+    f_min_hz: float = -2.0
     f_max_hz: float = 3.0
     alpha_max_deg: float = 80.0
     rate_f_hz_s: float = 1.5
@@ -145,19 +145,20 @@ class MPCSettings:
     def plans_reverse(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None) -> bool:
         """Whether the planner may use the reversed wave: ``plan_reverse``, with ``auto`` resolved.
 
-        ``auto`` backs where the model steers astern with its fin
-        (:func:`kbctrl.plan.turning.steers_astern`: the paper fidelity) and plans forwards only
-        where it does not (the coupled fidelity, whose backing turn an unstable yaw mode decides).
+        ``auto`` backs wherever the wave can be reversed (``f_min_hz < 0``); :meth:`plan_limits`
+        then allows backing turns only where the model steers astern with its fin
+        (:func:`kbctrl.plan.turning.steers_astern`: the paper fidelity) and backing along straight
+        lines alone where it does not (the coupled fidelity, whose backing turn an unstable yaw mode
+        decides).
         """
         if self.plan_reverse != "auto":
             return bool(self.plan_reverse)
-        from kbctrl.plan.turning import steers_astern
-        return steers_astern(params, self.f_min_hz, self.alpha_max_deg, fidelity, terms)
+        return self.f_min_hz < 0.0
 
     def plan_limits(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None):
         """The planner's turning limits (:class:`kbctrl.plan.turning.TurnLimits`): the model's minimum
         radii times ``plan_turn_margin``, forwards at ``plan_speed_m_s``, backwards at
-        ``plan_reverse_speed`` times the speed at f_min."""
+        ``plan_reverse_speed`` times the speed at f_min, backing turns as :meth:`plans_reverse` says."""
         top = self.f_max_hz * steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u   # u is linear in f
         if self.plan_speed_m_s > top:
             raise UserError(f"MPC settings: 'plan_speed_m_s' ({self.plan_speed_m_s:g} m/s) exceeds the {fidelity} "
@@ -166,7 +167,10 @@ class MPCSettings:
                              alpha_max_deg=self.alpha_max_deg, fidelity=fidelity, terms=terms,
                              margin=self.plan_turn_margin)
         # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
-        return dataclasses.replace(limits, v_reverse_m_s=self.plan_reverse_speed * limits.v_reverse_m_s)
+        # Backing turns only where the fin steers them (plan_reverse auto), else backing straights.
+        arcs = self.plan_reverse != "auto" or steers_astern(params, self.f_min_hz, self.alpha_max_deg, fidelity, terms)
+        return dataclasses.replace(limits, v_reverse_m_s=self.plan_reverse_speed * limits.v_reverse_m_s,
+                                   reverse_arcs=bool(arcs))
 
     def tracking(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None):
         """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`) for this
