@@ -82,8 +82,8 @@ def reference_time(course, fid, speed_m_s: float = REFERENCE_SPEED_M_S,
 
 
 head = (f"{'fidelity':8s} {'guidance':8s} {'course':11s} {'done':>5s} {'time s':>7s} {'ref s':>6s} {'ratio':>6s} "
-        f"{'own s':>6s} {'plan s':>7s} {'replan':>6s} {'missed':>6s} {'viol':>8s} {'inacc':>5s} {'gap med':>8s} {'gap p95':>8s} "
-        f"{'ms med':>6s} {'ms p99':>6s}")
+        f"{'own s':>6s} {'plan s':>7s} {'replan':>6s} {'missed':>6s} {'viol':>8s} {'inacc':>5s} {'gap med':>8s} "
+        f"{'gap p95':>8s} {'ms med':>6s} {'ms p99':>6s}")
 print(head)
 print("-" * len(head))
 for fid in fids:
@@ -107,9 +107,9 @@ for fid in fids:
                   f"{s['max_constraint_violation']:8.1e} {s['solver_inaccurate']:5d} {100 * gap['median']:7.1f}% "
                   f"{100 * gap['p95']:7.1f}% {s['solve_ms']['median']:6.2f} {s['solve_ms']['p99']:6.2f}", flush=True)
     for g in guid:
-        r = ratios[g]
+        r, own_r = ratios[g], own_ratios[g]
         over = sum(x > 1.25 for x in r)
         print(f"{fid} {g}: finished {len(r)}/{len(courses)}; time / reference over the finished: "
               f"median {np.median(r) if r else float('nan'):.2f}, max {max(r) if r else float('nan'):.2f}; "
               f"over 1.25: {over}; time / own-speed reference: median "
-              f"{np.median(own_ratios[g]) if r else float('nan'):.2f}, max {max(own_ratios[g]) if r else float('nan'):.2f}")
+              f"{np.median(own_r) if r else float('nan'):.2f}, max {max(own_r) if r else float('nan'):.2f}")

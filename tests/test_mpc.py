@@ -280,9 +280,8 @@ def test_gate_rule_counts_a_crossing_within_the_radius():
 
 def test_planned_guidance_backs_the_coupled_vessel_astern(params, settings):
     # The directionally unstable vessel, told to back along arcs too (plan_reverse: true; auto
-    # backs it along straights only), swimming backwards along its straight plan: finished, no replan. Planned at 0.14 m/s
-    # forwards, where backing the 4 m straight is the fastest plan (at the default 0.2 m/s a turn
-    # round forwards with a shorter backing leg is, and the coupled vessel cannot steer that).
+    # backs it along straights only), swimming backwards along its straight plan: finished, no
+    # replan. Planned at 0.14 m/s forwards, where backing the 4 m straight is the fastest plan.
     res = run_mission(params, load_course("astern"),
                       settings.replace(guidance="plan", plan_reverse=True, plan_speed_m_s=0.14), fidelity="coupled")
     assert res.summary()["plan_events"][0]["reverse_length_m"] == pytest.approx(4.0, abs=0.05)

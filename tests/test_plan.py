@@ -12,8 +12,13 @@ import pytest
 from kbctrl.errors import UserError
 from kbctrl.model.fin import alpha_max, ray_positions
 from kbctrl.model.geometry import ssa
-from kbctrl.plan.dubins import (backing_straight_candidates, dubins_candidates, dubins_length_m, dubins_path,
-                                reverse_dubins_candidates)
+from kbctrl.plan.dubins import (
+    backing_straight_candidates,
+    dubins_candidates,
+    dubins_length_m,
+    dubins_path,
+    reverse_dubins_candidates,
+)
 from kbctrl.plan.path import Path, Segment
 from kbctrl.plan.planner import heading_sets, plan_course
 from kbctrl.plan.reeds_shepp import fastest_legs, reeds_shepp_candidates, reeds_shepp_path, shortest_reeds_shepp_m

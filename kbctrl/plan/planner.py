@@ -3,9 +3,10 @@
 The heading at each waypoint is free, and the best heading at one waypoint depends on the
 whole course, so the planner chooses all of them together by dynamic programming (Viterbi)
 over a discrete set of headings per waypoint. The cost of a leg between two poses is the
-time of its fastest path: Dubins forwards only (``reverse=False``), or the Dubins and
-Reeds-Shepp candidates of :func:`kbctrl.plan.reeds_shepp.leg_candidates` with the reversed
-wave. The total is the minimum over the heading sets exactly (the brute force over all
+time of its fastest path: Dubins forwards only (``reverse=False``), or with the reversed wave
+the candidates of :func:`kbctrl.plan.reeds_shepp.leg_candidates` (Dubins, backing along a
+straight between forward arcs, and where the limits allow backing turns, backwards Dubins and
+Reeds-Shepp). The total is the minimum over the heading sets exactly (the brute force over all
 heading combinations gives the same); the heading grid is the approximation.
 
 Each waypoint's set holds ``headings`` evenly spaced headings and, always, the directions of

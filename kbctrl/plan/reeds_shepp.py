@@ -9,14 +9,15 @@ paper's formulas 8.1-8.11 with the corrections to 8.3/8.4 and 8.11 as in OMPL's
 ReedsSheppStateSpace, in the mathematicians' frame, which on the NED numbers holds with L
 and R exchanged (see :mod:`kbctrl.plan.dubins`). All of it is vectorised over pose pairs.
 
-Time, not length. The knifebot backs more slowly than it swims forwards (0.084 against
-0.14 m/s), so the planner wants the fastest path: time = forward length / v_forward + backward
-length / v_reverse. Reeds and Shepp's families are sufficient for the shortest path only; with
-unequal speeds the fastest path may have another structure, so the minimum time over these
-candidates is a heuristic (an upper bound on the optimal time). To make it a better one, the
-candidates also include the six Dubins words swum wholly forwards and the six swum wholly
-backwards: with slow reversing a forward CCC loop can beat any path with a cusp, and with
-``v_reverse -> 0`` the answer tends to the Dubins path.
+Time, not length. The knifebot backs at its own speed (0.17 m/s at f = -2 Hz against the
+plan's 0.20 forwards; 0.084 against 0.14 in the benchmark's reference), so the planner wants
+the fastest path: time = forward length / v_forward + backward length / v_reverse. Reeds and
+Shepp's families are sufficient for the shortest path only; with unequal speeds the fastest
+path may have another structure, so the minimum time over these candidates is a heuristic (an
+upper bound on the optimal time). To make it a better one, the candidates also include the six
+Dubins words swum wholly forwards and the six swum wholly backwards (with slow reversing a
+forward CCC loop can beat any path with a cusp, and with ``v_reverse -> 0`` the answer tends to
+the Dubins path), and the four that back along a straight between two forward arcs.
 
 Two radii. The vessel's forward and reverse radii differ in the coupled fidelity (0.87 and
 0.83 m). A Reeds-Shepp word mixes directions on one circle size, so its words use the larger
