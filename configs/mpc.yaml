@@ -91,15 +91,9 @@ current_prior_east_m_s: 0.0  # MPC predicts with it until an estimator gives its
 plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimate at most this often (s)
 plan_replan_on_current: true # with plan_in_current: replan when the estimate has moved 0.02 m/s from the plan's; false:
                              # the estimate enters only the plans made for other reasons
-plan_cusp_s: 3.0        # time charged per cusp in the plan's objective: slewing f from the plan's forward wave (2.4 Hz)
-                        # to the full reversed one (-2 Hz) at rate_f_hz_s takes 2.9 s, which an instant reversal does
-                        # not pay. Without it the plans bought fractions of a second with backing legs of a few cm
-                        # between two cusps, where the vessel stopped and hovered (one random course: 3 lag replans,
-                        # 1.30 times the reference). Paper fidelity, time / reference median, max over 0 / 1 / 3 s:
-                        # 20 random tank courses seed 0: 0.80, 1.09 / 0.77, 1.21 / 0.79, 1.21; seed 1: 0.84, 1.30 /
-                        # 0.84, 1.18 / 0.84, 1.19; the 11 shipped courses 0.74, 1.03 / 0.74, 0.88 / 0.74, 0.88.
-                        # Coupled, seed 0: 1.44, 2.21 / 1.47, 2.64 / 1.37, 2.38 (its slalom 1.23 at 0 and 1 s, 1.43
-                        # at 3 s). At -1 Hz (2026-12-16) 3 s had made the waypoints inside the turning circle slower
+plan_cusp_s: 0.0        # time charged per cusp in the plan's objective (stopping from cruise and reaching the backing
+                        # speed costs the model about 3 s more than an instant reversal). At 3 s the waypoints inside
+                        # the turning circle took 148.6 s instead of 89.4 s; the other courses changed by 1 % or less
 plan_lag_fraction: 0.25 # replan when over the last plan_lag_s the vessel moved along the path less than this fraction
 plan_lag_s: 8.0         # of the plan's speed there (0: off): a vessel hovering off its backing leg creeps along it and
                         # never trips the stall rule (15 s without progress). Paper fidelity: inside 89.4 -> 77.3 s,
