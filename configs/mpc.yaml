@@ -91,9 +91,12 @@ current_prior_east_m_s: 0.0  # MPC predicts with it until an estimator gives its
 plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimate at most this often (s)
 plan_replan_on_current: true # with plan_in_current: replan when the estimate has moved 0.02 m/s from the plan's; false:
                              # the estimate enters only the plans made for other reasons
-plan_cusp_s: 0.0        # time charged per cusp in the plan's objective (stopping from cruise and reaching the backing
-                        # speed costs the model about 3 s more than an instant reversal). At 3 s the waypoints inside
-                        # the turning circle took 148.6 s instead of 89.4 s; the other courses changed by 1 % or less
+plan_cusp_s: 0.0        # time charged per cusp in the plan's objective (slewing f from the plan's forward wave to the
+                        # full reversed one takes 2.9 s more than an instant reversal). At 3 s, with f to -2 Hz, the
+                        # still-water courses gained (paper, 20 random tank courses: seed 1 max 1.30 -> 1.19 times
+                        # the reference, seed 0 median 0.80 -> 0.79; the 11 shipped max 1.03 -> 0.88: no more backing
+                        # legs of a few cm between two cusps, where the vessel hovered) but the noisy tank_square
+                        # campaign fell from 99/100 to 95/100 (missed approaches after lag replans), so it is off
 plan_lag_fraction: 0.25 # replan when over the last plan_lag_s the vessel moved along the path less than this fraction
 plan_lag_s: 8.0         # of the plan's speed there (0: off): a vessel hovering off its backing leg creeps along it and
                         # never trips the stall rule (15 s without progress). Paper fidelity: inside 89.4 -> 77.3 s,
