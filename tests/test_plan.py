@@ -140,6 +140,8 @@ def test_with_current_widens_each_direction_for_its_own_speed():
     assert (w.v_forward_m_s, w.v_reverse_m_s, w.current_m_s) == (0.14, 0.084, 0.03)
     fast = with_current(lim, 0.09)  # faster than the reverse speed: no backing against it
     assert not fast.can_reverse
+    # a vessel that backs along straights only still does so in a current
+    assert with_current(TurnLimits(0.9, 0.8, 0.14, 0.084, reverse_arcs=False), 0.03).reverse_arcs is False
     with pytest.raises(UserError):
         with_current(lim, 0.14)
     with pytest.raises(UserError):

@@ -250,4 +250,4 @@ def with_current(limits: TurnLimits, current_speed_m_s: float) -> TurnLimits:
         r_reverse, v_reverse = current_radius_m(limits.r_reverse_m, limits.v_reverse_m_s, c), limits.v_reverse_m_s
     else:
         r_reverse, v_reverse = math.inf, 0.0
-    return TurnLimits(r_forward, r_reverse, limits.v_forward_m_s, v_reverse, c)
+    return replace(limits, r_forward_m=r_forward, r_reverse_m=r_reverse, v_reverse_m_s=v_reverse, current_m_s=c)
