@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Callable
 
 
@@ -18,8 +19,14 @@ class ConfigError(UserError):
     """A configuration, course or spec file that cannot be used as written."""
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"warning: {' '.join(str(message).split())}\n"
+
+
 def run_cli(main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> None:
-    """Run a ``main(argv) -> status`` and turn a :class:`UserError` into exit status 2."""
+    """Run a ``main(argv) -> status`` and turn a :class:`UserError` into exit status 2; warnings
+    (a setting the run had to adapt) are printed as one line each, ``warning: ...``."""
+    warnings.formatwarning = _one_line_warning
     try:
         status = main(argv)
     except UserError as exc:

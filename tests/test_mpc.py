@@ -239,6 +239,38 @@ def test_bad_mpc_settings_are_refused(tmp_path, text, fragment):
     assert str(path) in str(err.value)
 
 
+def test_shipped_wave_limits_fit_a_vessel_with_a_lower_f_max(params, tmp_path):
+    # The shipped settings are the Knifebot's: on a vessel whose fin goes to 1.8 Hz they are cut to
+    # it, each with a warning; a settings file of the user's that asks for more is refused.
+    import dataclasses
+
+    from kbctrl.errors import UserError
+    from kbctrl.resources import shipped
+    slow = dataclasses.replace(params, f_max_hz=1.8)
+    with pytest.warns(UserWarning, match="the vessel.s f_max") as seen:
+        st = load_mpc_settings(params=slow)
+    assert (st.f_min_hz, st.f_max_hz) == (-1.8, 1.8)
+    assert any("f_min_hz" in str(w.message) for w in seen)
+    own = tmp_path / "mpc.yaml"
+    own.write_text(open(shipped("mpc.yaml")).read())
+    with pytest.raises(UserError, match="exceed the vessel's f_max = 1.8 Hz"):
+        load_mpc_settings(own, params=slow)
+    with pytest.raises(UserError, match="exceed the vessel's f_max"):
+        load_mpc_settings(params=slow, overrides={"f_max_hz": 3.0, "f_min_hz": -1.0})
+    # and the default MPC steers it (a plan speed it cannot swim is cut too), from the command line
+    # with one line per adapted setting
+    cfg = tmp_path / "vessel.yaml"
+    text = open(shipped("knifebot.yaml")).read()
+    assert text.count("f_max:         {value: 3.0,") == 1
+    cfg.write_text(text.replace("f_max:         {value: 3.0,", "f_max:         {value: 1.8,"))
+    proc = run_module("kbctrl.mpc", "--waypoints", "close", "--config", str(cfg), "--quiet",
+                      "--out", str(tmp_path / "run"), "--json", str(tmp_path / "s.json"))
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 3 and all(ln.startswith("warning: ") for ln in lines), proc.stderr
+    assert json.loads((tmp_path / "s.json").read_text())["finished"]
+
+
 def test_path_mpc_is_a_plain_simulator_controller(params, settings, runs):
     # The MPC carries its own waypoint progress: in Simulator.run, with nothing but a stop rule,
     # it finishes the course and reaches the waypoints when run_mission's controller did.

@@ -44,6 +44,7 @@ import dataclasses
 import functools
 import math
 import time
+import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -71,6 +72,7 @@ DEFAULT_MPC_CONFIG = shipped("mpc.yaml")
 SOLVERS = ("rti", "ipopt")
 NZ = NX + NU          # augmented state: s and the previous input
 NS = 2                # coupling slacks per stage
+PLAN_SPEED_CAP = 0.8  # share of the straight speed at f_max a plan speed beyond it is cut to
 
 
 @dataclass(frozen=True)
@@ -158,12 +160,20 @@ class MPCSettings:
     def plan_limits(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None):
         """The planner's turning limits (:class:`kbctrl.plan.turning.TurnLimits`): the model's minimum
         radii times ``plan_turn_margin``, forwards at ``plan_speed_m_s``, backwards at
-        ``plan_reverse_speed`` times the speed at f_min, backing turns as :meth:`plans_reverse` says."""
+        ``plan_reverse_speed`` times the speed at f_min, backing turns as :meth:`plans_reverse` says.
+
+        A ``plan_speed_m_s`` beyond the vessel's straight speed at ``f_max_hz`` (a slower vessel
+        than the one the shipped settings are for) cannot be sailed: the plan is then made at
+        :data:`PLAN_SPEED_CAP` of that speed (the shipped plan's share, 2.4 of 3 Hz), with a
+        warning that says so."""
         top = self.f_max_hz * steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u   # u is linear in f
-        if self.plan_speed_m_s > top:
-            raise UserError(f"MPC settings: 'plan_speed_m_s' ({self.plan_speed_m_s:g} m/s) exceeds the {fidelity} "
-                            f"model's straight speed at f_max_hz = {self.f_max_hz:g} Hz ({top:.3f} m/s)")
-        limits = turn_limits(params, u_ref_m_s=self.plan_speed_m_s, f_min_hz=self.f_min_hz,
+        speed = self.plan_speed_m_s
+        if speed > top:
+            speed = PLAN_SPEED_CAP * top
+            warnings.warn(f"MPC settings: 'plan_speed_m_s' ({self.plan_speed_m_s:g} m/s) exceeds the {fidelity} "
+                          f"model's straight speed at f_max_hz = {self.f_max_hz:g} Hz ({top:.3f} m/s): planning at "
+                          f"{speed:.3f} m/s, {PLAN_SPEED_CAP:g} of it", stacklevel=2)
+        limits = turn_limits(params, u_ref_m_s=speed, f_min_hz=self.f_min_hz,
                              alpha_max_deg=self.alpha_max_deg, fidelity=fidelity, terms=terms,
                              margin=self.plan_turn_margin)
         # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
@@ -285,7 +295,25 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
         raise ConfigError(f"{where}: 'f_step_hz' ({s.f_step_hz:g}) exceeds one sample's rate limit "
                           f"rate_f_hz_s x dt_s = {s.rates[0]:g} Hz: f could never leave a step")
     if params is not None:
+        if path.resolve() == Path(DEFAULT_MPC_CONFIG).resolve():
+            s = _fit_to_vessel(s, params, where, set(overrides or ()))
         check_against_vessel(s, params, where)
+    return s
+
+
+def _fit_to_vessel(s: MPCSettings, params: VesselParams, where: str, given: set) -> MPCSettings:
+    """The shipped settings' wave limits cut to a vessel with a lower ``f_max`` (with a warning each):
+    they are the Knifebot's, not a mistake of the user's. Limits the user set (``given``) are left
+    for :func:`check_against_vessel` to refuse."""
+    fm = params.f_max_hz
+    if s.f_max_hz > fm and "f_max_hz" not in given:
+        warnings.warn(f"{where}: 'f_max_hz' ({s.f_max_hz:g} Hz) is above the vessel's f_max ({fm:g} Hz): "
+                      f"using {fm:g} Hz", stacklevel=3)
+        s = s.replace(f_max_hz=fm)
+    if -s.f_min_hz > fm and "f_min_hz" not in given:
+        warnings.warn(f"{where}: 'f_min_hz' ({s.f_min_hz:g} Hz) is beyond the vessel's f_max ({fm:g} Hz) "
+                      f"reversed: using {-fm:g} Hz", stacklevel=3)
+        s = s.replace(f_min_hz=-fm)
     return s
 
 
