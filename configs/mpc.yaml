@@ -50,8 +50,8 @@ plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
 plan_reverse_speed: 1.0 # the planned backing speed as a fraction of the speed at f_min
-plan_speed_m_s: 0.20    # the planned path's forward speed through the water (f about 2.4 Hz, 0.6 Hz below f_max; on a
-                        # vessel whose straight speed at f_max is below it, 0.8 of that speed, with a warning). The
+plan_speed_m_s: 0.20    # the planned path's forward speed through the water (f about 2.4 Hz, 0.6 Hz below f_max; these
+                        # settings on a vessel whose straight speed at f_max is below it: 0.8 of that, warned). The
                         # turning radius does not depend on f in this model, so a faster plan is shorter in time on
                         # arcs and straights alike. Measured on the 11 courses, plan_approach_speed_m_s 0 (time / the
                         # reference planner's at 0.14 m/s; paper median, max / coupled median, max): 0.14: 1.07,

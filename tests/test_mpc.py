@@ -247,10 +247,11 @@ def test_shipped_wave_limits_fit_a_vessel_with_a_lower_f_max(params, tmp_path):
     from kbctrl.errors import UserError
     from kbctrl.resources import shipped
     slow = dataclasses.replace(params, f_max_hz=1.8)
-    with pytest.warns(UserWarning, match="the vessel.s f_max") as seen:
+    with pytest.warns(UserWarning, match="the vessel.s") as seen:
         st = load_mpc_settings(params=slow)
     assert (st.f_min_hz, st.f_max_hz) == (-1.8, 1.8)
     assert any("f_min_hz" in str(w.message) for w in seen)
+    assert any("plan_speed_m_s" in str(w.message) for w in seen)    # its top speed is 0.151 m/s
     own = tmp_path / "mpc.yaml"
     own.write_text(open(shipped("mpc.yaml")).read())
     with pytest.raises(UserError, match="exceed the vessel's f_max = 1.8 Hz"):

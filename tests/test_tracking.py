@@ -65,35 +65,40 @@ def test_speed_references_are_the_plan_s_own_and_slow_to_the_approach_speed_near
     np.testing.assert_allclose(st0[:, G.U_SCALE], 0.20 / 0.14)
 
 
-def test_plan_limits_sail_at_the_plan_speed_and_cut_one_beyond_f_max(params):
+def test_plan_limits_sail_at_the_plan_speed_and_refuse_one_beyond_f_max(params):
+    from kbctrl.errors import UserError
     from kbctrl.sim.steady import steady_state
     st = load_mpc_settings(params=params)
     lim = st.plan_limits(params)
     assert lim.v_forward_m_s == st.plan_speed_m_s
     top = st.f_max_hz * steady_state(params, (1.0, 0.0, 0.0), "paper").u
     assert st.plan_speed_m_s < top
-    # a speed the vessel cannot swim (a slower vessel than the shipped one): planned at 0.8 of its
-    # top speed, said in a warning
-    with pytest.warns(UserWarning, match="plan_speed_m_s.*exceeds.*planning at"):
-        cut = st.replace(plan_speed_m_s=1.05 * top).plan_limits(params)
-    assert cut.v_forward_m_s == pytest.approx(0.8 * top)
+    with pytest.raises(UserError, match="plan_speed_m_s"):
+        st.replace(plan_speed_m_s=1.05 * top).plan_limits(params)
 
 
-def test_the_default_settings_steer_a_slower_vessel(params, tmp_path):
-    # A vessel with a quarter of the thrust coefficient swims 0.173 m/s at 3 Hz, below the shipped
-    # plan speed: the default MPC still runs the course (plan cut to 0.8 of that, the approach
-    # speed no faster than the plan).
+def test_the_default_settings_steer_a_slower_vessel(params):
+    # A vessel with a quarter of the thrust coefficient swims 0.175 m/s at 3 Hz, below the shipped
+    # plan speed: the shipped settings are fitted to it when loaded (plan at 0.8 of that speed, the
+    # approach speed no faster), with a warning, and the default MPC runs the course; the same
+    # speed asked for by the user is refused.
     import dataclasses
+
+    from kbctrl.errors import UserError
+    from kbctrl.sim.steady import steady_state
     slow = dataclasses.replace(params, c_t=0.25 * params.c_t)
-    st = load_mpc_settings(params=slow)
-    with pytest.warns(UserWarning, match="plan_speed_m_s"):
-        res = run_mission(slow, load_course("close"), st)
+    with pytest.warns(UserWarning, match="plan_speed_m_s.*exceeds.*planning at"):
+        st = load_mpc_settings(params=slow)
+    top = steady_state(slow, (3.0, 0.0, 0.0)).u
+    assert 0.17 < top < load_mpc_settings().plan_speed_m_s
+    assert st.plan_speed_m_s == pytest.approx(0.8 * top)
+    assert st.plan_approach_speed_m_s <= st.plan_speed_m_s
+    res = run_mission(slow, load_course("close"), st)
     s = res.summary()
     assert s["finished"] and s["solver_failures"] == 0
-    from kbctrl.sim.steady import steady_state
-    top = steady_state(slow, (3.0, 0.0, 0.0)).u
-    assert 0.17 < top < st.plan_speed_m_s
     assert res.plans[0].limits.v_forward_m_s == pytest.approx(0.8 * top)
+    with pytest.raises(UserError, match="plan_speed_m_s"):
+        load_mpc_settings(params=slow, overrides={"plan_speed_m_s": 0.20}).plan_limits(slow)
 
 
 def test_stages_cross_a_cusp_only_when_they_reach_it():

@@ -162,18 +162,17 @@ class MPCSettings:
         radii times ``plan_turn_margin``, forwards at ``plan_speed_m_s``, backwards at
         ``plan_reverse_speed`` times the speed at f_min, backing turns as :meth:`plans_reverse` says.
 
-        A ``plan_speed_m_s`` beyond the vessel's straight speed at ``f_max_hz`` (a slower vessel
-        than the one the shipped settings are for) cannot be sailed: the plan is then made at
-        :data:`PLAN_SPEED_CAP` of that speed (the shipped plan's share, 2.4 of 3 Hz), with a
-        warning that says so."""
+        Raises
+        ------
+        UserError
+            For a ``plan_speed_m_s`` beyond the vessel's straight speed at ``f_max_hz`` (the
+            shipped settings are fitted to a slower vessel when loaded, :func:`load_mpc_settings`).
+        """
         top = self.f_max_hz * steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u   # u is linear in f
-        speed = self.plan_speed_m_s
-        if speed > top:
-            speed = PLAN_SPEED_CAP * top
-            warnings.warn(f"MPC settings: 'plan_speed_m_s' ({self.plan_speed_m_s:g} m/s) exceeds the {fidelity} "
-                          f"model's straight speed at f_max_hz = {self.f_max_hz:g} Hz ({top:.3f} m/s): planning at "
-                          f"{speed:.3f} m/s, {PLAN_SPEED_CAP:g} of it", stacklevel=2)
-        limits = turn_limits(params, u_ref_m_s=speed, f_min_hz=self.f_min_hz,
+        if self.plan_speed_m_s > top:
+            raise UserError(f"MPC settings: 'plan_speed_m_s' ({self.plan_speed_m_s:g} m/s) exceeds the {fidelity} "
+                            f"model's straight speed at f_max_hz = {self.f_max_hz:g} Hz ({top:.3f} m/s)")
+        limits = turn_limits(params, u_ref_m_s=self.plan_speed_m_s, f_min_hz=self.f_min_hz,
                              alpha_max_deg=self.alpha_max_deg, fidelity=fidelity, terms=terms,
                              margin=self.plan_turn_margin)
         # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
@@ -302,9 +301,12 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
 
 
 def _fit_to_vessel(s: MPCSettings, params: VesselParams, where: str, given: set) -> MPCSettings:
-    """The shipped settings' wave limits cut to a vessel with a lower ``f_max`` (with a warning each):
-    they are the Knifebot's, not a mistake of the user's. Limits the user set (``given``) are left
-    for :func:`check_against_vessel` to refuse."""
+    """The shipped settings fitted to a vessel that cannot do what they ask, with a warning each:
+    they are the Knifebot's, not a mistake of the user's. Wave limits above its ``f_max`` are cut
+    to it, and a plan speed beyond its straight speed at ``f_max_hz`` to :data:`PLAN_SPEED_CAP` of
+    that (the shipped plan's share, 2.4 of 3 Hz), the approach speed no faster than the plan.
+    What the user set (``given``) is left for :func:`check_against_vessel` and
+    :meth:`MPCSettings.plan_limits` to refuse."""
     fm = params.f_max_hz
     if s.f_max_hz > fm and "f_max_hz" not in given:
         warnings.warn(f"{where}: 'f_max_hz' ({s.f_max_hz:g} Hz) is above the vessel's f_max ({fm:g} Hz): "
@@ -314,6 +316,17 @@ def _fit_to_vessel(s: MPCSettings, params: VesselParams, where: str, given: set)
         warnings.warn(f"{where}: 'f_min_hz' ({s.f_min_hz:g} Hz) is beyond the vessel's f_max ({fm:g} Hz) "
                       f"reversed: using {-fm:g} Hz", stacklevel=3)
         s = s.replace(f_min_hz=-fm)
+    # The straight speed is linear in f and the same in both fidelities (their extra terms vanish
+    # at v = r = 0).
+    top = s.f_max_hz * steady_state(params, (1.0, 0.0, 0.0)).u
+    if s.plan_speed_m_s > top and "plan_speed_m_s" not in given:
+        speed = PLAN_SPEED_CAP * top
+        warnings.warn(f"{where}: 'plan_speed_m_s' ({s.plan_speed_m_s:g} m/s) exceeds the vessel's straight speed "
+                      f"at f_max_hz = {s.f_max_hz:g} Hz ({top:.3f} m/s): planning at {speed:.3f} m/s, "
+                      f"{PLAN_SPEED_CAP:g} of it", stacklevel=3)
+        s = s.replace(plan_speed_m_s=speed)
+        if s.plan_approach_speed_m_s > speed and "plan_approach_speed_m_s" not in given:
+            s = s.replace(plan_approach_speed_m_s=speed)
     return s
 
 

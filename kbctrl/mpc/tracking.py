@@ -334,7 +334,7 @@ class PlanGuidance(FollowsProgress):
                 # Forwards at the approach speed from the acceptance circle's edge on (at least
                 # waypoint_focus_m out), along the path.
                 zone = max(self.settings.waypoint_focus_m, float(self.course.radii_m[self.active]) + 0.35)
-                forward[to_wp < zone] = min(self.settings.approach_speed_m_s, self.limits.v_forward_m_s)
+                forward[to_wp < zone] = self.settings.approach_speed_m_s
         direction = sm.direction[js].astype(float)
         out[:, G.DIR] = direction
         # The plan's own speeds, forwards and backwards, as multiples of the OCP's u_ref.
