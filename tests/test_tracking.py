@@ -278,3 +278,38 @@ def test_a_finished_course_is_not_replanned():
     g2.stage_params(xy, xy[0], 0.0, t_s=0.0)
     g2.stage_params(far, far[0], 0.0, t_s=0.4)
     assert len(g2.events) == 2 and g2.events[1].reason.startswith("off the path")
+
+
+
+@pytest.mark.parametrize("name", ["astern", "tank_uturn", "slalom"])
+def test_the_stages_projected_at_once_are_the_stage_by_stage_projection(params, name, monkeypatch):
+    """Both ways at every sample of a course sailed with cusps: the same references, bit for bit;
+    the projection at once taken on most samples, and stage by stage near the cusps."""
+    import kbctrl.mpc.tracking as T
+
+    refs, fast = T.PlanGuidance._stage_refs, T.PlanGuidance._project_stages
+    taken, compared = [], [0]
+
+    def counted(self, d2, end):
+        out = fast(self, d2, end)
+        taken.append(out is not None)
+        return out
+
+    def both(self, xy_pred):
+        out = refs(self, xy_pred)
+        self.fast_projection = False
+        try:
+            np.testing.assert_array_equal(out, refs(self, xy_pred))
+        finally:
+            self.fast_projection = True
+        compared[0] += 1
+        return out
+
+    monkeypatch.setattr(T.PlanGuidance, "_stage_refs", both)
+    monkeypatch.setattr(T.PlanGuidance, "_project_stages", counted)
+    s = load_mpc_settings(params=params).replace(cost_gap_every=0)
+    assert run_mission(params, load_course(name), s).summary()["finished"]
+    assert compared[0] > 50
+    assert np.mean(taken) > 0.5
+    if name == "tank_uturn":   # its plan has cusps: near them the stages are projected one by one
+        assert not all(taken)

@@ -132,6 +132,8 @@ class PlanGuidance(FollowsProgress):
     plans: list[CoursePlan] = field(init=False, default_factory=list)
     current_ne: tuple[float, float] = (0.0, 0.0)
     """The current (north, east, m/s) the next plan is made for: an estimator's estimate, or none."""
+    fast_projection: bool = True
+    """Project the stages at once where that gives the stage-by-stage result (off: always stage by stage)."""
 
     def __post_init__(self) -> None:
         self.progress = WaypointProgress(self.course.waypoints_m, self.course.radii_m, self.rule,
@@ -226,6 +228,40 @@ class PlanGuidance(FollowsProgress):
                 j, at_end = j_end, True
         return j, at_end
 
+    def _project_stages(self, d2: np.ndarray, end: int) -> np.ndarray | None:
+        """The stages' projections at once, where they equal :meth:`_project`'s stage by stage; else None.
+
+        ``d2`` holds the stages' squared distances to the samples from the vessel's projection
+        ``self._j`` up to ``end``. Each stage's nearest sample over the whole band (on the
+        vessel's leg) is the stage-by-stage projection whenever it lies in that stage's own
+        window, from the previous stage's projection up to ``window_m`` on: the minimum of a
+        set is the minimum of any subset holding it (the first of equal ones, both ways). It
+        does not hold near a cusp (the projection then turns onto the next leg), nor where a
+        stage's window would reach past the band, nor when a stage projects behind the one
+        before it; there the caller projects stage by stage.
+        """
+        j0 = self._j
+        if len(d2) == 0:
+            return np.zeros(0, dtype=int)
+        leg = int(self.samples.leg[j0])
+        j_end = int(self._leg_end[leg])
+        last = min(j_end, end - 1)
+        g = d2[:, :last + 1 - j0].argmin(axis=1)
+        g += j0
+        # each stage at or after the one before, and within its window (numpy's per-call cost is
+        # most of the time here: the checks are on scalars where they can be)
+        if len(g) > 1:
+            steps = g[1:] - g[:-1]
+            if steps.min() < 0 or steps.max() > self._span:
+                return None
+        if g[0] - j0 > self._span or min(int(g[-2] if len(g) > 1 else j0) + self._span, j_end) > end - 1:
+            return None
+        if self._is_cusp_end[leg]:
+            sm = self.samples.s_m
+            if sm[j_end] - sm[g[-1]] <= self.settings.cusp_tolerance_m + self.settings.sample_m:
+                return None
+        return g
+
     def _step_vessel(self, t_s: float, xy0: np.ndarray, psi0: float) -> None:
         """Move the vessel's projection; replan when it is off the path or has missed its waypoint."""
         if self.plan is None:
@@ -299,6 +335,11 @@ class PlanGuidance(FollowsProgress):
                      psi_pred: np.ndarray | None = None, t_s: float = 0.0) -> np.ndarray:
         """Parameters of each stage (len(xy_pred), 14) from the predicted positions of the previous plan."""
         self._step_vessel(t_s, np.asarray(xy0, dtype=float), float(psi0))
+        return self._stage_refs(np.asarray(xy_pred, dtype=float))
+
+    def _stage_refs(self, xy_pred: np.ndarray) -> np.ndarray:
+        """The stage parameters from the vessel's projection on: the projections and references alone
+        (no state changes)."""
         n = len(xy_pred)
         js = np.empty(n, dtype=int)
         j = self._j
@@ -307,13 +348,21 @@ class PlanGuidance(FollowsProgress):
         # (a stage moves ~0.06 m at cruise), then the stage-by-stage projection on rows of them; a
         # window beyond that band is computed on its own.
         end = min(len(self._xy), j + self._span + (n - 1) * int(math.ceil(0.2 / self.settings.sample_m)) + 1)
-        diff = xy_pred[1:, None, :] - self._xy[None, j:end, :]
-        d2 = np.einsum("kij,kij->ki", diff, diff)
-        for k in range(1, n):
-            j, at_end = self._project(xy_pred[k], j, d2=d2[k - 1], base=self._j)
-            js[k] = j
-            if at_end:
-                j += 1
+        band = self._xy[j:end]
+        d2 = xy_pred[1:, 0:1] - band[:, 0]
+        dy = xy_pred[1:, 1:2] - band[:, 1]
+        d2 *= d2
+        dy *= dy
+        d2 += dy
+        fast = self._project_stages(d2, end) if self.fast_projection else None
+        if fast is not None:
+            js[1:] = fast
+        else:
+            for k in range(1, n):
+                j, at_end = self._project(xy_pred[k], j, d2=d2[k - 1], base=self._j)
+                js[k] = j
+                if at_end:
+                    j += 1
         sm = self.samples
         out = np.zeros((n, G.N_STAGE_PARAMS))
         out[:, G.P0X:G.P0Y + 1] = self._xy[js]
