@@ -289,3 +289,47 @@ def test_sensitivities_need_enabling():
     be.solve()
     with pytest.raises(RuntimeError, match="enable_sensitivities"):
         be.sensitivities()
+
+
+@pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
+def test_hpipm_at_the_shipped_mode_and_tolerance_solves_the_mpc_qps(ocp_qps):
+    """mpc.yaml's hpipm_mode and hpipm_eps reach the backend, and at them the first input is the
+    converged QP's to within 2 % of one sample's rate limit, inside every bound and row."""
+    from kbctrl.model.params import load_params
+    from kbctrl.mpc.nmpc import NU, RTISolver, build_ocp, load_mpc_settings
+    s = load_mpc_settings()
+    assert (s.hpipm_mode, s.hpipm_eps) == ("speed_abs", 1e-5)
+    params = load_params()
+    be = RTISolver(build_ocp(s, params))._backend
+    assert (be.mode, be.eps) == ("speed_abs", 1e-5)
+    # the sensitivity feedback needs the relative form: speed, at the same tolerance
+    sens = RTISolver(build_ocp(s.replace(rti_feedback="sensitivity"), params))._backend
+    assert (sens.mode, sens.eps) == ("speed", 1e-5)
+    for P, q, A, lo, hi, st in ocp_qps:
+        ref = _reference(P, q, A, lo, hi, st)
+        _, r = _solve("hpipm", P, q, A, lo, hi, st, eps=s.hpipm_eps, mode=s.hpipm_mode)
+        assert r.ok and not r.inaccurate, r.status
+        u0 = st.u_idx[0][:NU]
+        assert np.all(np.abs(r.x[u0] - ref[u0]) <= 0.02 * s.rates)
+        ax = A @ r.x
+        assert np.all(ax >= lo - 1e-9) and np.all(ax <= hi + 1e-9)
+
+
+@pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
+def test_hpipm_packing_in_c_is_the_gather_map_applied_by_hand(ocp_qps):
+    """kb_pack against the map applied with numpy, bit for bit, on the MPC's QPs (infinite bounds
+    among them: no bound, masked out), and an unmasked bound where one is finite."""
+    for P, q, A, lo, hi, st in ocp_qps:
+        be = Q.make_qp("hpipm")
+        be.setup(P, q, A, lo, hi, st)
+        mp = be._map
+        src = np.r_[be.P.data, be.A.data, be.q, np.clip(be.l, -Q._BIG, Q._BIG), np.clip(be.u, -Q._BIG, Q._BIG), 0, 1]
+        assert len(src) == mp["src"]
+        buf = src[mp["idx"]] * mp["sgn"]
+        buf[mp["div_at"]] /= src[mp["div_by"]]
+        bounds = buf[mp["mask_of"]]
+        buf[mp["mask_at"]] = np.abs(bounds) < Q._BIG
+        buf[mp["mask_of"]] = np.where(np.abs(bounds) < Q._BIG, bounds, 0.0)
+        np.testing.assert_array_equal(be._buf, buf)
+        masks = buf[mp["mask_at"]]
+        assert set(np.unique(masks)) == {0.0, 1.0}   # the coupling rows have no lower side

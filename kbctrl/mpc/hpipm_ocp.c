@@ -7,7 +7,8 @@
  *   s.t. x_{k+1} = A_k x_k + B_k u_k + b_k,  x_0 = x0 (given at solve time),
  *        lbu <= u_k[idxbu] <= ubu,  lg <= C_k x_k + D_k u_k <= ug,
  *
- * with stage k's data packed in one buffer (kb_load), in this order and column-major:
+ * with stage k's data packed in one buffer, in this order and column-major (kb_pack gathers it
+ * from the QP's nonzeros through the map that kb_set_map keeps; kb_load hands it to HPIPM):
  * A (nx[k+1] x nx[k]), B (nx[k+1] x nu[k]), b, Q (nx x nx, full), S (nu x nx), R (nu x nu),
  * q, r, lbu, ubu, lbu mask, ubu mask, C (ng x nx), D (ng x nu), lg, ug, lg mask, ug mask;
  * at stage N only Q, q, C, lg, ug and their masks. A mask entry 0 drops that side.
@@ -16,6 +17,7 @@
  * the general rows' bounds minus C_0 x0), so HPIPM's stage 0 has no states. That is
  * the whole feedback phase: three small products and the interior point.
  */
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -24,6 +26,12 @@
 #include "hpipm_d_ocp_qp_ipm.h"
 #include "hpipm_d_ocp_qp_seed.h"
 #include "hpipm_d_ocp_qp_sol.h"
+
+typedef struct {
+    int n_idx, n_div, n_mask, n_src;  /* the gather map of kb_pack (kb_set_map) */
+    int *idx, *div_at, *div_by, *mask_at, *mask_of;
+    double *sgn, *src;
+} kb_map;
 
 typedef struct {
     int N;
@@ -45,6 +53,7 @@ typedef struct {
     struct d_ocp_qp_sol dsol;
     void *mem_seed, *mem_dsol;
     double *db0, *dr0, *dlg0, *dug0;
+    kb_map map;
 } kb_hpipm;
 
 static int stage_size(const kb_hpipm *h, int k) {
@@ -126,6 +135,8 @@ void kb_free(kb_hpipm *h) {
     free(h->offset); free(h->data); free(h->b0); free(h->r0); free(h->lg0); free(h->ug0);
     free(h->mem_dim); free(h->mem_qp); free(h->mem_sol); free(h->mem_arg); free(h->mem_ws);
     free(h->mem_seed); free(h->mem_dsol); free(h->db0); free(h->dr0); free(h->dlg0); free(h->dug0);
+    free(h->map.idx); free(h->map.div_at); free(h->map.div_by); free(h->map.mask_at); free(h->map.mask_of);
+    free(h->map.sgn); free(h->map.src);
     free(h);
 }
 
@@ -187,6 +198,62 @@ void kb_load(kb_hpipm *h) {
             d_ocp_qp_set_ug_mask(k, s.ug_m, &h->qp);
         }
     }
+}
+
+static int *copy_ints(const int *v, int n) {
+    int *out = malloc((n + 1) * sizeof(int));
+    memcpy(out, v, n * sizeof(int));
+    return out;
+}
+
+/* The gather map from the QP's nonzeros to the packed buffer, set once (kbctrl.mpc.qp builds it).
+ * The source vector is [P's nonzeros (nP), A's (nA), q (n), l (m), u (m), 0, 1]; buffer entry i is
+ * src[idx[i]] * sgn[i], then divided by src[div_by[j]] at div_at[j]; a bound at mask_of[j] of at
+ * least BIG in magnitude is no bound: it becomes 0 and its mask entry mask_at[j] 0 (else 1). */
+int kb_set_map(kb_hpipm *h, int n_src, int n_idx, const int *idx, const double *sgn, int n_div,
+               const int *div_at, const int *div_by, int n_mask, const int *mask_at, const int *mask_of) {
+    if (n_idx != kb_data_size(h)) return -1;
+    kb_map *m = &h->map;
+    free(m->idx); free(m->div_at); free(m->div_by); free(m->mask_at); free(m->mask_of); free(m->sgn); free(m->src);
+    m->n_src = n_src; m->n_idx = n_idx; m->n_div = n_div; m->n_mask = n_mask;
+    m->idx = copy_ints(idx, n_idx);
+    m->div_at = copy_ints(div_at, n_div);
+    m->div_by = copy_ints(div_by, n_div);
+    m->mask_at = copy_ints(mask_at, n_mask);
+    m->mask_of = copy_ints(mask_of, n_mask);
+    m->sgn = malloc((n_idx + 1) * sizeof(double));
+    memcpy(m->sgn, sgn, n_idx * sizeof(double));
+    m->src = calloc(n_src + 1, sizeof(double));
+    return 0;
+}
+
+/* The preparation's packing: the QP's data through the map into the buffer, then kb_load.
+ * Bounds are clipped to +-big first (a NaN stays NaN, as the solve then reports). */
+int kb_pack(kb_hpipm *h, const double *P, int nP, const double *A, int nA, const double *q, int n,
+            const double *l, const double *u, int m, double big) {
+    kb_map *mp = &h->map;
+    if (!mp->idx || nP + nA + n + 2 * m + 2 != mp->n_src) return -1;
+    double *src = mp->src, *p = src;
+    memcpy(p, P, nP * sizeof(double)); p += nP;
+    memcpy(p, A, nA * sizeof(double)); p += nA;
+    memcpy(p, q, n * sizeof(double)); p += n;
+    for (int i = 0; i < m; i++) { double v = l[i]; p[i] = v > big ? big : (v < -big ? -big : v); }
+    p += m;
+    for (int i = 0; i < m; i++) { double v = u[i]; p[i] = v > big ? big : (v < -big ? -big : v); }
+    p += m;
+    p[0] = 0.0;
+    p[1] = 1.0;
+    double *buf = h->data;
+    for (int i = 0; i < mp->n_idx; i++) buf[i] = src[mp->idx[i]] * mp->sgn[i];
+    for (int j = 0; j < mp->n_div; j++) buf[mp->div_at[j]] /= src[mp->div_by[j]];
+    for (int j = 0; j < mp->n_mask; j++) {
+        double b = buf[mp->mask_of[j]];
+        int keep = fabs(b) < big;
+        buf[mp->mask_at[j]] = keep;
+        buf[mp->mask_of[j]] = keep ? b : 0.0;
+    }
+    kb_load(h);
+    return 0;
 }
 
 /* The feedback phase: fold x0 into stage 0 and solve. ux receives u_0, x_1, u_1, ..., u_{N-1}, x_N.

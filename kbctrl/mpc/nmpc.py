@@ -62,7 +62,7 @@ from kbctrl.model.integrators import rk4_step
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.progress import RULES, FollowsProgress, WaypointProgress
-from kbctrl.mpc.qp import QP_SOLVERS, OCPStructure, QPBackend, make_qp
+from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, OCPStructure, QPBackend, make_qp
 from kbctrl.mpc.tracking import PlanGuidance
 from kbctrl.plan.turning import steers_astern, turn_limits
 from kbctrl.resources import shipped
@@ -108,6 +108,8 @@ class MPCSettings:
     osqp_max_iter: int = 400
     osqp_polish: bool = False
     qp_solver: str = "hpipm"
+    hpipm_mode: str = "speed_abs"
+    hpipm_eps: float = 1e-5
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
@@ -213,7 +215,7 @@ GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations"}
 FEEDBACKS = ("qp", "sensitivity")
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS,
-            "rti_feedback": FEEDBACKS}
+            "rti_feedback": FEEDBACKS, "hpipm_mode": HPIPM_MODES}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
@@ -556,8 +558,14 @@ class RTISolver:
         self.lb_all = np.concatenate([ocp.lbg, ocp.lbx[ocp.bound_idx]])
         self.ub_all = np.concatenate([ocp.ubg, ocp.ubx[ocp.bound_idx]])
         self.n_g = len(ocp.lbg)
-        self._backend = (make_qp("osqp", eps=s.osqp_eps, max_iter=s.osqp_max_iter, polish=s.osqp_polish)
-                         if s.qp_solver == "osqp" else make_qp(s.qp_solver))
+        if s.qp_solver == "osqp":
+            self._backend = make_qp("osqp", eps=s.osqp_eps, max_iter=s.osqp_max_iter, polish=s.osqp_polish)
+        elif s.qp_solver == "hpipm":
+            # The sensitivities need the relative form's last factorisation: speed_abs gives way to speed there.
+            mode = "speed" if s.rti_feedback == "sensitivity" and s.hpipm_mode == "speed_abs" else s.hpipm_mode
+            self._backend = make_qp("hpipm", eps=s.hpipm_eps, mode=mode)
+        else:
+            self._backend = make_qp(s.qp_solver)
         self.backoff = 0.0 if self._backend.exact else s.qp_backoff
         if self.backoff > 0:
             # A first-order solver's tolerance is absolute as well as relative: no input is drawn in

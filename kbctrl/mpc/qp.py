@@ -159,8 +159,8 @@ class QPBackend:
     def setup(self, P_upper: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, l: np.ndarray, u: np.ndarray,  # noqa: E741
               structure: OCPStructure | None = None) -> None:
         """Take the problem's pattern and first values (every pattern entry counts, zero or not)."""
-        self.P = sp.csc_matrix(P_upper, copy=True)
-        self.A = sp.csc_matrix(A, copy=True)
+        self.P = sp.csc_matrix(P_upper, copy=True, dtype=float)
+        self.A = sp.csc_matrix(A, copy=True, dtype=float)
         self.P.sort_indices()
         self.A.sort_indices()
         self.q = np.array(q, dtype=float).ravel()
@@ -265,6 +265,8 @@ class OSQPBackend(QPBackend):
 # --------------------------------------------------------------------------- HPIPM (direct)
 
 _HPIPM_MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
+HPIPM_MODES = tuple(_HPIPM_MODES)
+"""HPIPM's modes, fastest first (mpc.yaml's ``hpipm_mode``)."""
 _BIG = 1e19   # a bound at least this large is no bound (HPIPM's mask drops it)
 
 
@@ -294,6 +296,11 @@ def _hpipm_library():
     lib.kb_data.restype = dp
     lib.kb_data.argtypes = [vp]
     lib.kb_load.argtypes = [vp]
+    lib.kb_set_map.restype = ctypes.c_int
+    lib.kb_set_map.argtypes = [vp, ctypes.c_int, ctypes.c_int, vp, vp, ctypes.c_int, vp, vp, ctypes.c_int, vp, vp]
+    lib.kb_pack.restype = ctypes.c_int
+    lib.kb_pack.argtypes = [vp, vp, ctypes.c_int, vp, ctypes.c_int, vp, ctypes.c_int, vp, vp, ctypes.c_int,
+                            ctypes.c_double]
     lib.kb_solve.restype = ctypes.c_int
     lib.kb_solve.argtypes = [vp, vp, vp, vp, vp]
     lib.kb_enable_sensitivities.argtypes = [vp]
@@ -339,8 +346,6 @@ class HPIPMBackend(QPBackend):
         nP, nA = self.P.nnz, self.A.nnz
         o_A, o_q, o_l, o_u = nP, nP + nA, nP + nA + n, nP + nA + n + m
         ZERO, ONE = o_u + m, o_u + m + 1
-        self._src = np.zeros(ONE + 1)
-        self._src[ONE] = 1.0
         self._o = (o_A, o_q, o_l, o_u)
         # Where each (row, col) of P's upper triangle and of A sits in the source vector.
         hpos = {}
@@ -486,9 +491,10 @@ class HPIPMBackend(QPBackend):
         covered |= set(int(r) for r in st.init_rows) | set(int(r) for r in st.bound_rows)
         if len(covered) != m or len(used_h) != nP:
             raise UserError("hpipm backend: the QP is not a stage-wise OCP (rows or Hessian entries between stages)")
-        self._idx, self._sgn = np.asarray(idx, dtype=np.intp), np.asarray(sgn)
-        self._div_at, self._div_by = np.asarray(div_at, dtype=np.intp), np.asarray(div_by, dtype=np.intp)
-        self._mask_at, self._mask_of = np.asarray(mask_at, dtype=np.intp), np.asarray(mask_of, dtype=np.intp)
+        # The gather map, kept (as int32, for the driver's kb_pack) for the life of the backend.
+        self._map = {"src": ONE + 1, "idx": np.asarray(idx, dtype=np.int32), "sgn": np.asarray(sgn, dtype=float),
+                     "div_at": np.asarray(div_at, dtype=np.int32), "div_by": np.asarray(div_by, dtype=np.int32),
+                     "mask_at": np.asarray(mask_at, dtype=np.int32), "mask_of": np.asarray(mask_of, dtype=np.int32)}
         self._x0_src, self._x0_div = np.asarray(x0_src, dtype=np.intp), np.asarray(x0_div, dtype=np.intp)
         # The solution's order: u_0, x_1, u_1, ..., u_{N-1}, x_N.
         self._sol_var = np.concatenate([np.r_[xs[k] if k > 0 else [], us[k] if k < N else []]
@@ -502,8 +508,11 @@ class HPIPMBackend(QPBackend):
         self._h = self._lib.kb_new(N, ints(*nx), ints(*(nu + [0])), ints(*nbu), ints(*ng), c_idxbu,
                                    _HPIPM_MODES[self.mode], self.max_iter, self.eps)
         size = self._lib.kb_data_size(self._h)
-        if size != len(self._idx):
-            raise RuntimeError(f"hpipm backend: packed {len(self._idx)} numbers for a buffer of {size}")
+        mp = self._map
+        if self._lib.kb_set_map(self._h, mp["src"], len(mp["idx"]), mp["idx"].ctypes.data, mp["sgn"].ctypes.data,
+                                len(mp["div_at"]), mp["div_at"].ctypes.data, mp["div_by"].ctypes.data,
+                                len(mp["mask_at"]), mp["mask_at"].ctypes.data, mp["mask_of"].ctypes.data) != 0:
+            raise RuntimeError(f"hpipm backend: packed {len(mp['idx'])} numbers for a buffer of {size}")
         self._buf = np.ctypeslib.as_array(self._lib.kb_data(self._h), shape=(size,))
         self._ux = np.zeros(len(self._sol_var))
         self._x0 = np.zeros(len(xs[0]))
@@ -524,22 +533,10 @@ class HPIPMBackend(QPBackend):
             self._pack()
 
     def _pack(self) -> None:
-        o_A, o_q, o_l, o_u = self._o
-        src = self._src
-        src[:o_A] = self.P.data
-        src[o_A:o_q] = self.A.data
-        src[o_q:o_l] = self.q
-        src[o_l:o_u] = np.clip(self.l, -_BIG, _BIG)
-        src[o_u:o_u + self.m] = np.clip(self.u, -_BIG, _BIG)
-        buf = self._buf
-        np.take(src, self._idx, out=buf)
-        buf *= self._sgn
-        if len(self._div_at):
-            buf[self._div_at] /= src[self._div_by]
-        bounds = buf[self._mask_of]
-        buf[self._mask_at] = np.abs(bounds) < _BIG
-        buf[self._mask_of] = np.where(np.abs(bounds) < _BIG, bounds, 0.0)
-        self._lib.kb_load(self._h)
+        """The QP's data into HPIPM's stage blocks, through the gather map (in C: ``kb_pack``)."""
+        if self._lib.kb_pack(self._h, self.P.data.ctypes.data, self.P.nnz, self.A.data.ctypes.data, self.A.nnz,
+                             self.q.ctypes.data, self.n, self.l.ctypes.data, self.u.ctypes.data, self.m, _BIG) != 0:
+            raise RuntimeError("hpipm backend: the QP's sizes changed since its setup")
         self._l_seen[:] = self.l
         self._u_seen[:] = self.u
 
