@@ -107,6 +107,10 @@ plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)
 waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a waypoint this many standard deviations
                              # of its position estimate inside the circle (8 noisy runs: 7 clean at 1, 6 at 2, 5 at 0)
+waypoint_final_gate: true    # steering on an estimate, the last waypoint counts where the estimate passes level with
+                             # it (the gate rule, within the margin), not where it enters the circle: the run ends
+                             # there, and a count the true position does not share is a failed run. Tank campaign
+                             # (100 runs): see the README
 waypoint_rule: circle   # circle: a waypoint counts when the path enters its acceptance circle; gate: when it crosses
                         # the line through the waypoint perpendicular to the planned course, within the radius
 cost_gap_every: 10      # every this many steps, solve the NLP to convergence at the same state for rti_cost_gap (0: off)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from kbctrl.model.geometry import cross_track
+from kbctrl.model.params import load_params
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.course import Course, load_course
 from kbctrl.mpc.mission import run_mission
@@ -203,6 +204,37 @@ def test_progress_margin_shrinks_the_circle_for_a_controller_on_an_estimate():
     prog.update(1.0, [4.0, 0.15], 2.0, [6.0, 0.15])
     assert prog.finished
 
+
+
+def test_on_an_estimate_the_last_waypoint_counts_level_with_it_and_the_others_on_entering():
+    """With a margin and final_gate, the last waypoint counts where the stretch crosses its gate (the
+    perpendicular through it, within radius - margin), an earlier one where it enters the circle;
+    without a margin (the truth, or a controller on it) both count on entering."""
+    from kbctrl.mpc.progress import WaypointProgress
+    wps, radii = np.array([[2.0, 0.0], [5.0, 0.0]]), np.array([0.3, 0.3])
+
+    def times(margin, final_gate=True):
+        prog = WaypointProgress(wps, radii, "circle", start_m=np.zeros(2), final_gate=final_gate)
+        prog.margin_m = margin
+        prog.update(0.0, [0.0, 0.1], 1.0, [6.0, 0.1])   # 0.1 m abeam of both, at 6 m/s
+        return prog.reached_at_s
+
+    r = 0.3 - 0.1
+    entry = lambda c: (c - np.sqrt(r ** 2 - 0.1 ** 2)) / 6.0   # noqa: E731  entering the 0.2 m circle
+    np.testing.assert_allclose(times(0.1), [entry(2.0), 5.0 / 6.0])
+    np.testing.assert_allclose(times(0.1, final_gate=False), [entry(2.0), entry(5.0)])
+    r = 0.3
+    np.testing.assert_allclose(times(0.0), [entry(2.0), entry(5.0)])
+    # level with it but outside radius - margin: not reached (a missed approach for the planner)
+    prog = WaypointProgress(wps[1:], radii[1:], "circle", start_m=np.zeros(2), final_gate=True)
+    prog.margin_m = 0.1
+    prog.update(0.0, [4.0, 0.25], 1.0, [6.0, 0.25])
+    assert not prog.finished
+    # the shipped settings turn it on for the MPC's own progress
+    s = load_mpc_settings()
+    assert s.waypoint_final_gate
+    mpc = PathMPC(load_params(), s, Course.from_waypoints(wps.tolist(), acceptance_radius_m=0.3))
+    assert mpc.progress.final_gate
 
 def test_a_vessel_falling_behind_its_plan_is_replanned_and_then_planned_forwards():
     # Two waypoints astern: the plan backs. A vessel that creeps at 10 % of the backing speed

@@ -119,6 +119,7 @@ class MPCSettings:
     ipopt_max_iter: int = 300
     waypoint_rule: str = "circle"
     waypoint_margin_sigma: float = 1.0
+    waypoint_final_gate: bool = True
     cost_gap_every: int = 10
     guidance: str = "plan"
     plan_headings: int = 36
@@ -210,7 +211,7 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current"}
+_BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations"}
 FEEDBACKS = ("qp", "sensitivity")
@@ -942,6 +943,7 @@ class PathMPC(FollowsProgress):
             r_min = min_turn_radius(params, settings.alpha_max_deg, fidelity, terms)
             self.guidance = G.Guidance(course, settings.lookahead_m, r_min * settings.turn_margin,
                                        rule=settings.waypoint_rule)
+        self.guidance.progress.final_gate = settings.waypoint_final_gate
         self.a_prev = np.array([0.0, settings.x_br_nominal_m, 0.0])
         self._rates = tuple(float(r) for r in settings.rates)
         if self.rays is not None:

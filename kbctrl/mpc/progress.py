@@ -81,6 +81,11 @@ class WaypointProgress:
     margin_m: float = 0.0
     """Count a waypoint only this far inside its radius (at most half the radius): a controller
     steering on an estimate sets it from the estimate's position uncertainty."""
+    final_gate: bool = False
+    """With a margin, the last waypoint counts under the gate rule whatever ``rule`` says: where the
+    estimate passes level with it, nearest its centre, not where it first enters the circle. The
+    run ends at the last waypoint, so there a count the true position does not share is never
+    made good by the path swum on (at an earlier one the path goes on through the centre)."""
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
@@ -113,7 +118,8 @@ class WaypointProgress:
             c = self.waypoints_m[i]
             start = p + lam0 * (q - p)
             radius = float(self.radii_m[i]) - min(self.margin_m, 0.5 * float(self.radii_m[i]))
-            if self.rule == "circle":
+            at_gate = self.final_gate and self.margin_m > 0.0 and i == self.n - 1
+            if self.rule == "circle" and not at_gate:
                 lam = _circle_entry(start, q, c, radius)
             else:
                 assert self.gate_directions is not None
