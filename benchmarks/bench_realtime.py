@@ -9,8 +9,9 @@ median at most 0.02 of do-mpc's step in the same run.
 Printed, after an environment line (versions, cores, machine load from os.getloadavg(),
 BLAS threads) so that readers can judge the noise:
 
-1. For each QP solver (``--qp``, default osqp, daqp, hpipm and hpipm-sens, those installed;
-   hpipm-sens is HPIPM with ``rti_feedback: sensitivity``: the QP solved in the preparation
+1. For each QP solver (``--qp``, default osqp, daqp, hpipm, hpipm-speed and hpipm-sens, those
+   installed; hpipm-speed is HPIPM in its speed mode at 1e-6, the default until speed_abs at
+   1e-5; hpipm-sens is HPIPM with ``rti_feedback: sensitivity``: the QP solved in the preparation
    at the predicted state, the feedback its tangential predictor) and each
    course (default square, uturn, slalom, tank_square; ``--fidelity`` of the MPC's model
    and the plant alike, default paper) one closed-loop run (``run_mission``, the shipped
@@ -101,12 +102,14 @@ DOMPC_RATIO = 0.02
 LEG_S = 40.0   # do-mpc's heading reference: straight this long, then 90 deg to starboard
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-# hpipm-sens: HPIPM with rti_feedback: sensitivity (the QP solved in the preparation, the feedback its predictor)
-VARIANTS = {"hpipm-sens": ("hpipm", {"rti_feedback": "sensitivity"})}
+# hpipm-sens: HPIPM with rti_feedback: sensitivity (the QP solved in the preparation, the feedback its predictor);
+# hpipm-speed: HPIPM in its speed mode at 1e-6 (the default before speed_abs at 1e-5)
+VARIANTS = {"hpipm-sens": ("hpipm", {"rti_feedback": "sensitivity"}),
+            "hpipm-speed": ("hpipm", {"hpipm_mode": "speed", "hpipm_eps": 1e-6})}
 ap.add_argument("--qp", nargs="+", choices=QP_SOLVERS + tuple(VARIANTS),
-                default=["osqp", "daqp", "hpipm", "hpipm-sens"],
-                help="the RTI's QP solvers (default osqp daqp hpipm hpipm-sens; hpipm-sens: HPIPM with "
-                     "rti_feedback: sensitivity)")
+                default=["osqp", "daqp", "hpipm", "hpipm-speed", "hpipm-sens"],
+                help="the RTI's QP solvers (default osqp daqp hpipm hpipm-speed hpipm-sens; hpipm-sens: HPIPM "
+                     "with rti_feedback: sensitivity; hpipm-speed: HPIPM's speed mode at 1e-6)")
 ap.add_argument("--fidelity", choices=("paper", "coupled"), default="paper")
 ap.add_argument("--dompc-steps", type=int, default=0,
                 help="do-mpc closed-loop steps (default: the largest pooled step count of the kbctrl runs)")

@@ -109,8 +109,8 @@ waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a 
                              # of its position estimate inside the circle (8 noisy runs: 7 clean at 1, 6 at 2, 5 at 0)
 waypoint_final_gate: true    # steering on an estimate, the last waypoint counts where the estimate passes level with
                              # it (the gate rule, within the margin), not where it enters the circle: the run ends
-                             # there, and a count the true position does not share is a failed run. Tank campaign
-                             # (100 runs): see the README
+                             # there, and a count the true position does not share is a failed run. tank_square
+                             # campaign (100 runs): 100 clean with it, 97 without
 waypoint_rule: circle   # circle: a waypoint counts when the path enters its acceptance circle; gate: when it crosses
                         # the line through the waypoint perpendicular to the planned course, within the radius
 cost_gap_every: 10      # every this many steps, solve the NLP to convergence at the same state for rti_cost_gap (0: off)
