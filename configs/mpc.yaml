@@ -175,11 +175,12 @@ qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --q
                     # tolerance; daqp (condensed) has the shortest feedback (0.24 ms) and a 2.6 ms step
 hpipm_mode: speed_abs  # HPIPM's interior point (speed_abs, speed, balance, robust). speed_abs stops on the duality
                     # measure and computes the residuals once, at the exit (the summary's inaccurate solves judge
-                    # them); measured on 80 recorded tank QPs: 5 iterations and 0.52 ms a solve at the median
-                    # against 7 and 0.82 in speed mode, first input within 1.1 % of a sample's rate limit of speed
-                    # mode's at 1e-6, never outside a bound. With rti_feedback: sensitivity it runs in speed mode
-                    # (the sensitivities need the relative form's last factorisation)
-hpipm_eps: 1.0e-5   # HPIPM's tolerance on each residual
+                    # them); measured on 88 recorded tank QPs at 1e-6: 5 iterations and 0.61 ms a solve at the
+                    # median against 7 and 0.79 in speed mode, the first input within 0.5 % of a sample's rate
+                    # limit of speed mode's, never outside a bound (at 1e-5: 0.50 ms, within 0.9 %, but the
+                    # coupled slalom took 136 s against 114). With rti_feedback: sensitivity it runs in speed
+                    # mode (the sensitivities need the relative form's last factorisation)
+hpipm_eps: 1.0e-6   # HPIPM's tolerance on each residual
 qp_backoff: 0.01    # for osqp and proxqp (first-order: they stop at a tolerance), the QP's input bounds and rate
                     # limits drawn in by this fraction of one sample's rate limit, and by at least 2 osqp_eps, so
                     # their tolerance-level excursions stay inside the true bounds (the applied input is projected

@@ -159,7 +159,9 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
     # and the planner's own time (the planned guidance is the default)
     assert 0.0 <= data["max_constraint_violation"] <= 1e-4 and data["applied_constraint_violation"] == 0.0
     assert data["solver_inaccurate"] == 0 and data["guidance"] == "plan" and data["replans"] == 0
-    assert set(data["rti_cost_gap"]) >= {"median", "p95", "max", "samples"}
+    gap = data["rti_cost_gap"]
+    assert set(gap) >= {"median", "p95", "max", "samples", "abs_median", "abs_p95", "nlp_cost_median"}
+    assert gap["nlp_cost_median"] >= 0.0   # least squares plus an L1 on nonnegative slacks
     speed = load_mpc_settings().plan_speed_m_s
     assert data["planned_time_s"] > 0.9 * 20.0 / speed   # 20 m of legs at the plan's speed, at the least
     assert set(data["solve_ms"]) == {"median", "p95", "p99", "max"}
@@ -543,3 +545,30 @@ def test_sensitivity_feedback_needs_hpipm_and_one_iteration(params):
     for bad in ({"qp_solver": "osqp"}, {"sqp_iterations": 2}):
         with pytest.raises(ConfigError, match="'rti_feedback: sensitivity' needs qp_solver hpipm"):
             load_mpc_settings(params=params, overrides={"rti_feedback": "sensitivity", **bad})
+
+
+def test_the_cost_gap_s_nlps_are_solved_after_the_steps_not_between_them(params, settings, monkeypatch):
+    """rti_cost_gap's IPOPT solves run when the figures are asked for, after the loop: none while
+    the steps run (and are timed), then one per sample."""
+    import kbctrl.mpc.nmpc as N
+
+    calls, seen_at_steps = [0], []
+    solve, feedback = N.IpoptSolver.solve, N.PathMPC.feedback
+
+    def counted(self, w_bar, P):
+        calls[0] += 1
+        return solve(self, w_bar, P)
+
+    def step(self, t, s):
+        seen_at_steps.append(calls[0])
+        return feedback(self, t, s)
+
+    monkeypatch.setattr(N.IpoptSolver, "solve", counted)
+    monkeypatch.setattr(N.PathMPC, "feedback", step)
+    st = settings.replace(cost_gap_every=25)
+    res = run_mission(params, load_course("tank_uturn"), st, t_max_s=40.0)
+    n = res.summary()["n_steps"]
+    assert len(seen_at_steps) == n and max(seen_at_steps) == 0
+    assert calls[0] == -(-n // 25) >= 4
+    gap = res.summary()["rti_cost_gap"]
+    assert gap["samples"] >= 4 and gap["every_steps"] == 25

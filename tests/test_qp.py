@@ -294,23 +294,23 @@ def test_sensitivities_need_enabling():
 @pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
 def test_hpipm_at_the_shipped_mode_and_tolerance_solves_the_mpc_qps(ocp_qps):
     """mpc.yaml's hpipm_mode and hpipm_eps reach the backend, and at them the first input is the
-    converged QP's to within 2 % of one sample's rate limit, inside every bound and row."""
+    converged QP's to within 1 % of one sample's rate limit, inside every bound and row."""
     from kbctrl.model.params import load_params
     from kbctrl.mpc.nmpc import NU, RTISolver, build_ocp, load_mpc_settings
     s = load_mpc_settings()
-    assert (s.hpipm_mode, s.hpipm_eps) == ("speed_abs", 1e-5)
+    assert (s.hpipm_mode, s.hpipm_eps) == ("speed_abs", 1e-6)
     params = load_params()
     be = RTISolver(build_ocp(s, params))._backend
-    assert (be.mode, be.eps) == ("speed_abs", 1e-5)
+    assert (be.mode, be.eps) == ("speed_abs", 1e-6)
     # the sensitivity feedback needs the relative form: speed, at the same tolerance
     sens = RTISolver(build_ocp(s.replace(rti_feedback="sensitivity"), params))._backend
-    assert (sens.mode, sens.eps) == ("speed", 1e-5)
+    assert (sens.mode, sens.eps) == ("speed", 1e-6)
     for P, q, A, lo, hi, st in ocp_qps:
         ref = _reference(P, q, A, lo, hi, st)
         _, r = _solve("hpipm", P, q, A, lo, hi, st, eps=s.hpipm_eps, mode=s.hpipm_mode)
         assert r.ok and not r.inaccurate, r.status
         u0 = st.u_idx[0][:NU]
-        assert np.all(np.abs(r.x[u0] - ref[u0]) <= 0.02 * s.rates)
+        assert np.all(np.abs(r.x[u0] - ref[u0]) <= 0.01 * s.rates)
         ax = A @ r.x
         assert np.all(ax >= lo - 1e-9) and np.all(ax <= hi + 1e-9)
 

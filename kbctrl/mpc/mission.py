@@ -161,8 +161,13 @@ class MissionResult:
         rti = np.array([g[1] for g in self.cost_gaps])
         nlp = np.array([g[2] for g in self.cost_gaps])
         rel = (rti - nlp) / np.maximum(np.abs(nlp), 1e-9)
+        # Where the plan sails on its references both costs are near zero and the relative gap is
+        # large on a tiny difference: the absolute gap and the NLP's own cost say which it is.
+        gap = rti - nlp
         return {"median": float(np.median(rel)), "p95": float(np.percentile(rel, 95)), "max": float(np.max(rel)),
-                "samples": int(len(rel)), "every_steps": self.settings.cost_gap_every}
+                "samples": int(len(rel)), "every_steps": self.settings.cost_gap_every,
+                "abs_median": float(np.median(gap)), "abs_p95": float(np.percentile(gap, 95)),
+                "nlp_cost_median": float(np.median(nlp))}
 
     def log_columns(self) -> dict[str, np.ndarray]:
         cols = {"t_s": self.log_t_s}

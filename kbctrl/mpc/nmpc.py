@@ -109,7 +109,7 @@ class MPCSettings:
     osqp_polish: bool = False
     qp_solver: str = "hpipm"
     hpipm_mode: str = "speed_abs"
-    hpipm_eps: float = 1e-5
+    hpipm_eps: float = 1e-6
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
@@ -952,8 +952,8 @@ class PathMPC(FollowsProgress):
         self.logs: list[StepLog] = []
         self.failures = 0
         self.stage: np.ndarray | None = None
-        self.cost_gaps: list[tuple[float, float, float]] = []
-        """(t, RTI plan's cost, converged NLP's cost) at every ``cost_gap_every``-th step."""
+        self._cost_gaps: list[tuple[float, float, float]] = []
+        self._gap_samples: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
         self._reference: IpoptSolver | None = None
         self._last: tuple[float, np.ndarray] | None = None
         self._fail_steps: set[int] = set()
@@ -1157,13 +1157,28 @@ class PathMPC(FollowsProgress):
         return out
 
     def _sample_cost_gap(self, t: float, z_init: np.ndarray, w_rti: np.ndarray, P: np.ndarray) -> None:
-        if self._reference is None:
-            self._reference = IpoptSolver(self.ocp)
-        w_roll = self.rollout(z_init, w_rti, P)
-        j_rti = float(self.ocp.cost(w_roll, P))
-        w_opt, info = self._reference.solve(w_roll, P)
-        if info.ok and not info.inaccurate:
-            self.cost_gaps.append((t, j_rti, float(self.ocp.cost(w_opt, P))))
+        """Keep the sample; its NLP is solved when :attr:`cost_gaps` is first read, after the steps."""
+        self._gap_samples.append((t, z_init.copy(), w_rti.copy(), P.copy()))
+
+    @property
+    def cost_gaps(self) -> list[tuple[float, float, float]]:
+        """(t, RTI plan's cost, converged NLP's cost) at every ``cost_gap_every``-th step.
+
+        The NLPs (IPOPT from the RTI plan rolled out through the model) are solved here, when
+        the figures are asked for, not between the steps: each is stateless, so the figures are
+        the same, and the steps' own times are not taken beside IPOPT's (which had evicted the
+        caches the next steps ran in).
+        """
+        while self._gap_samples:
+            t, z_init, w_rti, P = self._gap_samples.pop(0)
+            if self._reference is None:
+                self._reference = IpoptSolver(self.ocp)
+            w_roll = self.rollout(z_init, w_rti, P)
+            j_rti = float(self.ocp.cost(w_roll, P))
+            w_opt, info = self._reference.solve(w_roll, P)
+            if info.ok and not info.inaccurate:
+                self._cost_gaps.append((t, j_rti, float(self.ocp.cost(w_opt, P))))
+        return self._cost_gaps
 
     def project(self, a: np.ndarray) -> np.ndarray:
         """The nearest input that meets the bounds, the rate limits and the coupling exactly.
