@@ -10,8 +10,8 @@ Printed, after an environment line (versions, cores, machine load from os.getloa
 BLAS threads) so that readers can judge the noise:
 
 1. For each QP solver (``--qp``, default osqp, daqp, hpipm, hpipm-speed and hpipm-sens, those
-   installed; hpipm-speed is HPIPM in its speed mode at 1e-6, the default until speed_abs at
-   1e-5; hpipm-sens is HPIPM with ``rti_feedback: sensitivity``: the QP solved in the preparation
+   installed; hpipm-speed is HPIPM in its speed mode at 1e-6, the default until its speed_abs
+   mode; hpipm-sens is HPIPM with ``rti_feedback: sensitivity``: the QP solved in the preparation
    at the predicted state, the feedback its tangential predictor) and each
    course (default square, uturn, slalom, tank_square; ``--fidelity`` of the MPC's model
    and the plant alike, default paper) one closed-loop run (``run_mission``, the shipped
@@ -103,7 +103,7 @@ LEG_S = 40.0   # do-mpc's heading reference: straight this long, then 90 deg to 
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 # hpipm-sens: HPIPM with rti_feedback: sensitivity (the QP solved in the preparation, the feedback its predictor);
-# hpipm-speed: HPIPM in its speed mode at 1e-6 (the default before speed_abs at 1e-5)
+# hpipm-speed: HPIPM in its speed mode at 1e-6 (the default before its speed_abs mode)
 VARIANTS = {"hpipm-sens": ("hpipm", {"rti_feedback": "sensitivity"}),
             "hpipm-speed": ("hpipm", {"hpipm_mode": "speed", "hpipm_eps": 1e-6})}
 ap.add_argument("--qp", nargs="+", choices=QP_SOLVERS + tuple(VARIANTS),
