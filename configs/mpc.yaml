@@ -169,10 +169,10 @@ rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at 
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
                     # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
 qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): hpipm, osqp, daqp, qpoases, piqp,
-                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"; 4 courses, 1833 steps):
-                    # HPIPM (Riccati interior point, called directly) whole step median 0.99 ms, p99 3.2, exact;
-                    # OSQP 1.02 and 6.0 with the shorter feedback (0.47 against 0.66 ms) but solutions at its
-                    # tolerance; daqp (condensed) has the shortest feedback (0.24 ms) and a 2.6 ms step
+                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"; 4 courses, 1169 steps):
+                    # HPIPM (Riccati interior point, called directly) whole step median 0.94 ms, p99 3.1, exact;
+                    # OSQP 0.93 and 8.3 with the shorter feedback (0.41 against 0.61 ms) but solutions at its
+                    # tolerance; daqp (condensed) has the shortest feedback (0.30 ms) and a 3.3 ms step
 hpipm_mode: speed_abs  # HPIPM's interior point (speed_abs, speed, balance, robust). speed_abs stops on the duality
                     # measure and computes the residuals once, at the exit (the summary's inaccurate solves judge
                     # them); measured on 88 recorded tank QPs at 1e-6: 5 iterations and 0.61 ms a solve at the
