@@ -9,7 +9,10 @@ margin, the issue's 0.14 m/s forwards and 0.084 m/s backwards (the steady speed 
 whatever the MPC's own speeds, 72 headings per waypoint), their ratio (the target is at most 1.25),
 the same planner's time at the MPC's own speeds (``own s``: plan_speed_m_s forwards, the speed at
 its f_min backwards; the bound a vessel with these limits could reach through the centres with an
-instant yaw rate), the MPC's own planned time, replans, missed approaches
+instant yaw rate), ``steer s``: the reference with backing arcs only where the model steers
+astern (``kbctrl.plan.turning.steers_astern``: the paper model does, so there it is the reference;
+the coupled one backs along straights only, its unstable Munk mode turning it against the fin), a
+reference the vessel can sail; the MPC's own planned time, replans, missed approaches
 (re-approaches of a waypoint whose circle the vessel missed: a loop-back), the solver's own
 largest bound/rate violation before projection, inaccurate solves, the RTI's open-loop cost
 gap to the converged NLP (median, p95) and the MPC step time (median, p99).
@@ -19,6 +22,7 @@ courses nobody tuned for: 3 to 5 waypoints, each 0.7 to 2.5 m on from the last a
 turns by up to 160 deg, acceptance circles of 0.25, 0.3 or 0.4 m, the start heading uniform.
 """
 import argparse
+import dataclasses
 import math
 import os
 import tempfile
@@ -32,7 +36,7 @@ from kbctrl.mpc.course import Course, load_course  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
 from kbctrl.mpc.nmpc import load_mpc_settings  # noqa: E402
 from kbctrl.plan.planner import plan_course  # noqa: E402
-from kbctrl.plan.turning import turn_limits  # noqa: E402
+from kbctrl.plan.turning import steers_astern, turn_limits  # noqa: E402
 
 TANK = ["tank_uturn", "inside", "lawnmower", "slalom", "astern", "tank_square"]
 WIDE = ["square", "zigzag", "uturn", "behind", "close"]
@@ -74,25 +78,29 @@ REFERENCE_F_REVERSE_HZ = -1.0
 
 
 def reference_time(course, fid, speed_m_s: float = REFERENCE_SPEED_M_S,
-                   f_reverse_hz: float = REFERENCE_F_REVERSE_HZ) -> float:
+                   f_reverse_hz: float = REFERENCE_F_REVERSE_HZ, steerable: bool = False) -> float:
     lim = turn_limits(params, u_ref_m_s=speed_m_s, f_min_hz=f_reverse_hz, alpha_max_deg=base.alpha_max_deg,
                       fidelity=fid)
+    if steerable:
+        lim = dataclasses.replace(lim, reverse_arcs=steers_astern(params, f_reverse_hz, base.alpha_max_deg, fid))
     start = (*course.start_xy_m, course.start_psi_rad)
     return min(plan_course(start, course.waypoints_m, lim, headings=72, reverse=rev).time_s for rev in (False, True))
 
 
 head = (f"{'fidelity':8s} {'guidance':8s} {'course':11s} {'done':>5s} {'time s':>7s} {'ref s':>6s} {'ratio':>6s} "
-        f"{'own s':>6s} {'plan s':>7s} {'replan':>6s} {'missed':>6s} {'viol':>8s} {'inacc':>5s} {'gap med':>8s} "
-        f"{'gap p95':>8s} {'ms med':>6s} {'ms p99':>6s}")
+        f"{'own s':>6s} {'steer s':>7s} {'plan s':>7s} {'replan':>6s} {'missed':>6s} {'viol':>8s} {'inacc':>5s} "
+        f"{'gap med':>8s} {'gap p95':>8s} {'ms med':>6s} {'ms p99':>6s}")
 print(head)
 print("-" * len(head))
 for fid in fids:
     ratios: dict[str, list[float]] = {g: [] for g in guid}
     own_ratios: dict[str, list[float]] = {g: [] for g in guid}
+    steer_ratios: dict[str, list[float]] = {g: [] for g in guid}
     for course in courses:
         name = course.name
         ref = reference_time(course, fid)
         own = reference_time(course, fid, base.plan_speed_m_s, base.f_min_hz)
+        steer = reference_time(course, fid, steerable=True)
         for g in guid:
             res = run_mission(params, course, base.replace(guidance=g), fidelity=fid)
             s = res.summary()
@@ -100,16 +108,19 @@ for fid in fids:
             if s["finished"]:
                 ratios[g].append(ratio)
                 own_ratios[g].append(s["time_s"] / own)
+                steer_ratios[g].append(s["time_s"] / steer)
             gap = s["rti_cost_gap"] or {"median": float("nan"), "p95": float("nan")}
             plan = f"{s['planned_time_s']:7.1f}" if s["planned_time_s"] is not None else f"{'-':>7s}"
             print(f"{fid:8s} {g:8s} {name:11s} {'yes' if s['finished'] else 'NO':>5s} {s['time_s']:7.1f} {ref:6.1f} "
-                  f"{ratio:6.2f} {own:6.1f} {plan} {s['replans']:6d} {s['missed_approaches']:6d} "
+                  f"{ratio:6.2f} {own:6.1f} {steer:7.1f} {plan} {s['replans']:6d} {s['missed_approaches']:6d} "
                   f"{s['max_constraint_violation']:8.1e} {s['solver_inaccurate']:5d} {100 * gap['median']:7.1f}% "
                   f"{100 * gap['p95']:7.1f}% {s['solve_ms']['median']:6.2f} {s['solve_ms']['p99']:6.2f}", flush=True)
     for g in guid:
-        r, own_r = ratios[g], own_ratios[g]
+        r, own_r, steer_r = ratios[g], own_ratios[g], steer_ratios[g]
         over = sum(x > 1.25 for x in r)
         print(f"{fid} {g}: finished {len(r)}/{len(courses)}; time / reference over the finished: "
               f"median {np.median(r) if r else float('nan'):.2f}, max {max(r) if r else float('nan'):.2f}; "
               f"over 1.25: {over}; time / own-speed reference: median "
-              f"{np.median(own_r) if r else float('nan'):.2f}, max {max(own_r) if r else float('nan'):.2f}")
+              f"{np.median(own_r) if r else float('nan'):.2f}, max {max(own_r) if r else float('nan'):.2f}; "
+              f"time / steerable reference: median {np.median(steer_r) if r else float('nan'):.2f}, "
+              f"max {max(steer_r) if r else float('nan'):.2f}, over 1.25: {sum(x > 1.25 for x in steer_r)}")

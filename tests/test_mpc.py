@@ -231,6 +231,9 @@ def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
     ("solver: magic\n", "'solver'"),
     ("preparation_iterations: -1\n", "'preparation_iterations'"),
     ("preparation_iterations: 1.5\n", "'preparation_iterations'"),
+    ("hpipm_mode: fastest\n", "'hpipm_mode': expected one of speed_abs, speed, balance, robust"),
+    ("hpipm_eps: 0\n", "'hpipm_eps'"),
+    ("waypoint_final_gate: sometimes\n", "'waypoint_final_gate': expected true or false"),
 ])
 def test_bad_mpc_settings_are_refused(tmp_path, text, fragment):
     from kbctrl.errors import ConfigError
