@@ -192,6 +192,7 @@ class LinkResult:
             "horizon": self.settings.horizon,
             "dt_s": self.settings.dt_s,
             "waypoint_rule": self.settings.waypoint_rule,
+            "waypoint_final_gate": self.settings.waypoint_final_gate,
             "guidance": self.settings.guidance,
             "planned_time_s": self.planned_time_s,
             "robot_t0_s": self.robot_t0_s,

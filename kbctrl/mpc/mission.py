@@ -138,6 +138,7 @@ class MissionResult:
             "rti_cost_gap": self.cost_gap_summary(),
             "controller_reached_at_s": self.controller_reached_at_s,
             "waypoint_rule": self.settings.waypoint_rule,
+            "waypoint_final_gate": self.settings.waypoint_final_gate,
             "guidance": self.settings.guidance,
             "planned_time_s": (self.plan_events[0].planned_time_s if self.plan_events
                                else self.reference_plan_time_s),
