@@ -92,12 +92,14 @@ current_prior_east_m_s: 0.0  # MPC predicts with it until an estimator gives its
 plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimate at most this often (s)
 plan_replan_on_current: true # with plan_in_current: replan when the estimate has moved 0.02 m/s from the plan's; false:
                              # the estimate enters only the plans made for other reasons
-plan_cusp_s: 0.0        # time charged per cusp in the plan's objective (slewing f from the plan's forward wave to the
-                        # full reversed one takes 2.9 s more than an instant reversal). At 3 s, with f to -2 Hz, the
-                        # still-water courses gained (paper, 20 random tank courses: seed 1 max 1.30 -> 1.19 times
-                        # the reference, seed 0 median 0.80 -> 0.79; the 11 shipped max 1.03 -> 0.88: no more backing
-                        # legs of a few cm between two cusps, where the vessel hovered) but the noisy tank_square
-                        # campaign fell from 99/100 to 95/100 (missed approaches after lag replans), so it is off
+plan_cusp_s: 1.5        # time charged per cusp in the plan's objective: slewing f from the plan's forward wave to the
+                        # full reversed one takes 2.9 s, swum at about half speed, so about half of it is lost against
+                        # an instant reversal. Measured with the final gate (paper, time / reference): 20 random tank
+                        # courses seed 1 max 1.31 -> 1.17 (no more backing legs of a few cm between two cusps, where
+                        # the vessel hovered), seed 0 max 1.05 -> 1.09, the 11 shipped max 1.12 -> 0.88 (the slalom
+                        # without replans); tank_square campaign 100/100 either way (p95 time 137.6 -> 120.2 s);
+                        # coupled seed 0 median 1.36 -> 1.45, seed 1 1.17 -> 1.18, the slalom 1.28 -> 1.19. At 3 s
+                        # the campaign fell to 98/100 (95/100 before the final gate)
 plan_lag_fraction: 0.25 # replan when over the last plan_lag_s the vessel moved along the path less than this fraction
 plan_lag_s: 8.0         # of the plan's speed there (0: off): a vessel hovering off its backing leg creeps along it and
                         # never trips the stall rule (15 s without progress). Paper fidelity: inside 89.4 -> 77.3 s,

@@ -138,7 +138,7 @@ class MPCSettings:
     current_prior_north_m_s: float = 0.0
     current_prior_east_m_s: float = 0.0
     plan_pass_straight_m: float = 0.0
-    plan_cusp_s: float = 0.0
+    plan_cusp_s: float = 1.5
     plan_current_replan_s: float = 10.0
     plan_lag_fraction: float = 0.25
     plan_lag_s: float = 8.0
