@@ -75,6 +75,12 @@ NS = 2                # coupling slacks per stage
 PLAN_SPEED_CAP = 0.8  # share of the straight speed at f_max a plan speed beyond it is cut to
 
 
+def speed_per_hz(params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None) -> float:
+    """The steady straight speed per Hz of wave (m/s/Hz): the straight speed is linear in f (and the
+    same in both fidelities, whose extra terms vanish at v = r = 0)."""
+    return float(steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u)
+
+
 @dataclass(frozen=True)
 class MPCSettings:
     """MPC settings (configs/mpc.yaml); every field is documented there."""
@@ -171,7 +177,7 @@ class MPCSettings:
             For a ``plan_speed_m_s`` beyond the vessel's straight speed at ``f_max_hz`` (the
             shipped settings are fitted to a slower vessel when loaded, :func:`load_mpc_settings`).
         """
-        top = self.f_max_hz * steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u   # u is linear in f
+        top = self.f_max_hz * speed_per_hz(params, fidelity, terms)
         if self.plan_speed_m_s > top:
             raise UserError(f"MPC settings: 'plan_speed_m_s' ({self.plan_speed_m_s:g} m/s) exceeds the {fidelity} "
                             f"model's straight speed at f_max_hz = {self.f_max_hz:g} Hz ({top:.3f} m/s)")
@@ -319,9 +325,7 @@ def _fit_to_vessel(s: MPCSettings, params: VesselParams, where: str, given: set)
         warnings.warn(f"{where}: 'f_min_hz' ({s.f_min_hz:g} Hz) is beyond the vessel's f_max ({fm:g} Hz) "
                       f"reversed: using {-fm:g} Hz", stacklevel=3)
         s = s.replace(f_min_hz=-fm)
-    # The straight speed is linear in f and the same in both fidelities (their extra terms vanish
-    # at v = r = 0).
-    top = s.f_max_hz * steady_state(params, (1.0, 0.0, 0.0)).u
+    top = s.f_max_hz * speed_per_hz(params)
     if s.plan_speed_m_s > top and "plan_speed_m_s" not in given:
         speed = PLAN_SPEED_CAP * top
         warnings.warn(f"{where}: 'plan_speed_m_s' ({s.plan_speed_m_s:g} m/s) exceeds the vessel's straight speed "
@@ -419,7 +423,7 @@ class OCP:
             self.lbx[isl] = 0.0
         # ---- cost: least-squares residuals per stage, L1 on the slacks
         # The centre of f's regulariser: the wave that swims steadily at u_ref (u is linear in f).
-        f_cruise = s.u_ref_m_s / steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u
+        f_cruise = s.u_ref_m_s / speed_per_hz(params, fidelity, terms)
         self.stage_residual = self._stage_residual_function(s, f_cruise)
         res = [self.stage_residual(Z[k], A[k] if k < N else Z[k][NX:], SP[:, k], current) for k in range(N + 1)]
         R = ca.vertcat(*res)
