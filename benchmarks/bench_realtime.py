@@ -9,10 +9,12 @@ median at most 0.02 of do-mpc's step in the same run.
 Printed, after an environment line (versions, cores, machine load from os.getloadavg(),
 BLAS threads) so that readers can judge the noise:
 
-1. For each QP solver (``--qp``, default osqp, daqp, hpipm, hpipm-speed and hpipm-sens, those
-   installed; hpipm-speed is HPIPM in its speed mode at 1e-6, the default until its speed_abs
-   mode; hpipm-sens is HPIPM with ``rti_feedback: sensitivity``: the QP solved in the preparation
-   at the predicted state, the feedback its tangential predictor) and each
+1. For each QP solver (``--qp``, default osqp, daqp, hpipm, hpipm-cold, hpipm-abs and
+   hpipm-sens, those installed; hpipm is the shipped HPIPM: speed mode at 1e-6, hot-started
+   from each last solution; hpipm-cold the same started cold; hpipm-abs its speed_abs mode
+   started cold, the default before the hot start; hpipm-sens is HPIPM with ``rti_feedback:
+   sensitivity``: the QP solved in the preparation at the predicted state, the feedback its
+   tangential predictor) and each
    course (default square, uturn, slalom, tank_square; ``--fidelity`` of the MPC's model
    and the plant alike, default paper) one closed-loop run (``run_mission``, the shipped
    settings with ``qp_solver`` set and ``cost_gap_every: 0``, so that no IPOPT reference
@@ -103,13 +105,15 @@ LEG_S = 40.0   # do-mpc's heading reference: straight this long, then 90 deg to 
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 # hpipm-sens: HPIPM with rti_feedback: sensitivity (the QP solved in the preparation, the feedback its predictor);
-# hpipm-speed: HPIPM in its speed mode at 1e-6 (the default before its speed_abs mode)
+# hpipm-cold: the shipped HPIPM without its hot start; hpipm-abs: its speed_abs mode, cold (the default before)
 VARIANTS = {"hpipm-sens": ("hpipm", {"rti_feedback": "sensitivity"}),
-            "hpipm-speed": ("hpipm", {"hpipm_mode": "speed", "hpipm_eps": 1e-6})}
+            "hpipm-cold": ("hpipm", {"hpipm_hot_start": False}),
+            "hpipm-abs": ("hpipm", {"hpipm_mode": "speed_abs", "hpipm_hot_start": False})}
 ap.add_argument("--qp", nargs="+", choices=QP_SOLVERS + tuple(VARIANTS),
-                default=["osqp", "daqp", "hpipm", "hpipm-speed", "hpipm-sens"],
-                help="the RTI's QP solvers (default osqp daqp hpipm hpipm-speed hpipm-sens; hpipm-sens: HPIPM "
-                     "with rti_feedback: sensitivity; hpipm-speed: HPIPM's speed mode at 1e-6)")
+                default=["osqp", "daqp", "hpipm", "hpipm-cold", "hpipm-abs", "hpipm-sens"],
+                help="the RTI's QP solvers (default osqp daqp hpipm hpipm-cold hpipm-abs hpipm-sens; hpipm-sens: "
+                     "HPIPM with rti_feedback: sensitivity; hpipm-cold: without the hot start; hpipm-abs: its "
+                     "speed_abs mode, cold)")
 ap.add_argument("--fidelity", choices=("paper", "coupled"), default="paper")
 ap.add_argument("--dompc-steps", type=int, default=0,
                 help="do-mpc closed-loop steps (default: the largest pooled step count of the kbctrl runs)")

@@ -171,18 +171,23 @@ rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at 
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
                     # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
 qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): hpipm, osqp, daqp, qpoases, piqp,
-                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"; 4 courses, 1169 steps):
-                    # HPIPM (Riccati interior point, called directly) whole step median 0.94 ms, p99 3.1, exact;
-                    # OSQP 0.93 and 8.3 with the shorter feedback (0.41 against 0.61 ms) but solutions at its
-                    # tolerance; daqp (condensed) has the shortest feedback (0.30 ms) and a 3.3 ms step
-hpipm_mode: speed_abs  # HPIPM's interior point (speed_abs, speed, balance, robust). speed_abs stops on the duality
-                    # measure and computes the residuals once, at the exit (the summary's inaccurate solves judge
-                    # them); measured on 88 recorded tank QPs at 1e-6: 5 iterations and 0.61 ms a solve at the
-                    # median against 7 and 0.79 in speed mode, the first input within 0.5 % of a sample's rate
-                    # limit of speed mode's, never outside a bound (at 1e-5: 0.50 ms, within 0.9 %, but the
-                    # coupled slalom took 136 s against 114). With rti_feedback: sensitivity it runs in speed
-                    # mode (the sensitivities need the relative form's last factorisation)
+                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"; 4 courses, ~1110 steps,
+                    # all in one run): HPIPM (Riccati interior point, called directly, hot-started) has the
+                    # shortest whole step (0.71 of OSQP's, 0.21 of daqp's) and solves exactly; OSQP stops at its
+                    # tolerance; daqp (condensed) has a short feedback and a long preparation
+hpipm_mode: speed   # HPIPM's interior point (speed_abs, speed, balance, robust). speed checks every residual
+                    # against hpipm_eps at every iteration, which a hot start needs; speed_abs (the default
+                    # before the hot start) stops on the duality measure alone: cold, 5 iterations a QP like
+                    # speed mode, and its first input ten times further from the converged QP's (bench_qp.py)
 hpipm_eps: 1.0e-6   # HPIPM's tolerance on each residual
+hpipm_hot_start: true  # start each QP from the last solution's multipliers and slacks (clipped at hpipm_eps) and a
+                    # zero step: the RTI's QP is in the step from a point that continues the last solution, so
+                    # its multipliers are nearly the last ones. A hot solve that fails is redone cold at once.
+                    # Measured on 1119 recorded paper-fidelity QPs (4 courses, one run): 1 iteration at the
+                    # median (max 11) against 5 (max 11) cold, 0.14 against 0.57 ms a solve, the first input as
+                    # close to the converged QP's (1.1e-4 against 9.4e-5 at worst); the 11 shipped courses in
+                    # closed loop: 2.2 iterations a QP against 4.9 (paper), 3.0 against 5.2 (coupled), every
+                    # course finished, the paper ones in the same times (to 0.4 s)
 qp_backoff: 0.01    # for osqp and proxqp (first-order: they stop at a tolerance), the QP's input bounds and rate
                     # limits drawn in by this fraction of one sample's rate limit, and by at least 2 osqp_eps, so
                     # their tolerance-level excursions stay inside the true bounds (the applied input is projected

@@ -235,6 +235,8 @@ def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
     ("hpipm_mode: fastest\n", "'hpipm_mode': expected one of speed_abs, speed, balance, robust"),
     ("hpipm_eps: 0\n", "'hpipm_eps'"),
     ("waypoint_final_gate: sometimes\n", "'waypoint_final_gate': expected true or false"),
+    ("hpipm_hot_start: often\n", "'hpipm_hot_start': expected true or false"),
+    ("hpipm_mode: speed_abs\n", "'hpipm_hot_start: true' needs an hpipm_mode that checks its residuals"),
 ])
 def test_bad_mpc_settings_are_refused(tmp_path, text, fragment):
     from kbctrl.errors import ConfigError
@@ -498,8 +500,10 @@ def test_osqp_solves_a_qp_whose_input_bounds_are_drawn_in(params, settings):
 def test_sensitivity_feedback_is_the_qp_s_solution_near_the_prediction(params, settings):
     # rti_feedback: sensitivity. The QP is linear-quadratic in the initial state, so while its active
     # set holds the tangential predictor is its solution: two methods, one answer. Moved further
-    # (an active set that changes), the predictor is refused and the feedback solves the QP.
-    st = settings.replace(rti_feedback="sensitivity", cost_gap_every=0)
+    # (an active set that changes), the predictor is refused and the feedback solves the QP. Both at a
+    # tolerance far below the 1e-6 compared: at the shipped 1e-6 a hot-started QP stops just inside
+    # it and the two differ by up to 1.1e-6 (3e-8 cold, 1.5e-8 hot at 1e-9).
+    st = settings.replace(rti_feedback="sensitivity", cost_gap_every=0, hpipm_eps=1e-9)
     course = load_course("uturn")
     mpc = PathMPC(params, st, course)
     run_mission(params, course, st, mpc=mpc, t_max_s=40.0)

@@ -293,26 +293,88 @@ def test_sensitivities_need_enabling():
 
 @pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
 def test_hpipm_at_the_shipped_mode_and_tolerance_solves_the_mpc_qps(ocp_qps):
-    """mpc.yaml's hpipm_mode and hpipm_eps reach the backend, and at them the first input is the
-    converged QP's to within 1 % of one sample's rate limit, inside every bound and row."""
+    """mpc.yaml's hpipm_mode, hpipm_eps and hpipm_hot_start reach the backend, and at them the first
+    input is the converged QP's to within 1 % of one sample's rate limit, inside every bound and row,
+    solved cold and then hot (from the other QP's solution, and from its own)."""
     from kbctrl.model.params import load_params
     from kbctrl.mpc.nmpc import NU, RTISolver, build_ocp, load_mpc_settings
     s = load_mpc_settings()
-    assert (s.hpipm_mode, s.hpipm_eps) == ("speed_abs", 1e-6)
+    assert (s.hpipm_mode, s.hpipm_eps, s.hpipm_hot_start) == ("speed", 1e-6, True)
     params = load_params()
     be = RTISolver(build_ocp(s, params))._backend
-    assert (be.mode, be.eps) == ("speed_abs", 1e-6)
-    # the sensitivity feedback needs the relative form: speed, at the same tolerance
+    assert (be.mode, be.eps, be.hot_start) == ("speed", 1e-6, True)
     sens = RTISolver(build_ocp(s.replace(rti_feedback="sensitivity"), params))._backend
     assert (sens.mode, sens.eps) == ("speed", 1e-6)
-    for P, q, A, lo, hi, st in ocp_qps:
-        ref = _reference(P, q, A, lo, hi, st)
-        _, r = _solve("hpipm", P, q, A, lo, hi, st, eps=s.hpipm_eps, mode=s.hpipm_mode)
+    refs = [_reference(*qp) for qp in ocp_qps]
+    be = None
+    for P, q, A, lo, hi, st in ocp_qps + ocp_qps[::-1]:
+        if be is None:
+            be = Q.make_qp("hpipm", eps=s.hpipm_eps, mode=s.hpipm_mode, hot_start=s.hpipm_hot_start)
+            be.setup(P, q, A, lo, hi, st)
+        else:
+            be.update(Px=P.data, Ax=A.data, q=q, l=lo, u=hi)
+        r = be.solve()
         assert r.ok and not r.inaccurate, r.status
+        ref = refs[[qp[1] is q for qp in ocp_qps].index(True)]
         u0 = st.u_idx[0][:NU]
         assert np.all(np.abs(r.x[u0] - ref[u0]) <= 0.01 * s.rates)
         ax = A @ r.x
         assert np.all(ax >= lo - 1e-9) and np.all(ax <= hi + 1e-9)
+    assert be.hot_solves + be.hot_fallbacks == 3
+
+
+def _perturbed(rng, P, q, A, lo, hi, st, scale):
+    """The same OCP with its gradient, initial state and stage rows' bounds moved by ``scale``: the
+    next sample's QP, as the RTI sees it."""
+    q2 = q + scale * rng.normal(size=q.shape)
+    lo2, hi2 = lo.copy(), hi.copy()
+    x0 = lo[st.init_rows] + scale * rng.normal(size=len(st.init_rows))
+    lo2[st.init_rows] = hi2[st.init_rows] = x0
+    return q2, lo2, hi2
+
+
+@pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
+@pytest.mark.parametrize("active", [False, True])
+def test_hpipm_hot_start_solves_a_sequence_as_the_cold_start_does_in_fewer_iterations(active):
+    """A sequence of QPs that move a little from one to the next, as the RTI's do: started hot from
+    each last solution, every solution is the cold start's to the tolerance, and the iterations are
+    fewer in all. A hot start capped at no iteration falls back to the cold start and says so."""
+    rng = np.random.default_rng(11 if active else 5)
+    P, q, A, lo, hi, st = random_ocp_qp(rng, N=6, active=active)
+    seq = [(q, lo, hi)] + [_perturbed(rng, P, q, A, lo, hi, st, 0.02) for _ in range(12)]
+    runs = {}
+    for hot, cap in ((False, None), (True, None), (True, 0)):
+        be = Q.make_qp("hpipm", eps=1e-8, mode="speed", hot_start=hot, hot_max_iter=cap)
+        be.setup(P, q, A, lo, hi, st)
+        out = []
+        for qk, lk, hk in seq:
+            be.update(q=qk, l=lk, u=hk)
+            r = be.solve()
+            assert r.ok and not r.inaccurate, r.status
+            out.append(r)
+        runs[hot, cap] = (be, out)
+    cold_be, cold = runs[False, None]
+    hot_be, hot = runs[True, None]
+    capped_be, capped = runs[True, 0]
+    for rc, rh, rz in zip(cold, hot, capped):
+        np.testing.assert_allclose(rh.x, rc.x, atol=1e-6)
+        np.testing.assert_allclose(rz.x, rc.x, atol=1e-6)
+    assert cold_be.hot_solves == cold_be.hot_fallbacks == 0
+    assert hot_be.hot_solves + hot_be.hot_fallbacks == len(seq) - 1
+    assert sum(r.iterations for r in hot) < 0.7 * sum(r.iterations for r in cold)
+    # capped at no iteration, every hot attempt fails and the cold start gives the solution
+    assert capped_be.hot_fallbacks == len(seq) - 1 and capped_be.hot_solves == 0
+    # forget(): the next solve starts cold
+    hot_be.forget()
+    hot_be.update(q=seq[0][0], l=seq[0][1], u=seq[0][2])
+    n_hot = hot_be.hot_solves + hot_be.hot_fallbacks
+    r = hot_be.solve()
+    assert hot_be.hot_solves + hot_be.hot_fallbacks == n_hot and r.iterations == cold[0].iterations
+
+
+def test_hpipm_hot_start_needs_a_mode_that_checks_its_residuals():
+    with pytest.raises(UserError, match="hot start needs a mode"):
+        Q.HPIPMBackend(mode="speed_abs", hot_start=True)
 
 
 @pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
@@ -333,3 +395,30 @@ def test_hpipm_packing_in_c_is_the_gather_map_applied_by_hand(ocp_qps):
         np.testing.assert_array_equal(be._buf, buf)
         masks = buf[mp["mask_at"]]
         assert set(np.unique(masks)) == {0.0, 1.0}   # the coupling rows have no lower side
+
+
+@pytest.mark.parametrize("name", ["hpipm", "osqp"])
+def test_set_equal_is_the_bounds_update_of_those_rows(name):
+    """set_equal(rows, v) solves the QP that update(l=, u=) with l = u = v on those rows does: on the
+    initial state's rows (HPIPM's feedback reads them at the solve, packing nothing) and on another
+    row (packed like any bound)."""
+    rng = np.random.default_rng(4)
+    P, q, A, lo, hi, st = random_ocp_qp(rng, N=5, active=True)
+    init = np.asarray(st.init_rows)
+    assert np.array_equal(init, np.arange(init[0], init[0] + len(init)))
+    rows = slice(int(init[0]), int(init[-1]) + 1)
+    other = int(st.stage_rows[1][0])
+    for sel, value in ((rows, lo[init] + 0.05 * rng.normal(size=len(init))), (slice(other, other + 1), np.array([0.3]))):
+        a = Q.make_qp(name, **TIGHT.get(name, {}))
+        a.setup(P, q, A, lo, hi, st)
+        a.solve()
+        a.set_equal(sel, value)
+        ra = a.solve()
+        lo2, hi2 = lo.copy(), hi.copy()
+        lo2[sel] = hi2[sel] = value
+        b = Q.make_qp(name, **TIGHT.get(name, {}))
+        b.setup(P, q, A, lo2, hi2, st)
+        rb = b.solve()
+        assert ra.ok and rb.ok
+        np.testing.assert_allclose(ra.x, rb.x, atol=1e-6)
+        np.testing.assert_allclose((A @ ra.x)[sel], value, atol=1e-6)

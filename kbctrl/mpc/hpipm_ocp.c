@@ -21,6 +21,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "blasfeo_d_aux.h"
 #include "hpipm_d_ocp_qp.h"
 #include "hpipm_d_ocp_qp_dim.h"
 #include "hpipm_d_ocp_qp_ipm.h"
@@ -54,6 +55,9 @@ typedef struct {
     void *mem_seed, *mem_dsol;
     double *db0, *dr0, *dlg0, *dug0;
     kb_map map;
+    /* Hot start (kb_set_hot): the next solve starts from the last solution's multipliers and slacks. */
+    int hot, have_sol, hot_iter_max;
+    double hot_min;
 } kb_hpipm;
 
 static int stage_size(const kb_hpipm *h, int k) {
@@ -256,10 +260,39 @@ int kb_pack(kb_hpipm *h, const double *P, int nP, const double *A, int nA, const
     return 0;
 }
 
+/* Hot start on (hot != 0) or off. With it, a solve after a successful one starts from that
+ * solution's equality multipliers, inequality multipliers and slacks (each clipped from below at
+ * min_value, HPIPM's lam0_min and t0_min) and from a zero step: the QP is in the step from its
+ * linearisation point, which the caller has moved to (or shifted from) the last solution. Only a
+ * mode that checks its residuals (speed, balance, robust) may hot start: the absolute form stops
+ * on complementarity alone, which the last solution already meets. A hot solve that fails (or
+ * takes more than iter_max iterations, at most the cold solve's) is retried at once from HPIPM's
+ * cold start. */
+void kb_set_hot(kb_hpipm *h, int hot, double min_value, int iter_max) {
+    h->hot = hot;
+    h->hot_iter_max = iter_max < h->arg.iter_max ? iter_max : h->arg.iter_max;
+    h->hot_min = min_value;
+    h->arg.lam0_min = min_value;
+    h->arg.t0_min = min_value;
+}
+
+/* Forget the last solution: the next solve starts cold. */
+void kb_forget(kb_hpipm *h) { h->have_sol = 0; }
+
+static int solve_once(kb_hpipm *h, int *iter) {
+    d_ocp_qp_ipm_solve(&h->qp, &h->sol, &h->arg, &h->ws);
+    int status;
+    d_ocp_qp_ipm_get_status(&h->ws, &status);
+    d_ocp_qp_ipm_get_iter(&h->ws, iter);
+    return status;
+}
+
 /* The feedback phase: fold x0 into stage 0 and solve. ux receives u_0, x_1, u_1, ..., u_{N-1}, x_N.
- * Returns HPIPM's status (0 success, 1 max iterations, 2 minimum step, 3 NaN); iter and res
- * (the largest of the stationarity, equality, inequality and complementarity residuals) out. */
-int kb_solve(kb_hpipm *h, const double *x0, double *ux, int *iter, double *res) {
+ * Returns HPIPM's status (0 success, 1 max iterations, 2 minimum step, 3 NaN); iter (both attempts'
+ * iterations where a hot start fell back to a cold one), res (the largest of the stationarity,
+ * equality, inequality and complementarity residuals) and hot_used (0: a cold start, 1: a hot one,
+ * 2: a hot one that failed and was retried cold) out. */
+int kb_solve(kb_hpipm *h, const double *x0, double *ux, int *iter, double *res, int *hot_used) {
     blocks s = stage_blocks(h, 0);
     int nx = h->nx[0], nx1 = h->nx[1], nu = h->nu[0], ng = h->ng[0];
     for (int i = 0; i < nx1; i++) {
@@ -284,10 +317,25 @@ int kb_solve(kb_hpipm *h, const double *x0, double *ux, int *iter, double *res) 
         d_ocp_qp_set_lg(0, h->lg0, &h->qp);
         d_ocp_qp_set_ug(0, h->ug0, &h->qp);
     }
-    d_ocp_qp_ipm_solve(&h->qp, &h->sol, &h->arg, &h->ws);
-    int status;
-    d_ocp_qp_ipm_get_status(&h->ws, &status);
-    d_ocp_qp_ipm_get_iter(&h->ws, iter);
+    int status, hot_iter = 0;
+    *hot_used = 0;
+    if (h->hot && h->have_sol) {
+        for (int k = 0; k <= h->N; k++) blasfeo_dvecse(h->nu[k] + h->hnx[k], 0.0, &h->sol.ux[k], 0);
+        int cold_iter_max = h->arg.iter_max;
+        h->arg.warm_start = 3;
+        h->arg.iter_max = h->hot_iter_max;
+        status = solve_once(h, &hot_iter);
+        h->arg.warm_start = 0;
+        h->arg.iter_max = cold_iter_max;
+        *hot_used = status == 0 ? 1 : 2;
+    }
+    if (*hot_used != 1) {
+        status = solve_once(h, iter);
+        *iter += hot_iter;
+    } else {
+        *iter = hot_iter;
+    }
+    h->have_sol = status == 0;
     double r[4];
     d_ocp_qp_ipm_get_max_res_stat(&h->ws, &r[0]);
     d_ocp_qp_ipm_get_max_res_eq(&h->ws, &r[1]);

@@ -114,8 +114,9 @@ class MPCSettings:
     osqp_max_iter: int = 400
     osqp_polish: bool = False
     qp_solver: str = "hpipm"
-    hpipm_mode: str = "speed_abs"
+    hpipm_mode: str = "speed"
     hpipm_eps: float = 1e-6
+    hpipm_hot_start: bool = True
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
@@ -217,7 +218,7 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate"}
+_BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate", "hpipm_hot_start"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations"}
 FEEDBACKS = ("qp", "sensitivity")
@@ -296,6 +297,9 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
         raise ConfigError(f"{where}: horizon x dt_s = {s.horizon * s.dt_s:g} s is too short to steer (need >= 1 s)")
     if abs(round(s.dt_s / 0.01) * 0.01 - s.dt_s) > 1e-9:
         raise ConfigError(f"{where}: 'dt_s' ({s.dt_s:g}) must be a multiple of the plant step 0.01 s")
+    if s.hpipm_hot_start and s.hpipm_mode == "speed_abs" and s.rti_feedback != "sensitivity":
+        raise ConfigError(f"{where}: 'hpipm_hot_start: true' needs an hpipm_mode that checks its residuals "
+                          f"(speed, balance, robust), not speed_abs, which stops on complementarity alone")
     if s.rti_feedback == "sensitivity" and (s.qp_solver != "hpipm" or s.sqp_iterations != 1):
         raise ConfigError(f"{where}: 'rti_feedback: sensitivity' needs qp_solver hpipm and sqp_iterations 1 "
                           f"(got {s.qp_solver}, {s.sqp_iterations})")
@@ -568,7 +572,7 @@ class RTISolver:
         elif s.qp_solver == "hpipm":
             # The sensitivities need the relative form's last factorisation: speed_abs gives way to speed there.
             mode = "speed" if s.rti_feedback == "sensitivity" and s.hpipm_mode == "speed_abs" else s.hpipm_mode
-            self._backend = make_qp("hpipm", eps=s.hpipm_eps, mode=mode)
+            self._backend = make_qp("hpipm", eps=s.hpipm_eps, mode=mode, hot_start=s.hpipm_hot_start)
         else:
             self._backend = make_qp(s.qp_solver)
         self.backoff = 0.0 if self._backend.exact else s.qp_backoff
@@ -748,16 +752,13 @@ class RTISolver:
         """Solve the prepared QP with its initial state ``z_init``; ``keep``: the preparation stays for another."""
         if self._prepared is None or self.solver is None:
             raise RuntimeError("feedback before any preparation")
-        w_bar, lo, hi = self._prepared
+        w_bar = self._prepared[0]
         if not keep:
             self._prepared = None
-        # The initial-value rows z_0 - z_init = 0, linearised at w_bar: the step of z_0 is fixed.
-        d = z_init - w_bar[self._iz0]
-        lo, hi = lo.copy(), hi.copy()
-        lo[:NZ] = d
-        hi[:NZ] = d
+        # The initial-value rows z_0 - z_init = 0, linearised at w_bar: the step of z_0 is fixed. The
+        # solver holds the prepared bounds in every other row.
         self._set_time_limit(budget_s)
-        self.solver.update(l=lo, u=hi)
+        self.solver.set_equal(slice(0, NZ), z_init - w_bar[self._iz0])
         return self._solve(w_bar)
 
     def _set_time_limit(self, budget_s: float) -> None:

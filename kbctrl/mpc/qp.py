@@ -8,7 +8,9 @@ and warm-starts from its previous solution where the solver can:
 * ``osqp``: ADMM, sparse (the default before HPIPM was called directly; settings as RTISolver's);
 * ``hpipm``: HPIPM's Riccati-recursion interior point on the OCP's stages, called
   directly through a small C driver built once against the HPIPM in the casadi
-  wheel (through CasADi's conic interface where no C compiler is found);
+  wheel (through CasADi's conic interface where no C compiler is found),
+  hot-started from the last solution's multipliers and slacks where asked
+  (``hot_start``; the RTI's default);
 * ``daqp``: DAQP's dual active set on the condensed QP (the states eliminated
   by the dynamics), warm-started from the previous active set;
 * ``qpoases``: qpOASES' online active set on the condensed QP, through CasADi
@@ -28,7 +30,7 @@ and the dynamics' defects), so a QP in the N nu inputs alone remains. Setting
 new matrices (``update(Px=..., Ax=...)``) condenses them: the preparation phase.
 New ``q``, ``l`` or ``u`` only (the measured initial state, between the
 preparation and the solve) enter through matrix-vector products: the feedback
-phase is ``update(l=..., u=...)`` and ``solve()``.
+phase is ``set_equal(rows, x0)`` (or ``update(l=..., u=...)``) and ``solve()``.
 """
 from __future__ import annotations
 
@@ -184,6 +186,13 @@ class QPBackend:
             self.u[:] = np.ravel(u)
         self._update(Px is not None, Ax is not None, q is not None, l is not None or u is not None)
 
+    def set_equal(self, rows: slice, value: np.ndarray) -> None:
+        """Rows that hold as equalities, ``l = u = value`` (the RTI's feedback: the initial state's
+        rows), every other part as it was."""
+        self.l[rows] = value
+        self.u[rows] = value
+        self._update(False, False, False, True)
+
     def solve(self) -> QPResult:
         raise NotImplementedError
 
@@ -302,7 +311,9 @@ def _hpipm_library():
     lib.kb_pack.argtypes = [vp, vp, ctypes.c_int, vp, ctypes.c_int, vp, ctypes.c_int, vp, vp, ctypes.c_int,
                             ctypes.c_double]
     lib.kb_solve.restype = ctypes.c_int
-    lib.kb_solve.argtypes = [vp, vp, vp, vp, vp]
+    lib.kb_solve.argtypes = [vp, vp, vp, vp, vp, vp]
+    lib.kb_set_hot.argtypes = [vp, ctypes.c_int, ctypes.c_double, ctypes.c_int]
+    lib.kb_forget.argtypes = [vp]
     lib.kb_enable_sensitivities.argtypes = [vp]
     lib.kb_sensitivities.restype = ctypes.c_int
     lib.kb_sensitivities.argtypes = [vp, vp, vp]
@@ -323,16 +334,32 @@ class HPIPMBackend(QPBackend):
     interior point. ``mode`` is HPIPM's (speed_abs, speed, balance, robust), ``eps``
     its tolerance on every residual. Without a C compiler, :func:`make_qp` falls back
     to :class:`HPIPMConicBackend`.
+
+    ``hot_start``: each solve after a successful one starts from that solution's
+    multipliers and slacks (clipped from below at ``eps``) and a zero step, HPIPM's hot
+    start. In the RTI the QP is in the step from a linearisation point that continues the
+    last solution, so the last multipliers are close to the new ones: most QPs then take
+    one interior-point iteration. It needs a mode that checks its residuals (not
+    speed_abs, which stops on complementarity alone); a hot solve that fails, or takes
+    more than ``hot_max_iter`` iterations (default ``max_iter``), is retried cold at once
+    (``hot_fallbacks`` counts those), and :meth:`forget` makes the next solve cold.
     """
 
     name = "hpipm"
 
-    def __init__(self, eps: float = 1e-6, max_iter: int = 50, mode: str = "speed", lib=None, **options: Any):
+    def __init__(self, eps: float = 1e-6, max_iter: int = 50, mode: str = "speed", hot_start: bool = False,
+                 hot_max_iter: int | None = None, lib=None, **options: Any):
         if mode not in _HPIPM_MODES:
             raise UserError(f"hpipm mode {mode!r}: expected one of {', '.join(_HPIPM_MODES)}")
         if options:
             raise UserError(f"hpipm: unknown options {', '.join(sorted(options))}")
-        self.eps, self.max_iter, self.mode = float(eps), int(max_iter), mode
+        if hot_start and mode == "speed_abs":
+            raise UserError("hpipm: a hot start needs a mode that checks its residuals (speed, balance, robust): "
+                            "speed_abs stops on complementarity alone, which the last solution already meets")
+        self.eps, self.max_iter, self.mode, self.hot_start = float(eps), int(max_iter), mode, bool(hot_start)
+        self.hot_max_iter = self.max_iter if hot_max_iter is None else int(hot_max_iter)
+        self.hot_fallbacks = 0
+        self.hot_solves = 0
         self._lib = lib if lib is not None else _hpipm_library()
         self._h = None
 
@@ -521,9 +548,20 @@ class HPIPMBackend(QPBackend):
         self._l_seen = np.full(m, np.nan)
         self._u_seen = np.full(m, np.nan)
         self._other_rows = np.setdiff1d(np.arange(m), np.asarray(st.init_rows, dtype=int))
+        self._init_set = set(int(r) for r in st.init_rows)
         if getattr(self, "_need_sens", False):
             self._lib.kb_enable_sensitivities(self._h)
+        self._lib.kb_set_hot(self._h, int(self.hot_start), self.eps, self.hot_max_iter)
+        self._hot_used = ctypes.c_int(0)
         self._pack()
+
+    def set_equal(self, rows: slice, value: np.ndarray) -> None:
+        # x_0's rows are read at the solve: nothing to pack when they are all that changes.
+        if self._h is not None and set(range(self.m)[rows]) <= self._init_set:
+            self.l[rows] = value
+            self.u[rows] = value
+        else:
+            super().set_equal(rows, value)
 
     def _update(self, P, A, q, bounds) -> None:
         # New stage data go to HPIPM here (the preparation); new bounds on x_0's rows alone wait for the solve.
@@ -544,7 +582,12 @@ class HPIPMBackend(QPBackend):
         o_l = self._o[2]
         self._x0[:] = self.l[self._x0_src - o_l] / self.A.data[self._x0_div - self._o[0]]
         status = self._lib.kb_solve(self._h, self._x0.ctypes.data, self._ux.ctypes.data,
-                                    ctypes.addressof(self._iter), ctypes.addressof(self._res))
+                                    ctypes.addressof(self._iter), ctypes.addressof(self._res),
+                                    ctypes.addressof(self._hot_used))
+        if self._hot_used.value == 1:
+            self.hot_solves += 1
+        elif self._hot_used.value == 2:
+            self.hot_fallbacks += 1
         x = np.empty(self.n)
         x[self._x0_var] = self._x0
         x[self._sol_var] = self._ux
@@ -554,6 +597,11 @@ class HPIPMBackend(QPBackend):
         inaccurate = ok and status != 0
         name = {0: "solved", 1: "max iterations", 2: "minimum step", 3: "nan"}.get(status, str(status))
         return QPResult(x, None, ok, inaccurate, name, int(self._iter.value))
+
+    def forget(self) -> None:
+        """Make the next solve start cold (a hot start would start from a solution of another problem)."""
+        if self._h is not None:
+            self._lib.kb_forget(self._h)
 
     def enable_sensitivities(self) -> None:
         """Keep the interior point's factorisation at its exit, for :meth:`sensitivities` (one more
@@ -609,12 +657,14 @@ class HPIPMConicBackend(QPBackend):
     ``x_0``'s rows become its bounds (lbx = ubx), the bound rows the variables' bounds;
     the stage rows are HPIPM's general constraints. ``mode`` is HPIPM's
     (speed_abs, speed, balance, robust); ``eps`` sets its residual tolerances.
+    ``hot_start`` is accepted and has no effect: CasADi's interface keeps no multipliers
+    between calls, so every solve starts cold.
     """
 
     name = "hpipm"
 
     def __init__(self, eps: float = 1e-6, max_iter: int = 50, mode: str = "speed", warm_start: bool = False,
-                 **options: Any):
+                 hot_start: bool = False, hot_max_iter: int | None = None, **options: Any):
         # HPIPM's own defaults (1e-8 and below) were out of reach on random OCPs: 100 iterations at a
         # solution already right to 1e-9, because of the 1e8 bounds CasADi puts on every free variable.
         self.hpipm_options = {"mode": mode, "iter_max": max_iter, "warm_start": int(warm_start),
