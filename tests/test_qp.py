@@ -408,7 +408,8 @@ def test_set_equal_is_the_bounds_update_of_those_rows(name):
     assert np.array_equal(init, np.arange(init[0], init[0] + len(init)))
     rows = slice(int(init[0]), int(init[-1]) + 1)
     other = int(st.stage_rows[1][0])
-    for sel, value in ((rows, lo[init] + 0.05 * rng.normal(size=len(init))), (slice(other, other + 1), np.array([0.3]))):
+    cases = ((rows, lo[init] + 0.05 * rng.normal(size=len(init))), (slice(other, other + 1), np.array([0.3])))
+    for sel, value in cases:
         a = Q.make_qp(name, **TIGHT.get(name, {}))
         a.setup(P, q, A, lo, hi, st)
         a.solve()
