@@ -1,7 +1,7 @@
 """Benchmark: precision manoeuvring on tank courses, against the reference planner.
 
 ``python benchmarks/bench_manoeuvre.py [--fidelity paper|coupled|both] [--guidance plan|los|both]
-[--random N [--seed S]] [COURSE ...]``
+[--random N [--seed S]] [--set KEY=VALUE ...] [COURSE ...]``
 
 For each course: finished or not, the time sailed, the reference time (the fastest Dubins or
 Reeds-Shepp path through the waypoints' centres at the model's minimum turning radii with no
@@ -20,6 +20,9 @@ gap to the converged NLP (median, p95) and the MPC step time (median, p99).
 ``--random N`` runs N tank courses drawn from ``--seed`` instead of the shipped ones, as a check on
 courses nobody tuned for: 3 to 5 waypoints, each 0.7 to 2.5 m on from the last at a heading that
 turns by up to 160 deg, acceptance circles of 0.25, 0.3 or 0.4 m, the start heading uniform.
+
+``--set KEY=VALUE`` (repeatable) replaces one of mpc.yaml's settings for every run (checked as
+a settings file is), to compare settings on the same courses: e.g. ``--set hpipm_hot_start=false``.
 """
 import argparse
 import dataclasses
@@ -30,7 +33,9 @@ import tempfile
 os.environ.setdefault("KBCTRL_CACHE", tempfile.mkdtemp(prefix="kbctrl-bench-"))
 
 import numpy as np  # noqa: E402
+import yaml  # noqa: E402
 
+from kbctrl.errors import UserError  # noqa: E402
 from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.mpc.course import Course, load_course  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
@@ -46,10 +51,23 @@ ap.add_argument("--fidelity", choices=("paper", "coupled", "both"), default="pap
 ap.add_argument("--guidance", choices=("plan", "los", "both"), default="both")
 ap.add_argument("--random", type=int, default=0, metavar="N", help="N random tank courses instead of the shipped ones")
 ap.add_argument("--seed", type=int, default=0, help="seed of the random courses (default 0)")
+ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                help="replace an mpc.yaml setting for every run (repeatable), e.g. hpipm_hot_start=false")
 ap.add_argument("courses", nargs="*", default=TANK + WIDE)
 args = ap.parse_args()
 params = load_params()
-base = load_mpc_settings(params=params)
+overrides = {}
+for item in args.set:
+    key, sep, value = item.partition("=")
+    if not sep:
+        ap.error(f"--set {item!r}: expected KEY=VALUE")
+    overrides[key] = yaml.safe_load(value)
+try:
+    base = load_mpc_settings(params=params, overrides=overrides)
+except UserError as err:
+    ap.error(str(err))
+if overrides:
+    print("settings replaced: " + ", ".join(f"{k}={v!r}" for k, v in overrides.items()))
 fids = ("paper", "coupled") if args.fidelity == "both" else (args.fidelity,)
 guid = ("plan", "los") if args.guidance == "both" else (args.guidance,)
 

@@ -2,12 +2,15 @@
 
 ``python benchmarks/bench_qp.py [--repeats R] [--qp NAME[:key=value,...] ...] [COURSE ...]``
 
-The QPs are recorded from closed-loop runs of the MPC (RTI with OSQP, the shipped
-settings, paper fidelity) on the courses: at every step the QP data (Hx, q, Ax, lo,
-hi) at the linearisation point, with the measured initial state in its init rows.
-Every backend then solves each course's sequence in order, set up at its first QP,
-so warm starts behave as in the closed loop (the sequence itself is OSQP's: a
-backend's own plans would give other QPs). Per step:
+The QPs are recorded from closed-loop runs of the MPC (RTI with the shipped settings:
+HPIPM, hot-started; paper fidelity) on the courses: at every step the QP data (Hx, q,
+Ax, lo, hi) at the linearisation point, with the measured initial state in its init
+rows. Every backend then solves each course's sequence in order, set up at its first
+QP, so warm and hot starts behave as in the closed loop (the sequence itself is the
+shipped solver's: a backend's own plans would give other QPs). The default backends:
+OSQP at its shipped and a tight tolerance, HPIPM as shipped (hot-started), the same
+cold, its speed_abs mode cold (the default before the hot start), and the optional
+solvers installed. Per step:
 
 * ``prep``: ``update(Px, Ax, q, l, u)``, the new matrices (condensing, for daqp and
   qpoases: what the RTI can do before the measurement arrives);
@@ -126,7 +129,9 @@ def parse(spec: str) -> tuple[str, str, dict]:
 def default_specs() -> list[str]:
     have = available_qp_solvers()
     eps = settings.osqp_eps
-    specs = [f"osqp:eps={eps:g}", "osqp:eps=1e-5", "hpipm", "daqp", "qpoases", "piqp", "proxqp"]
+    hp = f"hpipm:mode={settings.hpipm_mode},eps={settings.hpipm_eps:g}"
+    specs = [f"osqp:eps={eps:g}", "osqp:eps=1e-5", f"{hp},hot_start=true", hp, "hpipm:mode=speed_abs,eps=1e-6",
+             "daqp", "qpoases", "piqp", "proxqp"]
     return [s for s in specs if s.split(":")[0] in have]
 
 
@@ -227,19 +232,20 @@ def q(x, p):
 
 
 print()
-head = (f"{'solver':16s} {'prep':>6s} | {'feedback median':>15s} {'p95':>6s} {'p99':>6s} {'max':>6s} | "
+W = max(16, *(len(r["spec"]) for r in rows))
+head = (f"{'solver':{W}s} {'prep':>6s} | {'feedback median':>15s} {'p95':>6s} {'p99':>6s} {'max':>6s} | "
         f"{'total p99':>9s} | {'iter med/max':>12s} | {'viol':>7s} {'dx':>7s} {'dJ':>7s} {'fail':>4s}")
 print(head)
 print("-" * len(head))
 for r in rows:
     tot = r["prep"] + r["fb"]
     ok = ~np.isnan(r["viol"])
-    print(f"{r['spec']:16s} {np.median(r['prep']):6.3f} | {np.median(r['fb']):15.3f} {q(r['fb'], 95):6.3f} "
+    print(f"{r['spec']:{W}s} {np.median(r['prep']):6.3f} | {np.median(r['fb']):15.3f} {q(r['fb'], 95):6.3f} "
           f"{q(r['fb'], 99):6.3f} {r['fb'].max():6.3f} | {q(tot, 99):9.3f} | "
           f"{int(np.median(r['its'])):5d} /{int(r['its'].max()):5d} | {np.max(r['viol'][ok], initial=0):7.1e} "
           f"{np.max(r['dx'][ok], initial=0):7.1e} {np.max(r['dj'][ok], initial=0):7.1e} {r['fails']:4d}")
 print()
-head2 = (f"{'solver':16s} | {'inactive: fb med':>16s} {'p99':>6s} {'iter med/max':>12s} {'dx':>7s} | "
+head2 = (f"{'solver':{W}s} | {'inactive: fb med':>16s} {'p99':>6s} {'iter med/max':>12s} {'dx':>7s} | "
          f"{'active: fb med':>14s} {'p99':>6s} {'iter med/max':>12s} {'dx':>7s}")
 print(head2)
 print("-" * len(head2))
@@ -253,7 +259,7 @@ for r in rows:
         d = d[~np.isnan(d)]
         parts.append(f"{np.median(fb):16.3f} {q(fb, 99):6.3f} {int(np.median(it)):5d} /{int(it.max()):5d} "
                      f"{np.max(d, initial=0):7.1e}")
-    print(f"{r['spec']:16s} | {parts[0]} | {parts[1].replace(' ' * 2, '', 1)}")
+    print(f"{r['spec']:{W}s} | {parts[0]} | {parts[1].replace(' ' * 2, '', 1)}")
 print(f"\n{n_steps} QPs ({', '.join(f'{c} {len(a)}' for c, a in active.items())}), {n_act} active; times in ms, "
       f"per-step medians of {args.repeats} runs; prep = update(Px, Ax, q, l, u), feedback = solve()")
 print("viol: first input's worst bound/rate violation; dx: max |x - x_ref|; dJ: max |J - J_ref| / (1 + |J_ref|)")
