@@ -171,10 +171,11 @@ rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at 
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
                     # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
 qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): hpipm, osqp, daqp, qpoases, piqp,
-                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"; 4 courses, ~1110 steps,
-                    # all in one run): HPIPM (Riccati interior point, called directly, hot-started) has the
-                    # shortest whole step (0.71 of OSQP's, 0.21 of daqp's) and solves exactly; OSQP stops at its
-                    # tolerance; daqp (condensed) has a short feedback and a long preparation
+                    # clarabel, proxqp. Measured in closed loop (README, "The QP solver"; 4 courses, ~1110 steps
+                    # a solver, interleaved in one run): HPIPM (Riccati interior point, called directly,
+                    # hot-started) has the shortest whole step (0.57 of OSQP's, 0.23 of daqp's) and solves
+                    # exactly; OSQP stops at its tolerance; daqp (condensed) has a short feedback and a long
+                    # preparation
 hpipm_mode: speed   # HPIPM's interior point (speed_abs, speed, balance, robust). speed checks every residual
                     # against hpipm_eps at every iteration, which a hot start needs; speed_abs (the default
                     # before the hot start) stops on the duality measure alone: cold, 5 iterations a QP like
