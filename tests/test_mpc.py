@@ -76,6 +76,10 @@ def test_constraints_hold_in_every_logged_step(runs, settings, params, name):
     assert s["applied_constraint_violation"] <= TOL
     assert s["max_constraint_violation"] <= 1e-4
     assert s["solver_inaccurate"] == 0
+    # every QP after the first was started hot (HPIPM, the shipped default); none had to be redone cold
+    # here, and the counts are the solves': one a step, more after the preparation's iterations
+    hot = s["qp_hot_start"]
+    assert hot is not None and hot["cold_fallbacks"] == 0 and hot["hot_solves"] >= s["n_steps"] - 1
     # the controller does use all three inputs (alpha's peak is the run's: 19.8 deg on square at the
     # plan's 0.2 m/s, 20+ at 0.14; the plan's arcs, at 1.5 times the minimum radius, need well under
     # the largest deflection)

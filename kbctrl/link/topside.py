@@ -139,6 +139,8 @@ class LinkResult:
     failsafe: list[dict]
     counts: dict
     planned_time_s: float | None = None
+    qp_hot_start: dict | None = None
+    """HPIPM's hot starts (:attr:`kbctrl.mpc.nmpc.PathMPC.qp_hot_start`)."""
     bytes_up: int = 0
     bytes_down: int = 0
     duration_s: float = 0.0
@@ -188,6 +190,7 @@ class LinkResult:
             "feedback_ms": time_stats_ms(timed("feedback_ms")),
             "preparation_ms": time_stats_ms(timed("preparation_ms")),
             "solver_failures": sum(1 for st in self.steps if st["solver_ok"] is False),
+            "qp_hot_start": self.qp_hot_start,
             "n_steps": len(self.steps),
             "horizon": self.settings.horizon,
             "dt_s": self.settings.dt_s,
@@ -655,4 +658,5 @@ class Topside:
             messages_lost=lost, failsafe=list(self.failsafe),
             counts={**self.counts, "robot_errors": dict(self.robot_errors)}, planned_time_s=planned,
             bytes_up=self.transport.bytes_received, bytes_down=self.transport.bytes_sent, duration_s=duration,
-            state_ages_s=list(self.state_ages), robot_t0_s=t0, clock_rate=rate)
+            state_ages_s=list(self.state_ages), robot_t0_s=t0, clock_rate=rate,
+            qp_hot_start=self.mpc.qp_hot_start)

@@ -90,6 +90,9 @@ class MissionResult:
     plant_fidelity: str = "paper"
     plant_terms: dict | None = None
     """The coupled plant's CoupledTerms (None for the paper fidelity)."""
+    qp_hot_start: dict | None = None
+    """HPIPM's hot starts: solves started hot, and hot solves that failed and were redone cold
+    (None where the QP solver does not hot-start)."""
 
     def estimator_report(self) -> dict:
         return {"kind": "truth"} if self.observer is None else self.observer.report()
@@ -135,6 +138,7 @@ class MissionResult:
             "applied_constraint_violation": max(self.applied_violations[k] for k in HARD_CONSTRAINTS),
             "applied_constraint_violations": self.applied_violations,
             "solver_inaccurate": int(np.sum(self.log_inaccurate)),
+            "qp_hot_start": self.qp_hot_start,
             "rti_cost_gap": self.cost_gap_summary(),
             "controller_reached_at_s": self.controller_reached_at_s,
             "waypoint_rule": self.settings.waypoint_rule,
@@ -307,7 +311,8 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         plans=list(getattr(mpc.guidance, "plans", [])), reference_plan_time_s=_reference_plan_time(mpc, course),
         observer=sensor,
         fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,
-        plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms))
+        plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms),
+        qp_hot_start=mpc.qp_hot_start)
 
 
 def time_stats_ms(ms) -> dict:

@@ -606,6 +606,15 @@ class RTISolver:
             self._A_ineq = order.tocsr()[self._ineq]
             self._A_ineq_src = self._A_ineq.data.astype(np.intp) - 1
 
+    @property
+    def qp_hot_start(self) -> dict | None:
+        """The QP solver's hot starts so far: ``hot_solves`` (solves started hot) and ``cold_fallbacks``
+        (hot solves that failed and were redone cold); None where it does not hot-start."""
+        be = self._backend
+        if not getattr(be, "hot_start", False) or not hasattr(be, "hot_fallbacks"):
+            return None
+        return {"hot_solves": int(be.hot_solves), "cold_fallbacks": int(be.hot_fallbacks)}
+
     def _back_off(self, delta: np.ndarray) -> None:
         """Tighten the QP's input bounds and rate limits by ``delta`` (per input) for an inexact QP solver.
 
@@ -1002,6 +1011,11 @@ class PathMPC(FollowsProgress):
     def progress(self) -> WaypointProgress:  # type: ignore[override]
         """The waypoint progress, its guidance's (:class:`kbctrl.mpc.progress.WaypointProgress`)."""
         return self.guidance.progress
+
+    @property
+    def qp_hot_start(self) -> dict | None:
+        """The real-time iteration's QP hot starts (:attr:`RTISolver.qp_hot_start`); None for IPOPT."""
+        return getattr(self.solver, "qp_hot_start", None)
 
     def force_failure_at(self, steps) -> None:
         """Testing hook: make the solver report failure at these step numbers."""
