@@ -62,7 +62,7 @@ from kbctrl.model.integrators import rk4_step
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.progress import RULES, FollowsProgress, WaypointProgress
-from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, OCPStructure, QPBackend, make_qp
+from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, HPIPMBackend, OCPStructure, QPBackend, make_qp
 from kbctrl.mpc.tracking import PlanGuidance
 from kbctrl.plan.turning import steers_astern, turn_limits
 from kbctrl.resources import shipped
@@ -611,9 +611,9 @@ class RTISolver:
         """The QP solver's hot starts so far: ``hot_solves`` (solves started hot) and ``cold_fallbacks``
         (hot solves that failed and were redone cold); None where it does not hot-start."""
         be = self._backend
-        if not getattr(be, "hot_start", False) or not hasattr(be, "hot_fallbacks"):
+        if not isinstance(be, HPIPMBackend) or not be.hot_start:
             return None
-        return {"hot_solves": int(be.hot_solves), "cold_fallbacks": int(be.hot_fallbacks)}
+        return {"hot_solves": be.hot_solves, "cold_fallbacks": be.hot_fallbacks}
 
     def _back_off(self, delta: np.ndarray) -> None:
         """Tighten the QP's input bounds and rate limits by ``delta`` (per input) for an inexact QP solver.
