@@ -423,3 +423,35 @@ def test_set_equal_is_the_bounds_update_of_those_rows(name):
         assert ra.ok and rb.ok
         np.testing.assert_allclose(ra.x, rb.x, atol=1e-6)
         np.testing.assert_allclose((A @ ra.x)[sel], value, atol=1e-6)
+
+
+def _recorded_qp(i):
+    """QP i (0 or 1) of a closed-loop run on uturn, recorded with its OCP's pattern and structure
+    (tests/qpoases_init_failure.npz): qpOASES fails the first at its initialisation, solves the second."""
+    from pathlib import Path
+    z = np.load(Path(__file__).with_name("qpoases_init_failure.npz"))
+    m, n = (int(v) for v in z["shape"])
+    P = sp.csc_matrix((z[f"P{i}"], z["P_indices"], z["P_indptr"]), shape=(n, n))
+    A = sp.csc_matrix((z[f"A{i}"], z["A_indices"], z["A_indptr"]), shape=(m, n))
+
+    def tup(name):
+        return tuple(z[f"st_{name}_{k}"] for k in range(int(z[f"st_{name}_n"])))
+    st = Q.OCPStructure(tup("x_idx"), tup("u_idx"), z["st_init_rows"], tup("dyn_rows"), tup("stage_rows"),
+                        z["st_bound_rows"], z["st_bound_var"])
+    return P, z[f"q{i}"], A, z[f"lo{i}"], z[f"hi{i}"], st
+
+
+def test_qpoases_recovers_from_a_failed_solve():
+    """CasADi's qpOASES hot-starts from the last solve and, after one that failed at its
+    initialisation, refused every later QP ("Unable to perform homotopy"): a whole recorded run
+    failed after its first QP. After a failure the backend starts the next solve afresh."""
+    P0, q0, A0, lo0, hi0, st = _recorded_qp(0)
+    P1, q1, A1, lo1, hi1, _ = _recorded_qp(1)
+    be = Q.make_qp("qpoases")
+    be.setup(P0, q0, A0, lo0, hi0, st)
+    first = be.solve()
+    assert not first.ok   # the recorded failure (if qpOASES ever solves it, this test has lost its subject)
+    be.update(Px=P1.data, Ax=A1.data, q=q1, l=lo1, u=hi1)
+    r = be.solve()
+    assert r.ok, r.status
+    np.testing.assert_allclose(r.x, _reference(P1, q1, A1, lo1, hi1, st), atol=1e-5)

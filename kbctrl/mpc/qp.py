@@ -1024,6 +1024,11 @@ class QpOASESBackend(_CondensedBackend):
         U = np.asarray(sol["x"]).ravel()
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(U)))
         x = c.expand(U) if ok else np.full(self.n, np.nan)
+        if not ok:
+            # CasADi's qpOASES hot-starts every solve from the last one and, after a failed one,
+            # refuses all that follow ("Unable to perform homotopy as previous QP is not solved"):
+            # a new instance makes the next solve start cold.
+            self._setup_dense()
         return QPResult(x, None, ok, False, str(stats.get("return_status", "?")), int(stats.get("iter_count", -1)))
 
 
