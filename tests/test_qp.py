@@ -425,32 +425,50 @@ def test_set_equal_is_the_bounds_update_of_those_rows(name):
         np.testing.assert_allclose((A @ ra.x)[sel], value, atol=1e-6)
 
 
-def _recorded_qp(i):
-    """QP i (0 or 1) of a closed-loop run on uturn, recorded with its OCP's pattern and structure
-    (tests/qpoases_init_failure.npz): qpOASES fails the first at its initialisation, solves the second."""
-    from pathlib import Path
-    z = np.load(Path(__file__).with_name("qpoases_init_failure.npz"))
-    m, n = (int(v) for v in z["shape"])
-    P = sp.csc_matrix((z[f"P{i}"], z["P_indices"], z["P_indptr"]), shape=(n, n))
-    A = sp.csc_matrix((z[f"A{i}"], z["A_indices"], z["A_indptr"]), shape=(m, n))
+def _closed_loop_qps(course="uturn", t_max_s=1.2):
+    """The QPs HPIPM solved in the first samples of a closed-loop run (as solved: the measured
+    initial state in their rows), with the OCP's structure."""
+    from kbctrl.model.params import load_params
+    from kbctrl.mpc.course import load_course
+    from kbctrl.mpc.mission import run_mission
+    from kbctrl.mpc.nmpc import PathMPC, load_mpc_settings
+    params = load_params()
+    settings = load_mpc_settings(params=params)
+    c = load_course(course)
+    mpc = PathMPC(params, settings, c)
+    out = []
+    solve = Q.HPIPMBackend.solve
 
-    def tup(name):
-        return tuple(z[f"st_{name}_{k}"] for k in range(int(z[f"st_{name}_n"])))
-    st = Q.OCPStructure(tup("x_idx"), tup("u_idx"), z["st_init_rows"], tup("dyn_rows"), tup("stage_rows"),
-                        z["st_bound_rows"], z["st_bound_var"])
-    return P, z[f"q{i}"], A, z[f"lo{i}"], z[f"hi{i}"], st
+    def recording(self):
+        out.append((self.P.copy(), self.q.copy(), self.A.copy(), self.l.copy(), self.u.copy(), self.structure))
+        return solve(self)
+    Q.HPIPMBackend.solve = recording
+    try:
+        run_mission(params, c, settings, mpc=mpc, t_max_s=t_max_s)
+    finally:
+        Q.HPIPMBackend.solve = solve
+    return out
 
 
 def test_qpoases_recovers_from_a_failed_solve():
     """CasADi's qpOASES hot-starts from the last solve and, after one that failed at its
-    initialisation, refused every later QP ("Unable to perform homotopy"): a whole recorded run
-    failed after its first QP. After a failure the backend starts the next solve afresh."""
-    P0, q0, A0, lo0, hi0, st = _recorded_qp(0)
-    P1, q1, A1, lo1, hi1, _ = _recorded_qp(1)
+    initialisation, refused every later QP ("Unable to perform homotopy"): a whole run's QPs
+    failed after its first. After a failure the backend starts the next solve afresh. The QPs are
+    the MPC's own, from the first samples on uturn (some fail at qpOASES' initialisation)."""
+    qps = _closed_loop_qps()
+    fresh = []
+    for P, q, A, lo, hi, st in qps:
+        be = Q.make_qp("qpoases")
+        be.setup(P, q, A, lo, hi, st)
+        fresh.append(be.solve().ok)
+    # the subject of the test: a QP qpOASES fails from a fresh start, followed by one it solves
+    bad = fresh.index(False)
+    good = bad + fresh[bad:].index(True)
+    P0, q0, A0, lo0, hi0, st = qps[bad]
+    P1, q1, A1, lo1, hi1, _ = qps[good]
     be = Q.make_qp("qpoases")
     be.setup(P0, q0, A0, lo0, hi0, st)
-    first = be.solve()
-    assert not first.ok   # the recorded failure (if qpOASES ever solves it, this test has lost its subject)
+    assert not be.solve().ok
     be.update(Px=P1.data, Ax=A1.data, q=q1, l=lo1, u=hi1)
     r = be.solve()
     assert r.ok, r.status
