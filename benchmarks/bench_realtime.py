@@ -32,7 +32,8 @@ BLAS threads) so that readers can judge the noise:
    timing, 10 steps of do-mpc's own closed loop, so that do-mpc runs about as many steps as
    one kbctrl solver does and both sample this shared machine's speed over the same minutes
    (run one after the other, a machine whose speed moved by half between them moved the
-   ratio by as much). ``--dompc-steps N`` runs N do-mpc steps after the kbctrl runs instead.
+   ratio by as much; runs too short for 100 such steps get the rest after them). ``--dompc-steps N``
+   runs N do-mpc steps after the kbctrl runs instead.
    Printed: the median / p95 / p99 / max of ``MPC.make_step(x0)`` (ms), the first step left
    out; IPOPT's own wall time (``t_wall_total``, with CasADi's record_time) and iterations,
    median; steps without ``Solve_Succeeded`` / ``Solved_To_Acceptable_Level``; the largest
@@ -322,6 +323,9 @@ if dompc is None:
     sys.exit(0)
 if args.dompc_steps:
     dompc.run(args.dompc_steps)
+elif len(dompc.times) < 100:
+    # runs too short to interleave enough of do-mpc: the rest after them
+    dompc.run(100 - len(dompc.times))
 ms = 1e3 * np.array(dompc.times[1:])
 st = settings0
 viol = input_violations(np.array(dompc.a_raw), np.array(dompc.a_before), st, params)

@@ -57,7 +57,6 @@ typedef struct {
     kb_map map;
     /* Hot start (kb_set_hot): the next solve starts from the last solution's multipliers and slacks. */
     int hot, have_sol, hot_iter_max;
-    double hot_min;
 } kb_hpipm;
 
 static int stage_size(const kb_hpipm *h, int k) {
@@ -271,7 +270,6 @@ int kb_pack(kb_hpipm *h, const double *P, int nP, const double *A, int nA, const
 void kb_set_hot(kb_hpipm *h, int hot, double min_value, int iter_max) {
     h->hot = hot;
     h->hot_iter_max = iter_max < h->arg.iter_max ? iter_max : h->arg.iter_max;
-    h->hot_min = min_value;
     h->arg.lam0_min = min_value;
     h->arg.t0_min = min_value;
 }

@@ -299,7 +299,8 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
         raise ConfigError(f"{where}: 'dt_s' ({s.dt_s:g}) must be a multiple of the plant step 0.01 s")
     if s.hpipm_hot_start and s.hpipm_mode == "speed_abs" and s.rti_feedback != "sensitivity":
         raise ConfigError(f"{where}: 'hpipm_hot_start: true' needs an hpipm_mode that checks its residuals "
-                          f"(speed, balance, robust), not speed_abs, which stops on complementarity alone")
+                          f"(speed, balance, robust), not speed_abs, which stops on complementarity alone; "
+                          f"set hpipm_hot_start: false to keep speed_abs")
     if s.rti_feedback == "sensitivity" and (s.qp_solver != "hpipm" or s.sqp_iterations != 1):
         raise ConfigError(f"{where}: 'rti_feedback: sensitivity' needs qp_solver hpipm and sqp_iterations 1 "
                           f"(got {s.qp_solver}, {s.sqp_iterations})")

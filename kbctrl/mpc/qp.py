@@ -548,7 +548,9 @@ class HPIPMBackend(QPBackend):
         self._l_seen = np.full(m, np.nan)
         self._u_seen = np.full(m, np.nan)
         self._other_rows = np.setdiff1d(np.arange(m), np.asarray(st.init_rows, dtype=int))
-        self._init_set = set(int(r) for r in st.init_rows)
+        init = np.sort(np.asarray(st.init_rows, dtype=int))
+        contiguous = len(init) > 0 and np.array_equal(init, np.arange(init[0], init[0] + len(init)))
+        self._init_slice = slice(int(init[0]), int(init[-1]) + 1) if contiguous else None
         if getattr(self, "_need_sens", False):
             self._lib.kb_enable_sensitivities(self._h)
         self._lib.kb_set_hot(self._h, int(self.hot_start), self.eps, self.hot_max_iter)
@@ -557,7 +559,7 @@ class HPIPMBackend(QPBackend):
 
     def set_equal(self, rows: slice, value: np.ndarray) -> None:
         # x_0's rows are read at the solve: nothing to pack when they are all that changes.
-        if self._h is not None and set(range(self.m)[rows]) <= self._init_set:
+        if self._h is not None and rows == self._init_slice:
             self.l[rows] = value
             self.u[rows] = value
         else:
