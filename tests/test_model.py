@@ -165,3 +165,25 @@ def test_power_function_matches_table(params):
 def test_unknown_fidelity():
     with pytest.raises(ValueError, match="unknown fidelity"):
         build_model("exact")
+
+
+def test_bound_native_call_matches_the_function_and_keeps_its_buffers():
+    """BoundNative: the compiled C with buffers kept from call to call gives the Function's values,
+    a matrix argument read in column-major order, and returns the same arrays each call."""
+    import casadi as ca
+
+    from kbctrl.model.codegen import Native
+
+    x = ca.SX.sym("x", 3)
+    M = ca.SX.sym("M", 2, 3)
+    fn = ca.Function("kb_test_bound", [x, M], [ca.mtimes(M, x) + ca.sin(x[0]), ca.sumsqr(x) * ca.DM.ones(1, 1)])
+    bound = Native(fn).bound()
+    rng = np.random.default_rng(3)
+    first = None
+    for _ in range(3):
+        xv, Mv = rng.normal(size=3), rng.normal(size=(2, 3))
+        outs = bound(xv, Mv)
+        want = [np.asarray(v) for v in fn(xv, Mv)]
+        assert np.allclose(outs[0], want[0], atol=1e-14) and np.allclose(outs[1], want[1], atol=1e-14)
+        first = first or outs
+        assert outs[0] is first[0]   # the same buffer, overwritten

@@ -127,6 +127,10 @@ class Native:
             self._c.restype = ctypes.c_int
             self._lib = lib
 
+    def bound(self) -> BoundNative:
+        """A caller of this Function that keeps its buffers: see :class:`BoundNative`."""
+        return BoundNative(self)
+
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
         outs = [np.empty(shape, order="F") for shape in self.shapes_out]
         if self._c is None:
@@ -145,3 +149,45 @@ class Native:
         if status != 0:
             raise RuntimeError(f"{self.fn.name()}: evaluation failed (status {status})")
         return outs
+
+
+class BoundNative:
+    """A :class:`Native` call whose input and output buffers are allocated once, with their
+    pointers handed to the compiled C once: each call copies the arguments into the input
+    buffers and returns the *same* output arrays, overwritten (copy what must outlive the
+    next call). For a Function called every sample, where building the pointer table
+    per call cost as much as the evaluation (54 against 31 microseconds for the MPC's QP).
+    """
+
+    def __init__(self, native: Native):
+        self.native = native
+        fn = native.fn
+        self._ins = [np.zeros(fn.size_in(i), order="F") for i in range(fn.n_in())]
+        self.outs = [np.zeros(shape, order="F") for shape in native.shapes_out]
+        self._flat = [a.reshape(-1, order="F") for a in self._ins]
+        self._call = None
+        if native._c is not None:
+            arg = (ctypes.c_void_p * len(native._arg))()
+            res = (ctypes.c_void_p * len(native._res))()
+            for i, a in enumerate(self._ins):
+                arg[i] = a.ctypes.data
+            for i, o in enumerate(self.outs):
+                res[i] = o.ctypes.data
+            iw = np.zeros_like(native._iw)
+            w = np.zeros_like(native._w)
+            self._keep = (arg, res, iw, w)
+            c_fn, p_iw, p_w = native._c, iw.ctypes.data_as(ctypes.c_void_p), w.ctypes.data_as(ctypes.c_void_p)
+            self._call = lambda: c_fn(arg, res, p_iw, p_w, 0)
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        if self._call is None:
+            for o, r in zip(self.outs, self.native(*args)):
+                o[...] = r
+            return self.outs
+        for buf, a in zip(self._flat, args):
+            # Column-major order, as the C reads it (a 1-D or column argument is that already).
+            np.copyto(buf, a.reshape(-1, order="F") if a.ndim > 1 else a)
+        status = self._call()
+        if status != 0:
+            raise RuntimeError(f"{self.native.fn.name()}: evaluation failed (status {status})")
+        return self.outs

@@ -587,6 +587,8 @@ class RTISolver:
         self._H = _csc(ocp.H_sp, n, n)
         self._A = _csc(ocp.A_sp, len(self.lb_all), n)
         self._iz0 = ocp.iz[0]
+        self._qp_data = ocp.qp_data.bound()
+        self._lin = np.zeros(len(self.lb_all))
         self._prepared: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.sensitivity = s.rti_feedback == "sensitivity"
         if self.sensitivity:
@@ -638,9 +640,11 @@ class RTISolver:
     # ---- the two phases
     def prepare(self, w_bar: np.ndarray, P: np.ndarray) -> None:
         """Linearise at ``w_bar`` with the parameters ``P`` (its initial state a placeholder) and load the QP."""
-        Hx, q, Ax, g = self.ocp.qp_data(w_bar, P)
-        Hx, q, Ax, g = Hx.ravel(), q.ravel(), Ax.ravel(), g.ravel()
-        lin = np.concatenate([g, w_bar[self.ocp.bound_idx]])
+        # The QP's data in buffers kept from call to call (the backend copies what it keeps).
+        Hx, q, Ax, g = (a.ravel() for a in self._qp_data(w_bar, P))
+        lin = self._lin
+        lin[:self.n_g] = g
+        np.take(w_bar, self.ocp.bound_idx, out=lin[self.n_g:])
         lo, hi = self.lb_all - lin, self.ub_all - lin
         self._load(Hx, q, Ax, lo, hi)
         self._Ax = Ax
