@@ -541,8 +541,15 @@ class HPIPMBackend(QPBackend):
                                 len(mp["mask_at"]), mp["mask_at"].ctypes.data, mp["mask_of"].ctypes.data) != 0:
             raise RuntimeError(f"hpipm backend: packed {len(mp['idx'])} numbers for a buffer of {size}")
         self._buf = np.ctypeslib.as_array(self._lib.kb_data(self._h), shape=(size,))
-        self._ux = np.zeros(len(self._sol_var))
-        self._x0 = np.zeros(len(xs[0]))
+        # x_0 then the driver's solution, one buffer; the QP's order is one gather from it.
+        n0 = len(xs[0])
+        self._xu = np.zeros(n0 + len(self._sol_var))
+        self._x0, self._ux = self._xu[:n0], self._xu[n0:]
+        self._gather = np.empty(self.n, dtype=np.intp)
+        self._gather[self._x0_var] = np.arange(n0)
+        self._gather[self._sol_var] = n0 + np.arange(len(self._sol_var))
+        self._x0_l = self._x0_src - self._o[2]
+        self._x0_a = self._x0_div - self._o[0]
         self._iter = ctypes.c_int(0)
         self._res = ctypes.c_double(0.0)
         self._l_seen = np.full(m, np.nan)
@@ -555,6 +562,9 @@ class HPIPMBackend(QPBackend):
             self._lib.kb_enable_sensitivities(self._h)
         self._lib.kb_set_hot(self._h, int(self.hot_start), self.eps, self.hot_max_iter)
         self._hot_used = ctypes.c_int(0)
+        # The solve's arguments, all buffers that live as long as the backend.
+        self._solve_args = (self._h, self._x0.ctypes.data, self._ux.ctypes.data, ctypes.addressof(self._iter),
+                            ctypes.addressof(self._res), ctypes.addressof(self._hot_used))
         self._pack()
 
     def set_equal(self, rows: slice, value: np.ndarray) -> None:
@@ -581,19 +591,15 @@ class HPIPMBackend(QPBackend):
         self._u_seen[:] = self.u
 
     def solve(self) -> QPResult:
-        o_l = self._o[2]
-        self._x0[:] = self.l[self._x0_src - o_l] / self.A.data[self._x0_div - self._o[0]]
-        status = self._lib.kb_solve(self._h, self._x0.ctypes.data, self._ux.ctypes.data,
-                                    ctypes.addressof(self._iter), ctypes.addressof(self._res),
-                                    ctypes.addressof(self._hot_used))
-        if self._hot_used.value == 1:
+        np.divide(self.l[self._x0_l], self.A.data[self._x0_a], out=self._x0)
+        status = self._lib.kb_solve(*self._solve_args)
+        hot = self._hot_used.value
+        if hot == 1:
             self.hot_solves += 1
-        elif self._hot_used.value == 2:
+        elif hot == 2:
             self.hot_fallbacks += 1
-        x = np.empty(self.n)
-        x[self._x0_var] = self._x0
-        x[self._sol_var] = self._ux
-        res = float(self._res.value)
+        x = self._xu[self._gather]
+        res = self._res.value
         finite = bool(np.all(np.isfinite(x)))
         ok = finite and (status == 0 or (status in (1, 2) and res < 1e3 * self.eps))
         inaccurate = ok and status != 0
