@@ -141,6 +141,7 @@ class PlanGuidance(FollowsProgress):
         self._first_wp = 0
         self._j = 0
         self._last_xy: np.ndarray | None = None
+        self._template: np.ndarray | None = None   # the stage parameters that no plan changes
         self._progress_t: float | None = None
         self._stuck = (0, 0)
         """(waypoint, replans for being stuck on the way to it)."""
@@ -177,9 +178,11 @@ class PlanGuidance(FollowsProgress):
         sm = self.samples
         self._xy = np.column_stack([sm.x_m, sm.y_m])
         self._t = np.column_stack([np.cos(sm.course_rad), np.sin(sm.course_rad)])
+        self._xy_t = np.hstack([self._xy, self._t])
         legs = sm.leg
         self._leg_end = np.array([np.flatnonzero(legs == g)[-1] for g in range(int(legs[-1]) + 1)])
         self._is_cusp_end = np.arange(len(self._leg_end)) < len(self._leg_end) - 1
+        self._cusp_js = self._leg_end[self._is_cusp_end]
         self._first_wp = i
         self._j = 0
         self._progress_t = t_s
@@ -215,7 +218,8 @@ class PlanGuidance(FollowsProgress):
         j1 = min(j_end, j0 + self._span)
         if d2 is None or j1 + 1 - base > len(d2):
             d = self._xy[j0:j1 + 1] - p
-            j = j0 + int(np.argmin(np.einsum("ij,ij->i", d, d)))
+            d *= d
+            j = j0 + int((d[:, 0] + d[:, 1]).argmin())
         else:
             j = j0 + int(d2[j0 - base:j1 + 1 - base].argmin())
         at_end = False
@@ -266,7 +270,8 @@ class PlanGuidance(FollowsProgress):
         """Move the vessel's projection; replan when it is off the path or has missed its waypoint."""
         if self.plan is None:
             self.replan(t_s, np.r_[xy0, psi0], "start")
-        elif (np.hypot(*(np.asarray(self.current_ne) - self.plan.current_ne)) > self.settings.current_change_m_s
+        elif (math.hypot(self.current_ne[0] - self.plan.current_ne[0], self.current_ne[1] - self.plan.current_ne[1])
+              > self.settings.current_change_m_s
               and t_s - self.events[-1].t_s >= self.settings.current_replan_s):
             self.replan(t_s, np.r_[xy0, psi0], "the current's estimate changed")
         j, at_end = self._project(xy0, self._j, vessel=True)
@@ -325,8 +330,8 @@ class PlanGuidance(FollowsProgress):
         t0, s0, j0 = h[0]
         if t_s - t0 < st.lag_s - 1e-9:
             return False
-        cusps = self._leg_end[self._is_cusp_end]
-        if np.any((cusps >= j0) & (cusps < j)):
+        cusps = self._cusp_js
+        if cusps.size and np.any((cusps >= j0) & (cusps < j)):
             return False
         v = self.limits.v_forward_m_s if self.samples.direction[j] > 0 else self.limits.v_reverse_m_s
         return s_j - s0 < st.lag_fraction * v * (t_s - t0)
@@ -364,13 +369,14 @@ class PlanGuidance(FollowsProgress):
                 if at_end:
                     j += 1
         sm = self.samples
-        out = np.zeros((n, G.N_STAGE_PARAMS))
-        out[:, G.P0X:G.P0Y + 1] = self._xy[js]
-        out[:, G.TX:G.TY + 1] = self._t[js]
+        if self._template is None or len(self._template) != n:
+            self._template = np.zeros((n, G.N_STAGE_PARAMS))
+            self._template[:, G.M_LOS] = 1.0
+            self._template[:, G.LOOK] = self.settings.lookahead_m
+            self._template[:, G.W_CTE] = self.settings.cross_track_scale
+        out = self._template.copy()
+        out[:, G.P0X:G.TY + 1] = self._xy_t[js]   # the sample's point and tangent (P0X, P0Y, TX, TY)
         out[:, G.WX:G.WY + 1] = self.course.waypoints_m[min(self.active, self.course.n - 1)]
-        out[:, G.M_LOS] = 1.0
-        out[:, G.LOOK] = self.settings.lookahead_m
-        out[:, G.W_CTE] = self.settings.cross_track_scale
         k_wp = self.active - self._first_wp
         forward = np.full(n, self.limits.v_forward_m_s)
         if 0 <= k_wp < len(self._wp_j):
@@ -388,12 +394,11 @@ class PlanGuidance(FollowsProgress):
         out[:, G.DIR] = direction
         # The plan's own speeds, forwards and backwards, as multiples of the OCP's u_ref.
         speed = np.where(direction > 0, forward, self.limits.v_reverse_m_s) / self.u_ref_m_s
-        # Taper the speed before a cusp so the plan stops there.
-        legs = sm.leg[js]
-        ends = self._leg_end[legs]
-        cusp = self._is_cusp_end[legs]
-        to_end = sm.s_m[ends] - sm.s_m[js]
         brake = self.settings.cusp_brake_m
-        taper = np.where(cusp, np.clip(to_end / brake, 0.5, 1.0), 1.0) if brake > 0 else np.ones(n)
-        out[:, G.U_SCALE] = direction * speed * taper
+        if brake > 0:
+            # Taper the speed before a cusp so the plan stops there.
+            legs = sm.leg[js]
+            to_end = sm.s_m[self._leg_end[legs]] - sm.s_m[js]
+            speed *= np.where(self._is_cusp_end[legs], np.clip(to_end / brake, 0.5, 1.0), 1.0)
+        out[:, G.U_SCALE] = direction * speed
         return out
