@@ -562,7 +562,10 @@ class HPIPMBackend(QPBackend):
             self._lib.kb_enable_sensitivities(self._h)
         self._lib.kb_set_hot(self._h, int(self.hot_start), self.eps, self.hot_max_iter)
         self._hot_used = ctypes.c_int(0)
-        # The solve's arguments, all buffers that live as long as the backend.
+        # The pack's and the solve's arguments, all buffers that live as long as the backend (update
+        # writes into them in place).
+        self._pack_args = (self._h, self.P.data.ctypes.data, self.P.nnz, self.A.data.ctypes.data, self.A.nnz,
+                           self.q.ctypes.data, self.n, self.l.ctypes.data, self.u.ctypes.data, self.m, _BIG)
         self._solve_args = (self._h, self._x0.ctypes.data, self._ux.ctypes.data, ctypes.addressof(self._iter),
                             ctypes.addressof(self._res), ctypes.addressof(self._hot_used))
         self._pack()
@@ -584,8 +587,7 @@ class HPIPMBackend(QPBackend):
 
     def _pack(self) -> None:
         """The QP's data into HPIPM's stage blocks, through the gather map (in C: ``kb_pack``)."""
-        if self._lib.kb_pack(self._h, self.P.data.ctypes.data, self.P.nnz, self.A.data.ctypes.data, self.A.nnz,
-                             self.q.ctypes.data, self.n, self.l.ctypes.data, self.u.ctypes.data, self.m, _BIG) != 0:
+        if self._lib.kb_pack(*self._pack_args) != 0:
             raise RuntimeError("hpipm backend: the QP's sizes changed since its setup")
         self._l_seen[:] = self.l
         self._u_seen[:] = self.u
