@@ -19,6 +19,7 @@ every 0.01 s), so the two agree whenever the controller sees the truth.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,31 +27,39 @@ import numpy as np
 RULES = ("circle", "gate")
 
 
-def _circle_entry(p: np.ndarray, q: np.ndarray, c: np.ndarray, radius: float) -> float | None:
-    """The fraction of the way from p to q at which the stretch first comes within ``radius`` of c."""
-    d = q - p
-    f = p - c
-    if f @ f <= radius ** 2:
+def _circle_entry(p: tuple[float, float], q: tuple[float, float], c: tuple[float, float],
+                  radius: float) -> float | None:
+    """The fraction of the way from p to q at which the stretch first comes within ``radius`` of c.
+
+    Points as plain (north, east) floats: called every sample, where numpy's per-call cost on
+    two-vectors would be most of the time."""
+    dx, dy = q[0] - p[0], q[1] - p[1]
+    fx, fy = p[0] - c[0], p[1] - c[1]
+    ff, r2 = fx * fx + fy * fy, radius * radius
+    if ff <= r2:
         return 0.0
-    a = d @ d
+    a = dx * dx + dy * dy
     if a == 0.0:
         return None
-    b = 2.0 * (f @ d)
-    disc = b * b - 4.0 * a * (f @ f - radius ** 2)
+    b = 2.0 * (fx * dx + fy * dy)
+    disc = b * b - 4.0 * a * (ff - r2)
     if disc < 0.0:
         return None
-    lam = (-b - np.sqrt(disc)) / (2.0 * a)
-    return float(lam) if 0.0 <= lam <= 1.0 else None
+    lam = (-b - math.sqrt(disc)) / (2.0 * a)
+    return lam if 0.0 <= lam <= 1.0 else None
 
 
-def _gate_crossing(p: np.ndarray, q: np.ndarray, c: np.ndarray, along: np.ndarray, radius: float) -> float | None:
+def _gate_crossing(p: tuple[float, float], q: tuple[float, float], c: tuple[float, float],
+                   along: tuple[float, float], radius: float) -> float | None:
     """The fraction of the way from p to q at which the stretch crosses the gate at c (normal ``along``)."""
-    sp, sq = (p - c) @ along, (q - c) @ along
+    sp = (p[0] - c[0]) * along[0] + (p[1] - c[1]) * along[1]
+    sq = (q[0] - c[0]) * along[0] + (q[1] - c[1]) * along[1]
     if sp > 0.0 or sq < 0.0 or sp == sq:   # crossed only from behind the gate to beyond it
         return None
     lam = sp / (sp - sq)
-    x = p + lam * (q - p) - c
-    return float(lam) if np.hypot(*x) <= radius else None
+    x = p[0] + lam * (q[0] - p[0]) - c[0]
+    y = p[1] + lam * (q[1] - p[1]) - c[1]
+    return lam if math.hypot(x, y) <= radius else None
 
 
 @dataclass
@@ -111,19 +120,21 @@ class WaypointProgress:
 
     def update(self, t0: float, p0, t1: float, p1) -> int:
         """Advance over the straight stretch from p0 (at t0) to p1 (at t1); returns how many waypoints it reached."""
-        p, q = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
+        p = (float(p0[0]), float(p0[1]))
+        q = (float(p1[0]), float(p1[1]))
         count, lam0 = 0, 0.0
         while not self.finished:
             i = self.active
-            c = self.waypoints_m[i]
-            start = p + lam0 * (q - p)
+            c = (float(self.waypoints_m[i, 0]), float(self.waypoints_m[i, 1]))
+            start = (p[0] + lam0 * (q[0] - p[0]), p[1] + lam0 * (q[1] - p[1]))
             radius = float(self.radii_m[i]) - min(self.margin_m, 0.5 * float(self.radii_m[i]))
             at_gate = self.final_gate and self.margin_m > 0.0 and i == self.n - 1
             if self.rule == "circle" and not at_gate:
                 lam = _circle_entry(start, q, c, radius)
             else:
                 assert self.gate_directions is not None
-                lam = _gate_crossing(start, q, c, self.gate_directions[i], radius)
+                g = self.gate_directions[i]
+                lam = _gate_crossing(start, q, c, (float(g[0]), float(g[1])), radius)
             if lam is None:
                 break
             lam0 = lam0 + lam * (1.0 - lam0)
