@@ -293,6 +293,29 @@ def test_the_vessel_turns_its_wave_at_a_cusp_on_a_waypoint_only_once_it_has_the_
     assert g.active == 1 and st[0, G.DIR] == -1.0
 
 
+def test_a_vessel_at_a_cusp_with_its_heading_off_the_plan_s_is_replanned_from_its_pose():
+    # Forwards 2 m to a waypoint on the cusp, then 3 m back to the next; the vessel comes to the
+    # cusp (the waypoint's) turned by 20 deg, or by 5.
+    def at_cusp(psi_deg, tol_deg):
+        g = _guidance([[2.0, 0.0], [-1.0, 0.0]], radius=0.05, cusp_replan_deg=tol_deg)
+        g.stage_params(np.zeros((1, 2)), np.zeros(2), 0.0)
+        assert g.plan is not None and g.plan.path.n_cusps == 1
+        q = np.array([2.0 - 0.01, 0.0])
+        g.progress.update(0.0, np.zeros(2), 20.0, q)
+        assert g.active == 1
+        g.stage_params(np.array([q, q]), q, math.radians(psi_deg), t_s=20.0)
+        return g
+    g = at_cusp(20.0, 10.0)
+    assert [e.reason for e in g.events] == ["start", "at a cusp 20 deg off the plan's heading"]
+    np.testing.assert_allclose(g.plan.start, [1.99, 0.0, math.radians(20.0)], atol=1e-12)
+    assert g.events[-1].from_waypoint == 1
+    # within the tolerance, or with the rule off, the plan goes on over its cusp
+    for psi_deg, tol_deg in ((5.0, 10.0), (20.0, 0.0)):
+        g = at_cusp(psi_deg, tol_deg)
+        assert [e.reason for e in g.events] == ["start"]
+        assert g.samples.direction[g._j] == -1
+
+
 def test_a_finished_course_is_not_replanned():
     # Once the last waypoint is reached nothing is left to plan for: no replan (counted in
     # `replans`) on the way out of the mission's last sample, however far off the path.

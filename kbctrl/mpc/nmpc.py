@@ -149,6 +149,7 @@ class MPCSettings:
     plan_current_replan_s: float = 10.0
     plan_lag_fraction: float = 0.25
     plan_lag_s: float = 8.0
+    plan_cusp_replan_deg: float = 10.0
     plan_waypoint_focus: float = 2.0
     plan_replan_on_current: bool = True
     budget_ms: float = 0.0
@@ -203,6 +204,7 @@ class MPCSettings:
                                 pass_straight_m=self.plan_pass_straight_m, cusp_s=self.plan_cusp_s,
                                 current_replan_s=self.plan_current_replan_s,
                                 lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
+                                cusp_replan_deg=self.plan_cusp_replan_deg,
                                 waypoint_focus=self.plan_waypoint_focus,
                                 approach_speed_m_s=self.plan_approach_speed_m_s,
                                 current_change_m_s=0.02 if self.plan_replan_on_current else math.inf)
@@ -228,6 +230,7 @@ _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
                     "plan_pass_straight_m", "plan_cusp_s", "plan_approach_speed_m_s", "plan_lag_fraction", "budget_ms",
+                    "plan_cusp_replan_deg",
                     "f_step_hz", "qp_backoff"})
 
 

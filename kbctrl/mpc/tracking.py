@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kbctrl.model.geometry import ssa
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.course import Course
 from kbctrl.mpc.progress import FollowsProgress, WaypointProgress
@@ -75,6 +76,9 @@ class TrackingSettings:
     """Replan when the current's estimate has moved this far from the plan's (m/s)."""
     current_replan_s: float = 10.0
     """... but not sooner than this after the last plan (s): an estimate converging moves every sample."""
+    cusp_replan_deg: float = 10.0
+    """Replan on reaching a cusp when the vessel's heading is off the plan's there by more than this
+    (deg; 0: never): stopped at the cusp, it starts the next leg from its own pose."""
     stall_s: float = 15.0
     """Replan when the vessel has not moved along the path for this long (s)."""
     lag_s: float = 8.0
@@ -284,6 +288,11 @@ class PlanGuidance(FollowsProgress):
         self._last_xy = xy0.copy()
         if at_end:
             j += 1   # over the cusp: the next leg starts with the same point, the other way
+            tol = self.settings.cusp_replan_deg
+            off_deg = abs(math.degrees(ssa(psi0 - float(self.samples.heading_rad[j]))))
+            if tol > 0 and off_deg > tol and not self.progress.finished:
+                self.replan(t_s, np.r_[xy0, psi0], f"at a cusp {off_deg:.0f} deg off the plan's heading")
+                return
         if j > self._j or self._progress_t is None:
             self._progress_t = t_s
         self._j = j
