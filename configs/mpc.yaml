@@ -104,15 +104,15 @@ plan_lag_fraction: 0.25 # replan when over the last plan_lag_s the vessel moved 
 plan_lag_s: 8.0         # of the plan's speed there (0: off): a vessel hovering off its backing leg creeps along it and
                         # never trips the stall rule (15 s without progress). Paper fidelity: inside 89.4 -> 77.3 s,
                         # behind 163.0 -> 131.6 s, the 9 other courses unchanged; coupled: inside and slalom now finish
-plan_cusp_replan_deg: 10.0 # replan on reaching a cusp with the heading off the plan's there by more than this (deg;
+plan_cusp_replan_deg: 0.0  # replan on reaching a cusp with the heading off the plan's there by more than this (deg;
                         # 0: never): stopped there, the vessel starts the next leg from its own pose instead of
-                        # steering back onto a leg laid from the plan's. Measured 2026-12-20 (time / reference, median
-                        # and max, over 1.25): 20 random tank courses paper seed 0 0.78, 1.21 -> 0.79, 1.08, seed 1
-                        # 0.84, 1.17 -> 0.85, 1.21, none over either way; coupled seed 0 1.47, 2.64 -> 1.45, 2.44 (14
-                        # over either way), seed 1 1.17, 1.97 -> 1.16, 1.94 (7); the 11 shipped: paper median 0.74 ->
-                        # 0.76, max 0.88 -> 0.91 (five courses 1-2.5 s slower for a replan at a cusp), coupled inside
-                        # 1.49 -> 1.44, slalom 1.57 -> 1.49; tank_square campaign 100/100 either way (p50 93.5 ->
-                        # 94.5 s, p95 117.6 -> 118.5). At 15 deg the coupled gains went with the paper losses
+                        # steering back onto a leg laid from the plan's. Off: at 10 deg, measured 2026-12-20 (time /
+                        # reference, median and max), it helped where the MPC's model is the plant's, most on the
+                        # coupled fidelity (random tank courses seed 0 1.47, 2.64 -> 1.45, 2.44, seed 1 1.17, 1.97 ->
+                        # 1.16, 1.94; inside 1.49 -> 1.44, slalom 1.57 -> 1.49; paper seed 0 0.78, 1.21 -> 0.79,
+                        # 1.08, seed 1 0.84, 1.17 -> 0.85, 1.21, the 11 shipped median 0.74 -> 0.76), but the
+                        # paper-model MPC on the coupled plant (plant_coupled) fell from 14 to 11 of 20 (19 finished),
+                        # replanning at every cusp its model mispredicts; the tank campaign 100/100 either way
 plan_waypoint_focus: 2.0 # factor on the cross-track residual within 0.6 m (along the path) of the active waypoint
 plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)

@@ -149,7 +149,7 @@ class MPCSettings:
     plan_current_replan_s: float = 10.0
     plan_lag_fraction: float = 0.25
     plan_lag_s: float = 8.0
-    plan_cusp_replan_deg: float = 10.0
+    plan_cusp_replan_deg: float = 0.0
     plan_waypoint_focus: float = 2.0
     plan_replan_on_current: bool = True
     budget_ms: float = 0.0

@@ -76,7 +76,7 @@ class TrackingSettings:
     """Replan when the current's estimate has moved this far from the plan's (m/s)."""
     current_replan_s: float = 10.0
     """... but not sooner than this after the last plan (s): an estimate converging moves every sample."""
-    cusp_replan_deg: float = 10.0
+    cusp_replan_deg: float = 0.0
     """Replan on reaching a cusp when the vessel's heading is off the plan's there by more than this
     (deg; 0: never): stopped at the cusp, it starts the next leg from its own pose."""
     stall_s: float = 15.0
