@@ -112,11 +112,7 @@ def test_stages_cross_a_cusp_only_when_they_reach_it():
     g.plan = CoursePlan(path, (0.0, 0.0, 0.0), np.array([[-2.0, 0.0]]), np.zeros(1), np.array([4.0]),
                         np.array([path.time_s]), 0.0, 36, True)
     sm = g.plan.path.sample(0.05)
-    g.samples = sm
-    g._xy = np.column_stack([sm.x_m, sm.y_m])
-    g._t = np.column_stack([np.cos(sm.course_rad), np.sin(sm.course_rad)])
-    g._leg_end = np.array([np.flatnonzero(sm.leg == k)[-1] for k in range(int(sm.leg[-1]) + 1)])
-    g._is_cusp_end = np.arange(len(g._leg_end)) < len(g._leg_end) - 1
+    g._take_samples(sm)
     g._cusp_wp = np.full(len(g._leg_end), -1)
     g._wp_j = np.array([len(sm.s_m) - 1])
     g._j = 0

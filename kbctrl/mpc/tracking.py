@@ -178,15 +178,8 @@ class PlanGuidance(FollowsProgress):
                                            headings=self.settings.headings, reverse=reverse,
                                            pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s)
         self.plans.append(self.plan)
-        self.samples: PathSamples = self.plan.ground_samples(self.settings.sample_m)
+        self._take_samples(self.plan.ground_samples(self.settings.sample_m))
         sm = self.samples
-        self._xy = np.column_stack([sm.x_m, sm.y_m])
-        self._t = np.column_stack([np.cos(sm.course_rad), np.sin(sm.course_rad)])
-        self._xy_t = np.hstack([self._xy, self._t])
-        legs = sm.leg
-        self._leg_end = np.array([np.flatnonzero(legs == g)[-1] for g in range(int(legs[-1]) + 1)])
-        self._is_cusp_end = np.arange(len(self._leg_end)) < len(self._leg_end) - 1
-        self._cusp_js = self._leg_end[self._is_cusp_end]
         self._first_wp = i
         self._j = 0
         self._progress_t = t_s
@@ -205,6 +198,17 @@ class PlanGuidance(FollowsProgress):
                 self._cusp_wp[g] = i + int(np.argmax(near))
         self.events.append(PlanEvent(t_s, reason, i, time.perf_counter() - t0, self.plan.time_s,
                                      self.plan.reverse_length_m))
+
+    def _take_samples(self, sm: PathSamples) -> None:
+        """Follow the sampled path ``sm``: its points and tangents, and where its legs end."""
+        self.samples: PathSamples = sm
+        # One table of point and tangent per sample (the stage parameters P0X..TY); _xy and _t are views.
+        self._xy_t = np.column_stack([sm.x_m, sm.y_m, np.cos(sm.course_rad), np.sin(sm.course_rad)])
+        self._xy, self._t = self._xy_t[:, :2], self._xy_t[:, 2:]
+        legs = sm.leg
+        self._leg_end = np.array([np.flatnonzero(legs == g)[-1] for g in range(int(legs[-1]) + 1)])
+        self._is_cusp_end = np.arange(len(self._leg_end)) < len(self._leg_end) - 1
+        self._cusp_js = self._leg_end[self._is_cusp_end]
 
     def _project(self, p: np.ndarray, j0: int, tol: float | None = None, vessel: bool = False,
                  d2: np.ndarray | None = None, base: int = 0) -> tuple[int, bool]:
@@ -289,10 +293,11 @@ class PlanGuidance(FollowsProgress):
         if at_end:
             j += 1   # over the cusp: the next leg starts with the same point, the other way
             tol = self.settings.cusp_replan_deg
-            off_deg = abs(math.degrees(ssa(psi0 - float(self.samples.heading_rad[j]))))
-            if tol > 0 and off_deg > tol and not self.progress.finished:
-                self.replan(t_s, np.r_[xy0, psi0], f"at a cusp {off_deg:.0f} deg off the plan's heading")
-                return
+            if tol > 0 and not self.progress.finished:
+                off_deg = abs(math.degrees(ssa(psi0 - float(self.samples.heading_rad[j]))))
+                if off_deg > tol:
+                    self.replan(t_s, np.r_[xy0, psi0], f"at a cusp {off_deg:.0f} deg off the plan's heading")
+                    return
         if j > self._j or self._progress_t is None:
             self._progress_t = t_s
         self._j = j
