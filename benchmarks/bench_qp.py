@@ -78,7 +78,7 @@ def record(course_name: str) -> dict:
     rec: list[tuple] = []
     last: list = [None]
     depth = [0]
-    native = o.qp_data
+    native = solver._qp_data   # the solver's bound call of the QP's compiled evaluation
 
     def qp_data(w_bar, P):
         out = native(w_bar, P)
@@ -105,11 +105,8 @@ def record(course_name: str) -> dict:
     for name in ("solve", "feedback"):
         if hasattr(solver, name):
             setattr(solver, name, solved(getattr(solver, name)))
-    o.qp_data = qp_data      # the OCP is cached (build_ocp): put the compiled function back after the run
-    try:
-        run_mission(params, course, settings, mpc=mpc)
-    finally:
-        o.qp_data = native
+    solver._qp_data = qp_data   # this run's solver only (the OCP itself is cached and shared)
+    run_mission(params, course, settings, mpc=mpc)
     rec = rec[::args.every]
     return {"ocp": o, **{k: np.array([r[i] for r in rec]) for i, k in enumerate(("Hx", "q", "Ax", "lo", "hi", "w"))}}
 
