@@ -1,7 +1,7 @@
 """Benchmark: precision manoeuvring on tank courses, against the reference planner.
 
 ``python benchmarks/bench_manoeuvre.py [--fidelity paper|coupled|both] [--guidance plan|los|both]
-[--random N [--seed S]] [--set KEY=VALUE ...] [COURSE ...]``
+[--random N [--seed S]] [--set KEY=VALUE ...] [--config VESSEL.yaml] [COURSE ...]``
 
 For each course: finished or not, the time sailed, the reference time (the fastest Dubins or
 Reeds-Shepp path through the waypoints' centres at the model's minimum turning radii with no
@@ -21,6 +21,10 @@ gap to the converged NLP (median, p95) and the MPC step time (median, p99).
 courses nobody tuned for: 3 to 5 waypoints, each 0.7 to 2.5 m on from the last at a heading that
 turns by up to 160 deg, acceptance circles of 0.25, 0.3 or 0.4 m, the start heading uniform.
 
+``--config`` runs another vessel (a knifebot.yaml of its own). Its reference keeps the issue's
+wave frequencies, so its speeds are that vessel's steady speeds there (the shipped vessel's
+0.14 and 0.084 m/s scaled by the ratio of the straight speeds per Hz of the two).
+
 ``--set KEY=VALUE`` (repeatable) replaces one of mpc.yaml's settings for every run (checked as
 a settings file is), to compare settings on the same courses: e.g. ``--set hpipm_hot_start=false``.
 """
@@ -39,7 +43,7 @@ from kbctrl.errors import UserError  # noqa: E402
 from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.mpc.course import Course, load_course  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
-from kbctrl.mpc.nmpc import load_mpc_settings  # noqa: E402
+from kbctrl.mpc.nmpc import load_mpc_settings, speed_per_hz  # noqa: E402
 from kbctrl.plan.planner import plan_course  # noqa: E402
 from kbctrl.plan.turning import steers_astern, turn_limits  # noqa: E402
 
@@ -53,9 +57,13 @@ ap.add_argument("--random", type=int, default=0, metavar="N", help="N random tan
 ap.add_argument("--seed", type=int, default=0, help="seed of the random courses (default 0)")
 ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                 help="replace an mpc.yaml setting for every run (repeatable), e.g. hpipm_hot_start=false")
+ap.add_argument("--config", default=None, metavar="VESSEL.yaml", help="the vessel (default: the shipped knifebot.yaml)")
 ap.add_argument("courses", nargs="*", default=TANK + WIDE)
 args = ap.parse_args()
-params = load_params()
+try:
+    params = load_params(args.config) if args.config else load_params()
+except UserError as err:
+    ap.error(str(err))
 overrides = {}
 for item in args.set:
     key, sep, value = item.partition("=")
@@ -91,8 +99,11 @@ courses = ([random_course(args.seed, i) for i in range(args.random)] if args.ran
 # The reference planner's speeds, fixed (not the MPC's settings): the issue's 0.14 m/s forwards (the
 # steady speed at f = 1.7 Hz) and 0.084 m/s backwards (at f = -1 Hz). The MPC's plan may be sailed
 # faster (plan_speed_m_s) and back faster (f_min_hz); the "own" reference uses those.
-REFERENCE_SPEED_M_S = 0.14
+REFERENCE_SPEED_M_S = 0.14 * speed_per_hz(params) / speed_per_hz(load_params())
 REFERENCE_F_REVERSE_HZ = -1.0
+if args.config:
+    print(f"vessel {args.config}: reference {REFERENCE_SPEED_M_S:.3f} m/s forwards, "
+          f"{-REFERENCE_F_REVERSE_HZ * speed_per_hz(params):.3f} m/s backing")
 
 
 def reference_time(course, fid, speed_m_s: float = REFERENCE_SPEED_M_S,
