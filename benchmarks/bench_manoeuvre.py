@@ -97,8 +97,9 @@ courses = ([random_course(args.seed, i) for i in range(args.random)] if args.ran
 
 
 # The reference planner's speeds, fixed (not the MPC's settings): the 0.14 m/s forwards (the
-# steady speed at f = 1.7 Hz) and 0.084 m/s backwards (at f = -1 Hz). The MPC's plan may be sailed
-# faster (plan_speed_m_s) and back faster (f_min_hz); the "own" reference uses those.
+# shipped vessel's steady speed at f = 1.7 Hz) and the steady speed at f = -1 Hz backwards (0.084 m/s),
+# another vessel's (--config) at the same wave frequencies. The MPC's plan may be sailed faster
+# (plan_speed_m_s) and back faster (f_min_hz); the "own" reference uses those.
 REFERENCE_SPEED_M_S = 0.14 * speed_per_hz(params) / speed_per_hz(load_params())
 REFERENCE_F_REVERSE_HZ = -1.0
 if args.config:
