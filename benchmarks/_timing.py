@@ -1,6 +1,13 @@
-"""Timing helper shared by the benchmark scripts: medians after a warm-up call."""
+"""Helpers shared by the benchmark scripts: medians after a warm-up call, and the command line."""
+import argparse
 import statistics
 import time
+
+
+def no_options(doc: str) -> None:
+    """The command line of a benchmark that takes no options: ``--help`` prints ``doc`` and exits,
+    and any argument is refused (exit 2), before anything is measured."""
+    argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
 
 
 def median_ms(fn, repeats: int = 30) -> float:

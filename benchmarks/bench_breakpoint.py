@@ -16,6 +16,10 @@ import numpy as np
 from kbctrl.breakpoint.optimise import optimise_breakpoint, yaw_moment_map
 from kbctrl.model.params import load_params
 
+from _timing import no_options  # noqa: E402
+
+no_options(__doc__)
+
 params = load_params()
 x_br = np.linspace(0.0, params.l_fin_m, 200)
 theta_end = np.radians(np.linspace(5.0, 60.0, 100))

@@ -19,6 +19,8 @@ from pathlib import Path
 
 from kbctrl.campaign.runner import load_spec, run_campaign, spec_from_dict
 
+from _timing import no_options  # noqa: E402
+
 RUNS = 6
 REPEATS = 3
 REPO = Path(__file__).resolve().parent.parent
@@ -43,6 +45,7 @@ def median_s(spec, kw, repeats=REPEATS):
 
 
 def main():
+    no_options(__doc__)
     # Warm the code-generation cache (~/.cache/kbctrl) so no engine pays for gcc.
     run_campaign(spec_from_dict({"course": "configs/paths/uturn.yaml", "runs": 1, "t_max_s": 2.0}, "warm"),
                  Path(tempfile.mkdtemp()) / "out")

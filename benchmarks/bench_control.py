@@ -13,6 +13,9 @@ from kbctrl.design.linearize import linearize, trim_straight
 from kbctrl.model.params import load_params
 
 from _timing import median_ms as _median_ms  # noqa: E402
+from _timing import no_options  # noqa: E402
+
+no_options(__doc__)
 
 REPEATS = 7
 

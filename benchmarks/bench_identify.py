@@ -24,6 +24,10 @@ from kbctrl.identify import (  # noqa: E402
 )
 from kbctrl.model.params import load_params  # noqa: E402
 
+from _timing import no_options  # noqa: E402
+
+no_options(__doc__)
+
 KEYS = ("c_t", "c_d_surge", "c_dc", "l_te")
 FIELD = {"c_t": "c_t", "c_d_surge": "c_d_surge", "c_dc": "c_dc", "l_te": "l_te_m", "mass": "m_kg",
          "a_surge": "a_surge", "a_sway": "a_sway"}

@@ -19,7 +19,9 @@ from kbctrl.model import codegen  # noqa: E402
 from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.sim.simulator import Schedule, Simulator  # noqa: E402
 
-from _timing import median_ms  # noqa: E402
+from _timing import median_ms, no_options  # noqa: E402
+
+no_options(__doc__)
 
 params = load_params()
 schedule = Schedule((0.0, 10.0), ((2.0, 0.04, 0.0), (2.0, 0.04, 0.5134)))
