@@ -49,6 +49,16 @@ plan_reverse: auto  # allow the reversed wave on the plan where backing is faste
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
+plan_turn_in: 2.55      # ... and at least this many of the vessel's turn-in distances (the distance it sails into
+                        # its tightest turn before the yaw rate is 63 % of the turn's; all forces scale with f^2, so
+                        # it does not depend on f): this vessel 0.77 m, 0.58 of its radius, so 1.5 holds; a vessel
+                        # with 1.4 times the mass and 1.5 times the yaw inertia turns in over 1.14 m at the same
+                        # radius and plans at 2.2 (20 random courses, seeds 0 and 1, time / reference median, max,
+                        # runs over 1.25: at 1.5 0.86, 1.43, 1 and 1.01, 2.05, 3; at 2.2 0.90, 1.20, 0 and 0.90,
+                        # 1.32, 2, the replans 24 -> 9 on seed 1; the two left sail plans of 1.0-1.2 of the reference).
+                        # Only where the straight run is directionally stable: the coupled fidelity's unstable yaw
+                        # runs on by itself, and a margin of 2.4 there (what the rule would give) only made the plans
+                        # longer (seed 0: median 1.47 -> 1.52, max 2.64 -> 2.47, over 1.25 14 -> 17). 0: off
 plan_reverse_speed: 1.0 # the planned backing speed as a fraction of the speed at f_min
 plan_speed_m_s: 0.20    # the planned path's forward speed through the water (f about 2.4 Hz, 0.6 Hz below f_max; these
                         # settings on a vessel whose straight speed at f_max is below it: 0.8 of that, warned). The

@@ -8,7 +8,7 @@ import pytest
 from kbctrl.model.fin import alpha_from_theta_end
 from kbctrl.model.geometry import fit_circle, ssa
 from kbctrl.sim.simulator import Schedule, Simulator
-from kbctrl.sim.steady import steady_state
+from kbctrl.sim.steady import min_turn_radius, steady_state, tightest_turn, turn_in_distance_m, velocity_poles
 
 
 @pytest.fixture(scope="module")
@@ -131,3 +131,50 @@ def test_result_files(sim, tmp_path):
     summary = json.loads((tmp_path / "run.json").read_text())
     assert summary["final"]["u"] == pytest.approx(res.states[-1, 3])
     assert summary["n_steps"] == 500
+
+
+def test_turn_in_distance_from_the_simulated_track(params):
+    # The distance the vessel sails into its tightest turn before the yaw rate is 1 - 1/e of the
+    # turn's, against the same run through the Simulator: the path length of its track.
+    radius, a = tightest_turn(params)
+    assert radius == pytest.approx(min_turn_radius(params), rel=1e-12)
+    d = turn_in_distance_m(params)
+    u0 = steady_state(params, (a[0], a[1], 0.0)).u
+    r_steady = steady_state(params, a).r
+    res = Simulator(params).run(np.array([0.0, 0.0, 0.0, u0, 0.0, 0.0]), Schedule((0.0,), (a,)), 60.0)
+    r_abs, target = np.abs(res.states[:, 5]), (1.0 - math.exp(-1.0)) * abs(r_steady)
+    k = int(np.argmax(r_abs >= target))
+    assert k > 0
+    track = np.r_[0.0, np.cumsum(np.hypot(*np.diff(res.states[: k + 1, :2], axis=0).T))]
+    share = (target - r_abs[k - 1]) / (r_abs[k] - r_abs[k - 1])
+    assert d == pytest.approx(track[k - 1] + share * (track[k] - track[k - 1]), rel=1e-4)
+    # shorter than the quarter circle the turn would have swept by then, and well under the radius
+    assert 0.2 * radius < d < 0.5 * math.pi * radius
+
+
+def test_turn_in_distance_scales_with_the_yaw_inertia_not_the_wave(params):
+    # Every force scales with V_wave^2: a vessel whose wave is slower (f_max 2 Hz, not 3) turns in
+    # over the same distance; more yaw inertia (or mass) makes it longer.
+    d = turn_in_distance_m(params)
+    assert turn_in_distance_m(params.replace(f_max_hz=2.0)) == pytest.approx(d, rel=1e-4)
+    heavier = turn_in_distance_m(params.replace(m_kg=3.6, i_z_kg_m2=0.07))
+    assert heavier > 1.3 * d
+    assert min_turn_radius(params.replace(m_kg=3.6, i_z_kg_m2=0.07)) == pytest.approx(min_turn_radius(params), rel=1e-6)
+
+
+@pytest.mark.parametrize("fidelity", ["paper", "coupled"])
+def test_velocity_poles_of_the_straight_run_against_the_linearisation(params, fidelity):
+    # The velocity block of the exact Jacobian (kbctrl.design) has the same eigenvalues; they scale
+    # with f (every rate scales with V_wave). The paper model's sway and yaw are neutral there
+    # (quadratic drag, zero slope); the coupled one has an unstable pole, the Munk moment's.
+    from kbctrl.design.linearize import linearize, trim_straight
+    poles = velocity_poles(params, steady_state(params, (2.0, 0.04, 0.0), fidelity), fidelity)
+    lin = linearize(params, trim_straight(params, 2.0, 0.04, fidelity), fidelity, damping="none")
+    np.testing.assert_allclose(poles, np.sort_complex(np.linalg.eigvals(lin.A[3:, 3:])), atol=1e-9)
+    at_1hz = velocity_poles(params, steady_state(params, (1.0, 0.04, 0.0), fidelity), fidelity)
+    np.testing.assert_allclose(poles, 2.0 * at_1hz, rtol=1e-9, atol=1e-12)
+    assert poles[0].real < -0.5
+    if fidelity == "paper":
+        np.testing.assert_allclose(poles[1:], 0.0, atol=1e-12)
+    else:
+        assert poles[-1].real > 0.2

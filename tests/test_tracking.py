@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from kbctrl.errors import ConfigError
 from kbctrl.model.geometry import cross_track
 from kbctrl.model.params import load_params
 from kbctrl.mpc import guidance as G
@@ -76,6 +77,30 @@ def test_plan_limits_sail_at_the_plan_speed_and_refuse_one_beyond_f_max(params):
     assert st.plan_speed_m_s < top
     with pytest.raises(UserError, match="plan_speed_m_s"):
         st.replace(plan_speed_m_s=1.05 * top).plan_limits(params)
+
+
+def test_the_plan_radius_allows_for_a_vessel_slow_to_turn_in(params):
+    # plan_turn_in K: the forward radius at least K turn-in distances. At K = 2.55 the shipped
+    # vessel (turn-in 0.77 m, radius 1.32 m) keeps the margin of 1.5; one with 1.4 times the mass
+    # and 1.5 times the yaw inertia turns in over 1.14 m, at the same minimum radius, so its
+    # plan's radii grow to K d, the backing radius by the same factor.
+    from kbctrl.sim.steady import min_turn_radius, turn_in_distance_m
+    st = load_mpc_settings(params=params).replace(plan_turn_margin=1.5, plan_turn_in=2.55)
+    r_min = min_turn_radius(params, st.alpha_max_deg)
+    assert st.plan_margin(params) == 1.5
+    assert st.plan_limits(params).r_forward_m == pytest.approx(1.5 * r_min)
+    heavy = params.replace(m_kg=3.6, i_z_kg_m2=0.07)
+    d = turn_in_distance_m(heavy, st.alpha_max_deg)
+    assert 1.1 < d < 1.2
+    lim = st.plan_limits(heavy)
+    assert lim.r_forward_m == pytest.approx(2.55 * d, rel=1e-9)
+    assert lim.r_reverse_m / lim.r_forward_m == pytest.approx(st.replace(plan_turn_in=0.0).plan_limits(heavy)
+                                                              .r_reverse_m / (1.5 * r_min), rel=1e-9)
+    assert st.replace(plan_turn_in=0.0).plan_margin(heavy) == 1.5
+    # the coupled fidelity is directionally unstable at the straight run: no turn-in rule there
+    assert st.plan_margin(heavy, "coupled") == 1.5
+    with pytest.raises(ConfigError, match="plan_turn_in"):
+        load_mpc_settings(overrides={"plan_turn_in": -1.0})
 
 
 def test_the_default_settings_steer_a_slower_vessel(params):

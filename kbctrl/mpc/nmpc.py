@@ -66,7 +66,7 @@ from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, HPIPMBackend, OCPStructure, Q
 from kbctrl.mpc.tracking import PlanGuidance
 from kbctrl.plan.turning import steers_astern, turn_limits
 from kbctrl.resources import shipped
-from kbctrl.sim.steady import min_turn_radius, steady_state
+from kbctrl.sim.steady import min_turn_radius, steady_state, tightest_turn, turn_in_distance_m, velocity_poles
 
 DEFAULT_MPC_CONFIG = shipped("mpc.yaml")
 SOLVERS = ("rti", "ipopt")
@@ -79,6 +79,23 @@ def speed_per_hz(params: VesselParams, fidelity: str = "paper", terms: CoupledTe
     """The steady straight speed per Hz of wave (m/s/Hz): the straight speed is linear in f (and the
     same in both fidelities, whose extra terms vanish at v = r = 0)."""
     return float(steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u)
+
+
+@functools.lru_cache(maxsize=32)
+def turn_in_ratio(params: VesselParams, alpha_max_deg: float, fidelity: str = "paper",
+                  terms: CoupledTerms | None = None) -> float | None:
+    """The vessel's turn-in distance over its minimum turning radius (dimensionless, cached):
+    :func:`kbctrl.sim.steady.turn_in_distance_m` / :func:`kbctrl.sim.steady.min_turn_radius`.
+
+    None where the straight run at the tightest turn's breaking point is directionally unstable
+    (a positive pole, :func:`kbctrl.sim.steady.velocity_poles`: the coupled fidelity): there the
+    yaw does not lag the fin but runs on by itself, and what limits tracking is stopping a turn.
+    """
+    radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
+    poles = velocity_poles(params, steady_state(params, (a[0], a[1], 0.0), fidelity, terms), fidelity, terms)
+    if poles.real.max() > 1e-9 * abs(poles.real).max():
+        return None
+    return turn_in_distance_m(params, alpha_max_deg, fidelity, terms) / radius
 
 
 @dataclass(frozen=True)
@@ -137,6 +154,7 @@ class MPCSettings:
     plan_cusp_brake_m: float = 0.0
     plan_replan_distance_m: float = 0.6
     plan_turn_margin: float = 1.5
+    plan_turn_in: float = 0.0
     plan_reverse_speed: float = 1.0
     plan_speed_m_s: float = 0.20
     plan_approach_speed_m_s: float = 0.14
@@ -185,12 +203,22 @@ class MPCSettings:
                             f"model's straight speed at f_max_hz = {self.f_max_hz:g} Hz ({top:.3f} m/s)")
         limits = turn_limits(params, u_ref_m_s=self.plan_speed_m_s, f_min_hz=self.f_min_hz,
                              alpha_max_deg=self.alpha_max_deg, fidelity=fidelity, terms=terms,
-                             margin=self.plan_turn_margin)
+                             margin=self.plan_margin(params, fidelity, terms))
         # Backing at the full reversed wave leaves no margin on f to hold the speed: plan slower.
         # Backing turns only where the fin steers them (plan_reverse auto), else backing straights.
         arcs = self.plan_reverse != "auto" or steers_astern(params, self.f_min_hz, self.alpha_max_deg, fidelity, terms)
         return dataclasses.replace(limits, v_reverse_m_s=self.plan_reverse_speed * limits.v_reverse_m_s,
                                    reverse_arcs=bool(arcs))
+
+    def plan_margin(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None) -> float:
+        """The factor on the model's minimum radii in the plan: ``plan_turn_margin``, or more where
+        ``plan_turn_in`` asks for a forward radius of that many of the vessel's turn-in distances
+        (:func:`kbctrl.sim.steady.turn_in_distance_m`), on a directionally stable vessel
+        (:func:`turn_in_ratio`)."""
+        if self.plan_turn_in <= 0.0:
+            return self.plan_turn_margin
+        ratio = turn_in_ratio(params, self.alpha_max_deg, fidelity, terms)
+        return self.plan_turn_margin if ratio is None else max(self.plan_turn_margin, self.plan_turn_in * ratio)
 
     def tracking(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None):
         """The planned-path guidance's settings (:class:`kbctrl.mpc.tracking.TrackingSettings`) for this
@@ -230,7 +258,7 @@ _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
                     "plan_pass_straight_m", "plan_cusp_s", "plan_approach_speed_m_s", "plan_lag_fraction", "budget_ms",
-                    "plan_cusp_replan_deg",
+                    "plan_cusp_replan_deg", "plan_turn_in",
                     "f_step_hz", "qp_backoff"})
 
 

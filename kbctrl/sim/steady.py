@@ -79,6 +79,23 @@ def velocity_residual(model: Model) -> ca.Function:
 
 
 @functools.cache
+def _velocity_jacobian(model: Model) -> ca.Function:
+    nu, a, p = ca.SX.sym("nu", 3), ca.SX.sym("a", NU), ca.SX.sym("p", NP)
+    return ca.Function("kb_nu_jac", [nu, a, p], [ca.jacobian(velocity_residual(model)(nu, a, p), nu)])
+
+
+def velocity_poles(params: VesselParams, state: SteadyState, fidelity: str = "paper",
+                   terms: CoupledTerms | None = None) -> np.ndarray:
+    """Eigenvalues (1/s) of d nu_dot / d nu at a steady state: its surge, sway and yaw modes, sorted by
+    real part. At the straight run a positive one makes the vessel directionally unstable (the
+    coupled fidelity's Munk moment); the paper fidelity's sway and yaw have zero slope there (its
+    drags are quadratic), so its straight run is neutral."""
+    jac = _velocity_jacobian(model_for(params, fidelity, terms))
+    eig = np.linalg.eigvals(np.asarray(jac([state.u, state.v, state.r], state.a, param_vector(params))))
+    return eig[np.lexsort((eig.imag, eig.real))]
+
+
+@functools.cache
 def _newton(model: Model, surge_only: bool) -> ca.Function:
     res = velocity_residual(model)
     a = ca.SX.sym("a", NU)
@@ -157,20 +174,73 @@ def _settle(model: Model, a: np.ndarray, p: np.ndarray) -> np.ndarray:
     return nu
 
 
-def min_turn_radius(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper",
-                    terms: CoupledTerms | None = None) -> float:
-    """Smallest steady turning radius (m) over the ray positions at the largest deflection.
+def tightest_turn(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper",
+                  terms: CoupledTerms | None = None) -> tuple[float, tuple[float, float, float]]:
+    """The smallest steady turn over the ray positions at the largest deflection: (radius in m, input).
 
     At each ray x_br the trailing segment is deflected as far as the coupling
     allows (theta_end = theta_end,max, and |alpha| <= alpha_max_deg). The radius
     does not depend on f in this model (all forces scale with V_wave^2); it is
-    evaluated at f = f_max.
+    evaluated at f = f_max, the input's f.
     """
     from kbctrl.model.fin import alpha_max, ray_positions
-    best = math.inf
+    best: tuple[float, tuple[float, float, float]] = (math.inf, (params.f_max_hz, 0.0, 0.0))
     for x_br in ray_positions(params):
         alpha = min(float(alpha_max(x_br, params)), math.radians(alpha_max_deg))
-        radius = steady_state(params, (params.f_max_hz, x_br, alpha), fidelity, terms).turn_radius_m
-        if radius is not None:  # a segment centred on midship (x_br = 2 l_te) exerts no moment
-            best = min(best, radius)
+        a = (params.f_max_hz, float(x_br), alpha)
+        radius = steady_state(params, a, fidelity, terms).turn_radius_m
+        if radius is not None and radius < best[0]:  # a segment centred on midship exerts no moment
+            best = (radius, a)
     return best
+
+
+def min_turn_radius(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper",
+                    terms: CoupledTerms | None = None) -> float:
+    """Smallest steady turning radius (m) over the ray positions at the largest deflection
+    (:func:`tightest_turn`)."""
+    return tightest_turn(params, alpha_max_deg, fidelity, terms)[0]
+
+
+TURN_IN_DT_S = 0.01
+TURN_IN_MAX_S = 120.0
+
+
+def turn_in_distance_m(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper",
+                       terms: CoupledTerms | None = None) -> float:
+    """Distance (m) the vessel sails into its tightest turn before the yaw rate is 1 - 1/e of the turn's.
+
+    From a steady straight run at the tightest turn's f and x_br (alpha = 0), alpha
+    steps to the turn's (:func:`tightest_turn`) and the model runs (RK4 at 0.01 s)
+    until |r| first reaches (1 - 1/e) |r_steady|; the distance is the path length
+    sailed to then. Every force scales with V_wave^2, so speeds scale with f and
+    times with 1/f: the distance does not depend on f. A vessel whose yaw answers
+    slowly (more inertia, less fin moment) sails further before it turns, which an
+    arc entered from a straight at once cannot allow for.
+
+    Raises
+    ------
+    SteadyStateError
+        If the yaw rate does not get there within 120 s.
+    """
+    radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
+    if not math.isfinite(radius):
+        raise SteadyStateError(f"{params.source}: no steady turn at any ray position")
+    f, x_br, _ = a
+    u0 = steady_state(params, (f, x_br, 0.0), fidelity, terms).u
+    r_steady = steady_state(params, a, fidelity, terms).r
+    model = model_for(params, fidelity, terms)
+    n = int(round(TURN_IN_MAX_S / TURN_IN_DT_S))
+    states = step_chain(model, TURN_IN_DT_S)(np.array([0.0, 0.0, 0.0, u0, 0.0, 0.0]),
+                                             np.asfortranarray(np.tile(np.reshape(a, (NU, 1)), (1, n))),
+                                             param_vector(params), np.zeros(2))
+    r_abs = np.r_[0.0, np.abs(states[5])]
+    target = (1.0 - math.exp(-1.0)) * abs(r_steady)
+    there = np.flatnonzero(r_abs >= target)
+    if there.size == 0:
+        raise SteadyStateError(f"{params.source}: the yaw rate did not build up within {TURN_IN_MAX_S:g} s")
+    k = int(there[0])
+    speed = np.r_[u0, np.hypot(states[3, :k], states[4, :k])]
+    sailed = np.r_[0.0, np.cumsum(TURN_IN_DT_S * (speed[1:] + speed[:-1]) / 2.0)]   # trapezoidal, at each state
+    # the crossing between the last two states, |r| linear between them
+    share = (target - r_abs[k - 1]) / (r_abs[k] - r_abs[k - 1])
+    return float(sailed[k - 1] + share * (sailed[k] - sailed[k - 1]))
