@@ -202,7 +202,7 @@ def min_turn_radius(params: VesselParams, alpha_max_deg: float = 90.0, fidelity:
 
 
 TURN_IN_DT_S = 0.01
-TURN_IN_MAX_S = 120.0
+TURN_IN_MAX_S = SETTLE_TIME_S   # as long as the turn itself is given to settle
 
 
 def turn_in_distance_m(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper",
@@ -220,7 +220,7 @@ def turn_in_distance_m(params: VesselParams, alpha_max_deg: float = 90.0, fideli
     Raises
     ------
     SteadyStateError
-        If the yaw rate does not get there within 120 s.
+        If the yaw rate does not get there within the time the turn is given to settle (400 s).
     """
     radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
     if not math.isfinite(radius):
