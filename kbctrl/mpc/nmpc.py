@@ -95,7 +95,7 @@ def turn_in_ratio(params: VesselParams, alpha_max_deg: float, fidelity: str = "p
     poles = velocity_poles(params, steady_state(params, (a[0], a[1], 0.0), fidelity, terms), fidelity, terms)
     if poles.real.max() > 1e-9 * abs(poles.real).max():
         return None
-    return turn_in_distance_m(params, alpha_max_deg, fidelity, terms) / radius
+    return turn_in_distance_m(params, alpha_max_deg, fidelity, terms, turn=a) / radius
 
 
 @dataclass(frozen=True)

@@ -206,11 +206,12 @@ TURN_IN_MAX_S = SETTLE_TIME_S   # as long as the turn itself is given to settle
 
 
 def turn_in_distance_m(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper",
-                       terms: CoupledTerms | None = None) -> float:
+                       terms: CoupledTerms | None = None, turn: ArrayLike | None = None) -> float:
     """Distance (m) the vessel sails into its tightest turn before the yaw rate is 1 - 1/e of the turn's.
 
     From a steady straight run at the tightest turn's f and x_br (alpha = 0), alpha
-    steps to the turn's (:func:`tightest_turn`) and the model runs (RK4 at 0.01 s)
+    steps to the turn's (:func:`tightest_turn`; ``turn``: that turn's input where the
+    caller has it, or another turn's) and the model runs (RK4 at 0.01 s)
     until |r| first reaches (1 - 1/e) |r_steady|; the distance is the path length
     sailed to then. Every force scales with V_wave^2, so speeds scale with f and
     times with 1/f: the distance does not depend on f. A vessel whose yaw answers
@@ -222,9 +223,13 @@ def turn_in_distance_m(params: VesselParams, alpha_max_deg: float = 90.0, fideli
     SteadyStateError
         If the yaw rate does not get there within the time the turn is given to settle (400 s).
     """
-    radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
-    if not math.isfinite(radius):
-        raise SteadyStateError(f"{params.source}: no steady turn at any ray position")
+    if turn is None:
+        radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
+        if not math.isfinite(radius):
+            raise SteadyStateError(f"{params.source}: no steady turn at any ray position")
+    else:
+        f_t, x_t, al_t = np.asarray(turn, dtype=float).reshape(NU)
+        a = (float(f_t), float(x_t), float(al_t))
     f, x_br, _ = a
     u0 = steady_state(params, (f, x_br, 0.0), fidelity, terms).u
     r_steady = steady_state(params, a, fidelity, terms).r
