@@ -45,7 +45,7 @@ from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.mpc.course import load_course  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
 from kbctrl.mpc.nmpc import HARD_CONSTRAINTS, NX, NZ, PathMPC, _csc, input_violations, load_mpc_settings  # noqa: E402
-from kbctrl.mpc.qp import OCPStructure, available_qp_solvers, make_qp  # noqa: E402
+from kbctrl.mpc.qp import OCPStructure, available_qp_solvers, hpipm_blasfeo, make_qp  # noqa: E402
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--repeats", type=int, default=3, help="runs of each sequence; timings are per-step medians")
@@ -155,6 +155,7 @@ def objective(data, i, Hp, x):
     return float(0.5 * x @ (Hp @ x) + 0.5 * x @ (Hp.T @ x) - 0.5 * x @ (Hp.diagonal() * x) + data["q"][i] @ x)
 
 
+print(f"HPIPM on {hpipm_blasfeo()}", flush=True)
 courses = {}
 for c in args.courses:
     t0 = time.perf_counter()

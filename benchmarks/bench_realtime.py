@@ -102,7 +102,7 @@ from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.mpc.course import load_course  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
 from kbctrl.mpc.nmpc import HARD_CONSTRAINTS, coupling_terms, input_violations, load_mpc_settings  # noqa: E402
-from kbctrl.mpc.qp import QP_SOLVERS, available_qp_solvers  # noqa: E402
+from kbctrl.mpc.qp import QP_SOLVERS, available_qp_solvers, hpipm_blasfeo  # noqa: E402
 from kbctrl.sim.simulator import Simulator  # noqa: E402
 from kbctrl.sim.steady import steady_state  # noqa: E402
 
@@ -138,7 +138,7 @@ def verdict(value: float, limit: float) -> str:
 
 print(f"python {platform.python_version()}, numpy {np.__version__}, casadi {ca.__version__}, "
       f"{platform.machine()}, {os.cpu_count()} cores, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
-      f"(1/5/15 min); OPENBLAS/OMP/MKL_NUM_THREADS=1", flush=True)
+      f"(1/5/15 min); OPENBLAS/OMP/MKL_NUM_THREADS=1; HPIPM on {hpipm_blasfeo()}", flush=True)
 installed = available_qp_solvers()
 solvers = [q for q in args.qp if VARIANTS.get(q, (q,))[0] in installed]
 for q in args.qp:

@@ -279,6 +279,9 @@ HPIPM_MODES = tuple(_HPIPM_MODES)
 _BIG = 1e19   # a bound at least this large is no bound (HPIPM's mask drops it)
 
 
+_LINKED_BLASFEO: list[str] = []   # what the loaded driver linked (hpipm_blasfeo)
+
+
 @functools.lru_cache(maxsize=1)
 def _hpipm_library():
     """The compiled driver of HPIPM's OCP QP solver (``hpipm_ocp.c``), or None without a C compiler."""
@@ -287,15 +290,26 @@ def _hpipm_library():
     import casadi
 
     from kbctrl.model.codegen import shared_library
+    from kbctrl.mpc.blasfeo import choice
     home = Path(casadi.__file__).parent
     if not (home / "include" / "hpipm_d_ocp_qp_ipm.h").exists():
         return None
     source = (Path(__file__).parent / "hpipm_ocp.c").read_bytes()
-    path = shared_library("kb_hpipm_ocp", source, [f"-I{home / 'include'}", f"-L{home}", "-lhpipm", "-lblasfeo",
-                                                   f"-Wl,-rpath,{home}", "-lm"])
+    blas = choice()
+    if blas.path is not None and _loaded("libhpipm.so"):
+        # libhpipm is loaded once a process, its BLASFEO calls bound at that load: here by casadi's
+        # own HPIPM plugin, to casadi's BLASFEO, so linking the AVX2 one now would not change that.
+        blas = type(blas)("generic", None, "casadi wheel's: this process had loaded casadi's HPIPM plugin first")
+    # With the AVX2 BLASFEO its folder is searched first and it is linked ahead of libhpipm, so that
+    # the driver's and casadi's libhpipm's BLASFEO calls resolve in it (casadi's is linked after).
+    dirs = [blas.path.parent, home] if blas.path is not None else [home]
+    path = shared_library("kb_hpipm_ocp", source, [f"-I{home / 'include'}", *(f"-L{d}" for d in dirs),
+                                                   "-lblasfeo", "-lhpipm",
+                                                   f"-Wl,-rpath,{':'.join(str(d) for d in dirs)}", "-lm"])
     if path is None:
         return None
     lib = ctypes.CDLL(str(path))
+    _LINKED_BLASFEO[:] = [blas.describe()]
     vp, ip, dp = ctypes.c_void_p, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)
     lib.kb_new.restype = vp
     lib.kb_new.argtypes = [ctypes.c_int, ip, ip, ip, ip, ip, ctypes.c_int, ctypes.c_int, ctypes.c_double]
@@ -321,6 +335,21 @@ def _hpipm_library():
     lib.kb_nlam.argtypes = [vp]
     lib.kb_multipliers.argtypes = [vp, vp]
     return lib
+
+
+def _loaded(name: str) -> bool:
+    """Whether a shared library of this file name is mapped into this process (Linux; else False)."""
+    try:
+        with open("/proc/self/maps") as fh:
+            return any(line.rstrip().endswith("/" + name) for line in fh)
+    except OSError:
+        return False
+
+
+def hpipm_blasfeo() -> str:
+    """The BLASFEO the direct HPIPM driver of this process linked (:mod:`kbctrl.mpc.blasfeo`), one line."""
+    lib = _hpipm_library()
+    return "no direct HPIPM driver (no C compiler)" if lib is None else _LINKED_BLASFEO[0]
 
 
 class HPIPMBackend(QPBackend):
