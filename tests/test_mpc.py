@@ -7,7 +7,7 @@ import pytest
 
 from kbctrl.errors import ConfigError
 from kbctrl.model.fin import ray_positions
-from kbctrl.mpc.course import load_course
+from kbctrl.mpc.course import Course, load_course
 from kbctrl.mpc.mission import run_mission
 from kbctrl.mpc.nmpc import IpoptSolver, PathMPC, RTISolver, load_mpc_settings
 
@@ -429,6 +429,40 @@ def test_preparation_iterations_run_in_the_preparation_phase_alone(params, setti
         s = np.asarray(mpc.w[mpc.ocp.iz[0]][:6])   # the plant is the model: the prediction comes true
         assert np.all(np.isfinite(a))
     assert 0 < big < 30   # both branches were exercised
+
+
+def test_a_sample_prepared_for_another_waypoint_is_redone_as_one_qp(params, settings):
+    # Where the waypoint changed since the preparation, the feedback prepares that sample again for
+    # the new one, and solves one QP: the preparation before it already made the advanced-step
+    # iterations (only the first sample, prepared by none, makes them in its feedback).
+    st = settings.replace(preparation_iterations=2, sqp_step_tol=0.0, cost_gap_every=0)
+    course = Course.from_waypoints([(1.0, 0.0), (2.0, 0.6), (3.0, 0.0)], acceptance_radius_m=0.3)
+    mpc = PathMPC(params, st, course)
+    calls = {"n": 0}
+    inner = mpc.solver._embed_and_solve
+
+    def counted(*a, **k):
+        calls["n"] += 1
+        return inner(*a, **k)
+    mpc.solver._embed_and_solve = counted
+    s = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    redone = 0
+    for k in range(400):
+        before = calls["n"]
+        active = mpc.active
+        mpc.feedback(k * st.dt_s, s)
+        if k == 0:
+            assert calls["n"] - before == 3   # the start: two advanced-step QPs, then the feedback's
+        else:
+            assert calls["n"] - before == 1
+            redone += not mpc.logs[-1].prepared
+            if not mpc.logs[-1].prepared:
+                assert mpc.active != active
+        if mpc.finished:
+            break
+        mpc.prepare()
+        s = np.asarray(mpc.w[mpc.ocp.iz[0]][:6])   # the plant is the model
+    assert mpc.finished and redone >= 2
 
 
 def test_phases_are_timed_and_a_budget_overrun_applies_the_shifted_plan(params, settings):

@@ -1100,7 +1100,9 @@ class PathMPC(FollowsProgress):
                                                    or self.settings.rti_feedback == "sensitivity")
         planning_s = 0.0
         if not prepared:
-            planning_s = self._prepare(t, s)
+            # A preparation for this sample made its advanced-step iterations already: once redone for
+            # another waypoint or plan, the feedback stays one QP.
+            planning_s = self._prepare(t, s, advance=self._prepared is None)
         assert self._prepared is not None
         P, _, self.stage = self._prepared
         o = self.ocp
@@ -1166,8 +1168,11 @@ class PathMPC(FollowsProgress):
         """What a prepared QP depends on besides the state: the active waypoint and the plan."""
         return self.active, len(self.plan_events)
 
-    def _prepare(self, t: float, s: np.ndarray) -> float:
-        """Stage references at pose ``s`` and the QP at the shifted plan; returns the time spent planning (s)."""
+    def _prepare(self, t: float, s: np.ndarray, advance: bool = True) -> float:
+        """Stage references at pose ``s`` and the QP at the shifted plan; returns the time spent planning (s).
+
+        ``advance``: the advanced-step iterations after a large step, if due (the feedback's
+        re-preparation of a sample already prepared makes none)."""
         o = self.ocp
         if self.w is None:
             self.w = self._initial_plan(s)
@@ -1184,7 +1189,7 @@ class PathMPC(FollowsProgress):
         P = o.parameters(np.concatenate((s, self.a_prev)), stage, current=self.current)
         self.solver.prepare(w_bar, P)
         n_iter = self.settings.preparation_iterations
-        if n_iter and self.last_step >= self.settings.sqp_step_tol:
+        if advance and n_iter and self.last_step >= self.settings.sqp_step_tol:
             self.w = self.solver.advance(w_bar, P, n_iter)
         self.solver.predict(P)
         self._prepared = (P, self._guidance_token(), stage)
