@@ -220,6 +220,7 @@ def test_course_over_udp_ends_as_in_process(course_file, in_process, robots, tmp
     for key in ("solve_ms", "feedback_ms", "preparation_ms"):
         assert set(s[key]) == {"median", "p95", "p99", "max"} and s[key]["median"] > 0, key
     assert s["feedback_ms"]["median"] < s["solve_ms"]["median"]
+    assert s["qp_blasfeo"] == in_process["qp_blasfeo"] and s["qp_blasfeo"].startswith("BLASFEO ")
     assert r["commands_received"] >= s["n_steps"] - 2 and r["mode"] in ("R", "F")
     assert r["last_command_seq"] == s["commands_sent"]   # the final stop was the last command it applied,
     assert r["idle_timeouts"] >= 1                       # so the quiet link after it is no failsafe stop

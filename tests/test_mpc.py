@@ -80,6 +80,9 @@ def test_constraints_hold_in_every_logged_step(runs, settings, params, name):
     # here, and the counts are the solves': one a step, more after the preparation's iterations
     hot = s["qp_hot_start"]
     assert hot is not None and hot["cold_fallbacks"] == 0 and hot["hot_solves"] >= s["n_steps"] - 1
+    # the summary says which BLASFEO HPIPM ran on, as the driver of this process linked it
+    from kbctrl.mpc.qp import hpipm_blasfeo
+    assert s["qp_blasfeo"] == hpipm_blasfeo() and s["qp_blasfeo"].startswith("BLASFEO ")
     # the controller does use all three inputs (alpha's peak is the run's: 19.8 deg on square at the
     # plan's 0.2 m/s, 20+ at 0.14; the plan's arcs, at 1.5 times the minimum radius, need well under
     # the largest deflection)
@@ -509,7 +512,7 @@ def test_another_qp_solver_steers_the_same_course_inside_its_bounds(params, sett
     st = settings.replace(qp_solver=qp)
     res = run_mission(params, load_course(PATHS / "uturn.yaml"), st)
     s = res.summary()
-    assert s["finished"] and s["solver_failures"] == 0
+    assert s["finished"] and s["solver_failures"] == 0 and s["qp_blasfeo"] is None
     # An active-set solution meets the hard bounds to round-off with no back-off; OSQP's, which
     # stops at its tolerance, meets them because its QP's bounds are drawn in.
     assert s["max_constraint_violation"] <= 1e-7

@@ -141,6 +141,8 @@ class LinkResult:
     planned_time_s: float | None = None
     qp_hot_start: dict | None = None
     """HPIPM's hot starts (:attr:`kbctrl.mpc.nmpc.PathMPC.qp_hot_start`)."""
+    qp_blasfeo: str | None = None
+    """The BLASFEO HPIPM ran on (:attr:`kbctrl.mpc.nmpc.PathMPC.qp_blasfeo`)."""
     bytes_up: int = 0
     bytes_down: int = 0
     duration_s: float = 0.0
@@ -191,6 +193,7 @@ class LinkResult:
             "preparation_ms": time_stats_ms(timed("preparation_ms")),
             "solver_failures": sum(1 for st in self.steps if st["solver_ok"] is False),
             "qp_hot_start": self.qp_hot_start,
+            "qp_blasfeo": self.qp_blasfeo,
             "n_steps": len(self.steps),
             "horizon": self.settings.horizon,
             "dt_s": self.settings.dt_s,
@@ -659,4 +662,4 @@ class Topside:
             counts={**self.counts, "robot_errors": dict(self.robot_errors)}, planned_time_s=planned,
             bytes_up=self.transport.bytes_received, bytes_down=self.transport.bytes_sent, duration_s=duration,
             state_ages_s=list(self.state_ages), robot_t0_s=t0, clock_rate=rate,
-            qp_hot_start=self.mpc.qp_hot_start)
+            qp_hot_start=self.mpc.qp_hot_start, qp_blasfeo=self.mpc.qp_blasfeo)

@@ -91,6 +91,7 @@ class MissionResult:
     plant_terms: dict | None = None
     """The coupled plant's CoupledTerms (None for the paper fidelity)."""
     qp_hot_start: dict | None = None
+    qp_blasfeo: str | None = None
     """HPIPM's hot starts: solves started hot, and hot solves that failed and were redone cold
     (None where the QP solver does not hot-start)."""
 
@@ -139,6 +140,7 @@ class MissionResult:
             "applied_constraint_violations": self.applied_violations,
             "solver_inaccurate": int(np.sum(self.log_inaccurate)),
             "qp_hot_start": self.qp_hot_start,
+            "qp_blasfeo": self.qp_blasfeo,
             "rti_cost_gap": self.cost_gap_summary(),
             "controller_reached_at_s": self.controller_reached_at_s,
             "waypoint_rule": self.settings.waypoint_rule,
@@ -312,7 +314,7 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         observer=sensor,
         fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,
         plant_terms=None if plant.model.terms is None else dataclasses.asdict(plant.model.terms),
-        qp_hot_start=mpc.qp_hot_start)
+        qp_hot_start=mpc.qp_hot_start, qp_blasfeo=mpc.qp_blasfeo)
 
 
 def time_stats_ms(ms) -> dict:

@@ -62,7 +62,7 @@ from kbctrl.model.integrators import rk4_step
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.progress import RULES, FollowsProgress, WaypointProgress
-from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, HPIPMBackend, OCPStructure, QPBackend, make_qp
+from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, HPIPMBackend, OCPStructure, QPBackend, hpipm_blasfeo, make_qp
 from kbctrl.mpc.tracking import PlanGuidance
 from kbctrl.plan.turning import steers_astern, turn_limits
 from kbctrl.resources import shipped
@@ -649,6 +649,11 @@ class RTISolver:
             return None
         return {"hot_solves": be.hot_solves, "cold_fallbacks": be.hot_fallbacks}
 
+    @property
+    def qp_blasfeo(self) -> str | None:
+        """The BLASFEO HPIPM runs on (:func:`kbctrl.mpc.qp.hpipm_blasfeo`); None for another QP solver."""
+        return hpipm_blasfeo() if isinstance(self._backend, HPIPMBackend) else None
+
     def _back_off(self, delta: np.ndarray) -> None:
         """Tighten the QP's input bounds and rate limits by ``delta`` (per input) for an inexact QP solver.
 
@@ -1052,6 +1057,11 @@ class PathMPC(FollowsProgress):
     def qp_hot_start(self) -> dict | None:
         """The real-time iteration's QP hot starts (:attr:`RTISolver.qp_hot_start`); None for IPOPT."""
         return getattr(self.solver, "qp_hot_start", None)
+
+    @property
+    def qp_blasfeo(self) -> str | None:
+        """The BLASFEO the real-time iteration's HPIPM runs on, one line; None for another solver."""
+        return getattr(self.solver, "qp_blasfeo", None)
 
     def force_failure_at(self, steps) -> None:
         """Testing hook: make the solver report failure at these step numbers."""
