@@ -80,3 +80,31 @@ def test_the_avx2_blasfeo_gives_the_mpc_casadis_numbers():
     assert Q.hpipm_blasfeo().startswith("BLASFEO avx2")
     with open("/proc/self/maps") as fh:
         assert any(line.rstrip().endswith(str(B.folder() / "libblasfeo.so")) for line in fh)
+
+
+@pytest.mark.skipif(B.choice().kind != "avx2",
+                    reason="the AVX2 BLASFEO is not installed (its library is the test's wheel)")
+@pytest.mark.parametrize("previous", [False, True])
+def test_an_install_whose_check_fails_leaves_what_was_there(tmp_path, monkeypatch, previous):
+    import json
+    import zipfile
+    lib = B.choice().path
+    wheel = tmp_path / "dl" / "fake-0-py3-none-any.whl"
+    wheel.parent.mkdir()
+    with zipfile.ZipFile(wheel, "w") as zf:
+        zf.writestr("fake.data/purelib/" + B.MEMBER_SUFFIX, lib.read_bytes())
+    dest = tmp_path / "blasfeo-avx2"
+    monkeypatch.setenv("KBCTRL_BLASFEO_DIR", str(dest))
+    if previous:
+        dest.mkdir()
+        (dest / "libblasfeo.so").write_bytes(b"the one before")
+        (dest / "source.json").write_text(json.dumps({"wheel": "before.whl"}))
+    monkeypatch.setattr(B, "_download", lambda requirement, into: wheel)
+    monkeypatch.setattr(B, "check", lambda: 1.0)     # the two runs disagree
+    with pytest.raises(UserError, match="differ by 1.00e"):
+        B.install()
+    if previous:
+        assert (dest / "libblasfeo.so").read_bytes() == b"the one before"
+        assert json.loads((dest / "source.json").read_text()) == {"wheel": "before.whl"}
+    else:
+        assert not dest.exists()

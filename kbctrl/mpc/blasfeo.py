@@ -14,8 +14,10 @@ With that library installed and a CPU that has AVX2 and FMA, kbctrl's HPIPM driv
 driver and casadi's ``libhpipm`` then resolve BLASFEO's functions in it. It is the same
 API (the 152 functions casadi's HPIPM calls, with the same signatures and the same matrix
 and vector structures, panel size 4), so the QPs and their solutions are the same to
-rounding; ``install`` checks this by solving one QP with either library in its own
-process and comparing. ``KBCTRL_BLASFEO=generic`` keeps casadi's.
+rounding. ``install`` checks this: eight samples of the shipped MPC, once with either
+library, each in its own process, must agree, and the dynamic linker's own record of each
+process (``LD_DEBUG=bindings``) must show every BLASFEO call of ``libhpipm`` bound to the
+library asked for. ``KBCTRL_BLASFEO=generic`` keeps casadi's.
 
 A process loads ``libhpipm`` once. Where casadi's own HPIPM plugin was loaded first (a
 ``casadi.conic(..., "hpipm", ...)`` of the user's), HPIPM stays bound to casadi's BLASFEO in
@@ -152,33 +154,43 @@ for k in range(8):   # eight samples, each from the state the last plan predicts
     out += list(mpc(k * settings.dt_s, s))
     s = mpc.w[mpc.ocp.iz[0]][:6].copy()
 out += list(mpc.w)
-with open("/proc/self/maps") as fh:
-    mapped = sorted({line.split()[-1] for line in fh if "libblasfeo" in line})
-print(json.dumps({"blasfeo": qp.hpipm_blasfeo(), "mapped": mapped, "x": out}))
+print(json.dumps({"blasfeo": qp.hpipm_blasfeo(), "x": out}))
 """
 
 
 def _solve_in_process(kind: str) -> dict:
-    env = dict(os.environ, **{ENV: "generic" if kind == "generic" else "auto"})
-    proc = subprocess.run([sys.executable, "-c", _SELF_TEST], capture_output=True, text=True, env=env)
-    if proc.returncode != 0:
-        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        raise UserError(f"blasfeo install: the check's QP failed with the {kind} BLASFEO: {last}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    """The self-test in a process of its own with ``kind``'s BLASFEO; adds ``bound_to``: the files the
+    dynamic linker bound libhpipm's BLASFEO symbols to, from its ``LD_DEBUG=bindings`` record."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, **{ENV: "generic" if kind == "generic" else "auto", "LD_DEBUG": "bindings",
+                                  "LD_DEBUG_OUTPUT": str(Path(tmp, "ld"))})
+        proc = subprocess.run([sys.executable, "-c", _SELF_TEST], capture_output=True, text=True, env=env)
+        if proc.returncode != 0:
+            last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+            raise UserError(f"blasfeo install: the check's MPC run failed with the {kind} BLASFEO: {last}")
+        out = json.loads(proc.stdout.strip().splitlines()[-1])
+        bound: set[str] = set()
+        for log in Path(tmp).glob("ld.*"):
+            for line in log.read_text(errors="replace").splitlines():
+                # "binding file .../libhpipm.so [0] to .../libblasfeo.so [0]: normal symbol `blasfeo_...'"
+                if "/libhpipm.so" in line.split(" to ")[0] and "symbol `blasfeo_" in line:
+                    bound.add(os.path.realpath(line.split(" to ", 1)[1].split(" [")[0].split(":")[0].strip()))
+    out["bound_to"] = sorted(bound)
+    return out
 
 
 def check() -> float:
     """Run eight samples of the shipped MPC (HPIPM) on the shipped square course with casadi's
     BLASFEO and with the AVX2 one, each in its own process; returns the largest difference of
-    their inputs and last plans (a UserError if either process fails or
-    did not link the BLASFEO asked for)."""
+    their inputs and last plans (a UserError if either process fails, or if the dynamic linker
+    bound libhpipm's BLASFEO calls anywhere but the library asked for)."""
     import numpy as np
     generic, fast = _solve_in_process("generic"), _solve_in_process("avx2")
-    ours = str(folder() / "libblasfeo.so")
+    ours = os.path.realpath(folder() / "libblasfeo.so")
     if not generic["blasfeo"].startswith("BLASFEO generic") or not fast["blasfeo"].startswith("BLASFEO avx2") \
-            or ours in generic["mapped"] or ours not in fast["mapped"]:
-        raise UserError(f"blasfeo check: the processes linked {generic['blasfeo']!r} ({generic['mapped']}) and "
-                        f"{fast['blasfeo']!r} ({fast['mapped']})")
+            or fast["bound_to"] != [ours] or not generic["bound_to"] or ours in generic["bound_to"]:
+        raise UserError(f"blasfeo check: libhpipm's BLASFEO calls were bound to {generic['bound_to']} "
+                        f"({generic['blasfeo']}) and {fast['bound_to']} ({fast['blasfeo']})")
     return float(np.max(np.abs(np.asarray(generic["x"]) - np.asarray(fast["x"]))))
 
 
@@ -205,8 +217,8 @@ def install(requirement: str = REQUIREMENT, tol: float = 1e-8) -> Path:
         dest.mkdir(parents=True, exist_ok=True)
         backup = None
         if (dest / "libblasfeo.so").exists():
-            backup = Path(tmp, "previous.so")
-            shutil.copyfile(dest / "libblasfeo.so", backup)
+            backup = Path(tmp, "previous")
+            shutil.copytree(dest, backup)
         shutil.copyfile(staged, dest / ".libblasfeo.so.part")
         os.replace(dest / ".libblasfeo.so.part", dest / "libblasfeo.so")
         info: dict[str, object] = {"wheel": wheel.name, "member": members[0],
@@ -219,7 +231,7 @@ def install(requirement: str = REQUIREMENT, tol: float = 1e-8) -> Path:
             raise
         if not diff <= tol:
             _restore(dest, backup)
-            raise UserError(f"blasfeo install: the check's QP solutions differ by {diff:.2e} (> {tol:g}); "
+            raise UserError(f"blasfeo install: the check's MPC runs differ by {diff:.2e} (> {tol:g}); "
                             "the AVX2 BLASFEO was not kept")
     info["check_max_difference"] = diff
     (dest / "source.json").write_text(json.dumps(info, indent=1) + "\n")
@@ -227,10 +239,10 @@ def install(requirement: str = REQUIREMENT, tol: float = 1e-8) -> Path:
 
 
 def _restore(dest: Path, backup: Path | None) -> None:
+    """Back to what was installed before (the library and its source.json), or to nothing."""
+    remove()
     if backup is not None:
-        shutil.copyfile(backup, dest / "libblasfeo.so")
-    else:
-        remove()
+        shutil.copytree(backup, dest)
 
 
 def remove() -> bool:

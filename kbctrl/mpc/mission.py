@@ -91,9 +91,10 @@ class MissionResult:
     plant_terms: dict | None = None
     """The coupled plant's CoupledTerms (None for the paper fidelity)."""
     qp_hot_start: dict | None = None
-    qp_blasfeo: str | None = None
     """HPIPM's hot starts: solves started hot, and hot solves that failed and were redone cold
     (None where the QP solver does not hot-start)."""
+    qp_blasfeo: str | None = None
+    """The BLASFEO HPIPM ran on (:attr:`kbctrl.mpc.nmpc.PathMPC.qp_blasfeo`; None for another QP solver)."""
 
     def estimator_report(self) -> dict:
         return {"kind": "truth"} if self.observer is None else self.observer.report()
