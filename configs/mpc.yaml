@@ -200,6 +200,10 @@ hpipm_mode: speed   # HPIPM's interior point (speed_abs, speed, balance, robust)
                     # before the hot start) stops on the duality measure alone: cold, 5 iterations a QP like
                     # speed mode, and its first input ten times further from the converged QP's (bench_qp.py)
 hpipm_eps: 1.0e-6   # HPIPM's tolerance on each residual
+hpipm_preparation_eps: 1.0e-4  # HPIPM's tolerance in the advanced-step preparation's QPs: their solutions
+                    # are only the points the next QP is linearised at, and the feedback's QP is solved to hpipm_eps
+                    # from the last of them (4 paper courses: those QPs' iterations 805 -> 669, the course times the
+                    # same to 0.1 s)
 hpipm_hot_start: true  # start each QP from the last solution's multipliers and slacks (clipped at hpipm_eps) and a
                     # zero step: the RTI's QP is in the step from a point that continues the last solution, so
                     # its multipliers are nearly the last ones. A hot solve that fails is redone cold at once.
@@ -207,7 +211,10 @@ hpipm_hot_start: true  # start each QP from the last solution's multipliers and 
                     # median (max 11) against 5 (max 11) cold, 0.14 against 0.57 ms a solve, the first input as
                     # close to the converged QP's (1.1e-4 against 9.4e-5 at worst); the 11 shipped courses in
                     # closed loop: 2.2 iterations a QP against 4.9 (paper), 3.0 against 5.2 (coupled), every
-                    # course finished, the paper ones in the same times (to 0.4 s)
+                    # course finished, the paper ones in the same times (to 0.4 s). When the plan shifts by a
+                    # sample, the multipliers and slacks shift with it (stage k starts from stage k+1's): 4 courses,
+                    # interior-point iterations a sample 2.39 -> 2.19 (paper), 4.02 -> 3.66 (coupled), their p99
+                    # 17 -> 16 and 35.9 -> 32.4; with hpipm_preparation_eps too 2.07 (p99 14.9) and 2.97 (18.5)
 qp_backoff: 0.01    # for osqp and proxqp (first-order: they stop at a tolerance), the QP's input bounds and rate
                     # limits drawn in by this fraction of one sample's rate limit, and by at least 2 osqp_eps, so
                     # their tolerance-level excursions stay inside the true bounds (the applied input is projected

@@ -10,6 +10,7 @@ from kbctrl.model.fin import ray_positions
 from kbctrl.mpc.course import Course, load_course
 from kbctrl.mpc.mission import run_mission
 from kbctrl.mpc.nmpc import IpoptSolver, PathMPC, RTISolver, load_mpc_settings
+from kbctrl.mpc.qp import HPIPMBackend
 
 from conftest import REPO, assert_user_error, run_module
 
@@ -241,6 +242,7 @@ def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
     ("preparation_iterations: 1.5\n", "'preparation_iterations'"),
     ("hpipm_mode: fastest\n", "'hpipm_mode': expected one of speed_abs, speed, balance, robust"),
     ("hpipm_eps: 0\n", "'hpipm_eps'"),
+    ("hpipm_preparation_eps: -1e-4\n", "'hpipm_preparation_eps'"),
     ("waypoint_final_gate: sometimes\n", "'waypoint_final_gate': expected true or false"),
     ("hpipm_hot_start: often\n", "'hpipm_hot_start': expected true or false"),
     ("hpipm_mode: speed_abs\n", "'hpipm_hot_start: true' needs an hpipm_mode that checks its residuals"),
@@ -404,21 +406,26 @@ def test_preparation_iterations_converge_on_the_predicted_state(params, settings
 
 def test_preparation_iterations_run_in_the_preparation_phase_alone(params, settings):
     # The feedback phase is one QP whatever preparation_iterations says; the preparation
-    # iterates only after a feedback step of at least sqp_step_tol rate limits.
-    st = settings.replace(guidance="los", preparation_iterations=2, sqp_step_tol=0.1, cost_gap_every=0)
+    # iterates only after a feedback step of at least sqp_step_tol rate limits, its QPs solved to
+    # HPIPM's hpipm_preparation_eps, the feedback's to hpipm_eps.
+    st = settings.replace(guidance="los", preparation_iterations=2, sqp_step_tol=0.1, cost_gap_every=0,
+                          hpipm_preparation_eps=3e-4)
     mpc = PathMPC(params, st, load_course(PATHS / "uturn.yaml"))
-    calls = {"feedback": 0, "prepare": 0}
+    calls = {"start": 0, "feedback": 0, "prepare": 0}
+    tolerances: dict[str, set] = {"start": set(), "feedback": set(), "prepare": set()}
     phase = {"now": "feedback"}
     inner = mpc.solver._embed_and_solve
+    backend = mpc.solver._backend
 
     def counted(*a, **k):
         calls[phase["now"]] += 1
+        tolerances[phase["now"]].add(backend._tol)
         return inner(*a, **k)
     mpc.solver._embed_and_solve = counted
     s = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     big = 0
     for k in range(30):
-        phase["now"] = "feedback"
+        phase["now"] = "feedback" if k else "start"
         before = calls["feedback"]
         a = mpc.feedback(k * st.dt_s, s)
         if mpc.logs[-1].prepared:   # (the first sample, with nothing prepared, prepares in its feedback)
@@ -432,6 +439,8 @@ def test_preparation_iterations_run_in_the_preparation_phase_alone(params, setti
         s = np.asarray(mpc.w[mpc.ocp.iz[0]][:6])   # the plant is the model: the prediction comes true
         assert np.all(np.isfinite(a))
     assert 0 < big < 30   # both branches were exercised
+    if isinstance(backend, HPIPMBackend):
+        assert (tolerances["feedback"], tolerances["prepare"]) == ({1e-6}, {3e-4})
 
 
 def test_a_sample_prepared_for_another_waypoint_is_redone_as_one_qp(params, settings):
@@ -544,6 +553,9 @@ def test_sensitivity_feedback_is_the_qp_s_solution_near_the_prediction(params, s
     # (an active set that changes), the predictor is refused and the feedback solves the QP. Both at a
     # tolerance far below the 1e-6 compared: at the shipped 1e-6 a hot-started QP stops just inside
     # it and the two differ by up to 1.1e-6 (3e-8 cold, 1.5e-8 hot at 1e-9).
+    # The state at 40 s has a weakly active row (on its bound, multiplier ~1e-12): the barrier's
+    # tangent lets it leave the bound, by 1.3e-5 at scale 0.1 below, so the predictor is refused there
+    # (the QP keeps the row on its bound); at scale 0.003 it stays within the 1e-6 allowed.
     st = settings.replace(rti_feedback="sensitivity", cost_gap_every=0, hpipm_eps=1e-9)
     course = load_course("uturn")
     mpc = PathMPC(params, st, course)
@@ -551,7 +563,7 @@ def test_sensitivity_feedback_is_the_qp_s_solution_near_the_prediction(params, s
     sol, ia = mpc.solver, mpc.ocp.ia[0]
     s_pred = mpc.w[mpc.ocp.iz[0]][:6]
     prepared = sol._prepared
-    for scale, holds in ((0.1, True), (1.0, False)):
+    for scale, holds in ((0.003, True), (1.0, False)):
         z = np.concatenate([s_pred + scale * np.array([0.03, -0.02, 0.01, 0.002, 0.0, 0.0]), mpc.a_prev])
         w_pred = sol._predicted(z)
         w_qp, info = sol._embed_and_solve(z)

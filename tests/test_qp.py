@@ -31,8 +31,24 @@ def _reference(P, q, A, lo, hi, structure) -> np.ndarray:
     return r.x
 
 
-def random_ocp_qp(rng, N=4, nx=3, nu=2, active=True):
-    """A random linear-quadratic OCP in the backends' form: init, dynamics, one stage row, bounds on u."""
+def random_stages(rng, n_stages, nx=3, nu=2):
+    """Random stage data of a long linear-quadratic OCP (stages 0..n_stages-1 and a terminal one),
+    as :func:`ocp_qp` takes them; a horizon is a window of them."""
+    H, q, AB = [], [], []
+    for k in range(n_stages + 1):
+        size = nx + nu if k < n_stages else nx
+        L = rng.normal(size=(size, size))
+        H.append(L @ L.T + 0.1 * np.eye(size))
+        q.append(5.0 * rng.normal(size=size))
+        if k < n_stages:
+            AB.append((np.eye(nx) + 0.1 * rng.normal(size=(nx, nx)), rng.normal(size=(nx, nu))))
+    return H, q, AB
+
+
+def ocp_qp(H, q, AB, x0):
+    """The OCP of these stages (:func:`random_stages`) from ``x0`` in the backends' form: init,
+    dynamics, one stage row (-1 <= x_k[0] + u_k[0] <= 1), bounds on u (+-0.5)."""
+    N, nx, nu = len(AB), len(x0), AB[0][1].shape[1]
     x_idx, u_idx, off = [], [], 0
     for k in range(N + 1):
         x_idx.append(np.arange(off, off + nx))
@@ -41,12 +57,11 @@ def random_ocp_qp(rng, N=4, nx=3, nu=2, active=True):
             u_idx.append(np.arange(off, off + nu))
             off += nu
     n = off
-    H = np.zeros((n, n))
+    Hm, qv = np.zeros((n, n)), np.zeros(n)
     for k in range(N + 1):
         idx = np.r_[x_idx[k], u_idx[k]] if k < N else x_idx[k]
-        L = rng.normal(size=(len(idx), len(idx)))
-        H[np.ix_(idx, idx)] = L @ L.T + 0.1 * np.eye(len(idx))
-    q = rng.normal(size=n) * (5.0 if active else 0.1)
+        Hm[np.ix_(idx, idx)] = H[k]
+        qv[idx] = q[k]
     rows, lo, hi = [], [], []
 
     def row(entries, lo_, hi_):
@@ -57,15 +72,12 @@ def random_ocp_qp(rng, N=4, nx=3, nu=2, active=True):
         lo.append(lo_)
         hi.append(hi_)
 
-    x0 = rng.normal(size=nx)
     init = []
     for i in range(nx):
         init.append(len(rows))
         row([(x_idx[0][i], 1.0)], x0[i], x0[i])
     dyn, stage = [], []
-    for k in range(N):
-        Ak = np.eye(nx) + 0.1 * rng.normal(size=(nx, nx))
-        Bk = rng.normal(size=(nx, nu))
+    for k, (Ak, Bk) in enumerate(AB):
         d = []
         for i in range(nx):
             d.append(len(rows))
@@ -82,9 +94,22 @@ def random_ocp_qp(rng, N=4, nx=3, nu=2, active=True):
         brows.append(len(rows))
         row([(v, 1.0)], -0.5, 0.5)
     A = sp.csc_matrix(np.array(rows))
-    P = sp.triu(sp.csc_matrix(H), format="csc")
+    P = sp.triu(sp.csc_matrix(Hm), format="csc")
     st = Q.OCPStructure(tuple(x_idx), tuple(u_idx), np.array(init), tuple(dyn), tuple(stage), np.array(brows), bvar)
-    return P, q, A, np.array(lo), np.array(hi), st
+    return P, qv, A, np.array(lo), np.array(hi), st
+
+
+def random_ocp_qp(rng, N=4, nx=3, nu=2, active=True):
+    """A random linear-quadratic OCP in the backends' form: init, dynamics, one stage row, bounds on u."""
+    sizes = [nx + nu] * N + [nx]
+    H = []
+    for size in sizes:
+        L = rng.normal(size=(size, size))
+        H.append(L @ L.T + 0.1 * np.eye(size))
+    q = np.split(rng.normal(size=sum(sizes)) * (5.0 if active else 0.1), np.cumsum(sizes)[:-1])
+    x0 = rng.normal(size=nx)
+    AB = [(np.eye(nx) + 0.1 * rng.normal(size=(nx, nx)), rng.normal(size=(nx, nu))) for _ in range(N)]
+    return ocp_qp(H, q, AB, x0)
 
 
 def _solve(name, P, q, A, lo, hi, st, **extra):
@@ -370,6 +395,60 @@ def test_hpipm_hot_start_solves_a_sequence_as_the_cold_start_does_in_fewer_itera
     n_hot = hot_be.hot_solves + hot_be.hot_fallbacks
     r = hot_be.solve()
     assert hot_be.hot_solves + hot_be.hot_fallbacks == n_hot and r.iterations == cold[0].iterations
+
+
+@pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
+def test_hpipm_shift_duals_moves_each_stages_multipliers_one_stage_earlier():
+    """After shift_duals stage k holds what stage k+1 held (its bounds' and rows' multipliers); the
+    last stage before the terminal one and the terminal one keep theirs."""
+    N, nu = 5, 2
+    P, q, A, lo, hi, st = random_ocp_qp(np.random.default_rng(2), N=N, nu=nu, active=True)
+    be = Q.make_qp("hpipm", eps=1e-8, hot_start=True)
+    be.setup(P, q, A, lo, hi, st)
+    assert be.solve().ok
+    per = 2 * nu + 2   # each stage: the inputs' lower and upper bounds, the one row's two sides
+    lam = be.multipliers()
+    assert lam.shape == (N * per,) and np.all(lam >= 0) and lam.max() > 1e-3   # some bound is active
+    be.shift_duals()
+    shifted = be.multipliers()
+    np.testing.assert_array_equal(shifted[:(N - 1) * per], lam[per:])
+    np.testing.assert_array_equal(shifted[(N - 1) * per:], lam[(N - 1) * per:])
+
+
+@pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
+def test_hpipm_hot_start_on_a_receding_horizon_takes_fewer_iterations_with_the_duals_shifted():
+    """A receding horizon over a long time-varying OCP: at each sample the window of stages moves
+    on by one and starts where the last solution's second state was, so the stage the window ends
+    with is new and every other is the last QP's next one. Hot-started with the multipliers
+    shifted with the window, every solution is the cold start's, in fewer iterations in all than
+    hot-started without the shift (multipliers one stage off)."""
+    rng = np.random.default_rng(4)
+    N, samples, nx, nu = 8, 14, 3, 2
+    H, q, AB = random_stages(rng, N + samples, nx, nu)
+    x0 = 0.5 * rng.normal(size=nx)
+    qps = []
+    for i in range(samples):
+        window = ocp_qp(H[i:i + N] + [H[-1]], q[i:i + N] + [q[-1]], AB[i:i + N], x0)
+        qps.append(window)
+        x0 = _reference(*window)[window[5].x_idx[1]]
+    iterations = {}
+    for shift in (False, True):
+        be = Q.make_qp("hpipm", eps=1e-8, hot_start=True)
+        total = 0
+        for i, (P, qv, A, lo, hi, st) in enumerate(qps):
+            if i == 0:
+                be.setup(P, qv, A, lo, hi, st)
+            else:
+                if shift:
+                    be.shift_duals()
+                be.update(Px=P.data, Ax=A.data, q=qv, l=lo, u=hi)
+            r = be.solve()
+            assert r.ok and not r.inaccurate, r.status
+            np.testing.assert_allclose(r.x, _reference(P, qv, A, lo, hi, st), atol=1e-5)
+            total += r.iterations if i else 0
+        assert be.hot_solves + be.hot_fallbacks == samples - 1
+        iterations[shift] = total
+    assert iterations[True] < 0.8 * iterations[False], iterations
 
 
 def test_hpipm_hot_start_needs_a_mode_that_checks_its_residuals():

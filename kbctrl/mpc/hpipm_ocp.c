@@ -274,6 +274,30 @@ void kb_set_hot(kb_hpipm *h, int hot, double min_value, int iter_max) {
     h->arg.t0_min = min_value;
 }
 
+/* The tolerance on every residual from the next solve on (the advanced-step preparation's
+ * intermediate QPs take a looser one than the feedback's). */
+void kb_set_tol(kb_hpipm *h, double tol) {
+    d_ocp_qp_ipm_arg_set_tol_stat(&tol, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_eq(&tol, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_ineq(&tol, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_comp(&tol, &h->arg);
+}
+
+/* Shift the last solution's multipliers and slacks one stage earlier (stage k takes stage k+1's,
+ * where their sizes agree; the last stages keep theirs), as the caller shifts its plan by one
+ * sample: the next hot start then begins from the multipliers of the stages it continues. */
+void kb_shift_duals(kb_hpipm *h) {
+    if (!h->have_sol) return;
+    for (int k = 0; k + 1 < h->N; k++) {
+        int m0 = 2 * (h->nbu[k] + h->hnbx[k] + h->ng[k]), m1 = 2 * (h->nbu[k + 1] + h->hnbx[k + 1] + h->ng[k + 1]);
+        if (m0 == m1 && m0 > 0) {
+            blasfeo_dveccp(m0, &h->sol.lam[k + 1], 0, &h->sol.lam[k], 0);
+            blasfeo_dveccp(m0, &h->sol.t[k + 1], 0, &h->sol.t[k], 0);
+        }
+        if (h->nx[k + 1] == h->nx[k + 2]) blasfeo_dveccp(h->nx[k + 1], &h->sol.pi[k + 1], 0, &h->sol.pi[k], 0);
+    }
+}
+
 /* Forget the last solution: the next solve starts cold. */
 void kb_forget(kb_hpipm *h) { h->have_sol = 0; }
 

@@ -134,6 +134,7 @@ class MPCSettings:
     hpipm_mode: str = "speed"
     hpipm_eps: float = 1e-6
     hpipm_hot_start: bool = True
+    hpipm_preparation_eps: float = 1e-4
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
@@ -673,6 +674,11 @@ class RTISolver:
             self.lb_all[rows] += delta
             self.ub_all[rows] -= delta
 
+    def shift(self) -> None:
+        """The plan was shifted one sample on: HPIPM's hot start shifts its multipliers with it."""
+        if isinstance(self._backend, HPIPMBackend) and self._backend.hot_start:
+            self._backend.shift_duals()
+
     # ---- the two phases
     def prepare(self, w_bar: np.ndarray, P: np.ndarray) -> None:
         """Linearise at ``w_bar`` with the parameters ``P`` (its initial state a placeholder) and load the QP."""
@@ -770,9 +776,18 @@ class RTISolver:
         once the inputs move by less than ``sqp_step_tol`` of a rate limit, or on a failed solve
         (the QP is then prepared at the last good point).
         """
-        w, info = self._embed_and_solve(P[:NZ])
-        if info.ok:
-            w, info = self._further_iterations(w_bar, w, P, info, iterations - 1)
+        # Iterates on the way to the feedback's QP: HPIPM's tolerance is the looser hpipm_preparation_eps
+        # there (the feedback's QP is solved to hpipm_eps from the last of them).
+        loose = isinstance(self._backend, HPIPMBackend)
+        if loose:
+            self._backend.set_tolerance(self.ocp.settings.hpipm_preparation_eps)
+        try:
+            w, info = self._embed_and_solve(P[:NZ])
+            if info.ok:
+                w, info = self._further_iterations(w_bar, w, P, info, iterations - 1)
+        finally:
+            if loose:
+                self._backend.set_tolerance(None)
         self.prepare(w, P)
         return w
 
@@ -861,6 +876,9 @@ class IpoptSolver:
 
     def predict(self, P: np.ndarray) -> None:
         """No tangential predictor: the feedback solves the NLP."""
+
+    def shift(self) -> None:
+        """Nothing to shift: the warm start is the shifted plan itself."""
 
     def feedback(self, z_init: np.ndarray, P: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
         assert self._w_bar is not None
@@ -1148,6 +1166,7 @@ class PathMPC(FollowsProgress):
             self._sample_cost_gap(t, z_init, w_new, P)
         self.a_prev = a
         self.w = self._shift(w_new)
+        self.solver.shift()
         self._prepared = None
         self._t_next = t + self.dt_s
         return a

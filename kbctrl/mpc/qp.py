@@ -328,6 +328,8 @@ def _hpipm_library():
     lib.kb_solve.argtypes = [vp, vp, vp, vp, vp, vp]
     lib.kb_set_hot.argtypes = [vp, ctypes.c_int, ctypes.c_double, ctypes.c_int]
     lib.kb_forget.argtypes = [vp]
+    lib.kb_shift_duals.argtypes = [vp]
+    lib.kb_set_tol.argtypes = [vp, ctypes.c_double]
     lib.kb_enable_sensitivities.argtypes = [vp]
     lib.kb_sensitivities.restype = ctypes.c_int
     lib.kb_sensitivities.argtypes = [vp, vp, vp]
@@ -368,7 +370,9 @@ class HPIPMBackend(QPBackend):
     multipliers and slacks (clipped from below at ``eps``) and a zero step, HPIPM's hot
     start. In the RTI the QP is in the step from a linearisation point that continues the
     last solution, so the last multipliers are close to the new ones: most QPs then take
-    one interior-point iteration. It needs a mode that checks its residuals (not
+    one interior-point iteration. When the caller shifts its plan by a sample,
+    :meth:`shift_duals` shifts the multipliers and slacks with it, so that each stage starts
+    from those of the stage it continues. It needs a mode that checks its residuals (not
     speed_abs, which stops on complementarity alone); a hot solve that fails, or takes
     more than ``hot_max_iter`` iterations (default ``max_iter``), is retried cold at once
     (``hot_fallbacks`` counts those), and :meth:`forget` makes the next solve cold.
@@ -391,6 +395,7 @@ class HPIPMBackend(QPBackend):
         self.hot_solves = 0
         self._lib = lib if lib is not None else _hpipm_library()
         self._h = None
+        self._tol = self.eps
 
     def _setup(self) -> None:
         st = self._need_structure()
@@ -590,6 +595,8 @@ class HPIPMBackend(QPBackend):
         if getattr(self, "_need_sens", False):
             self._lib.kb_enable_sensitivities(self._h)
         self._lib.kb_set_hot(self._h, int(self.hot_start), self.eps, self.hot_max_iter)
+        if self._tol != self.eps:
+            self._lib.kb_set_tol(self._h, self._tol)
         self._hot_used = ctypes.c_int(0)
         # The pack's and the solve's arguments, all buffers that live as long as the backend (update
         # writes into them in place).
@@ -632,10 +639,22 @@ class HPIPMBackend(QPBackend):
         x = self._xu[self._gather]
         res = self._res.value
         finite = bool(np.all(np.isfinite(x)))
-        ok = finite and (status == 0 or (status in (1, 2) and res < 1e3 * self.eps))
+        ok = finite and (status == 0 or (status in (1, 2) and res < 1e3 * self._tol))
         inaccurate = ok and status != 0
         name = {0: "solved", 1: "max iterations", 2: "minimum step", 3: "nan"}.get(status, str(status))
         return QPResult(x, None, ok, inaccurate, name, int(self._iter.value))
+
+    def set_tolerance(self, eps: float | None = None) -> None:
+        """The tolerance on every residual from the next solve on; None: back to the backend's ``eps``."""
+        tol = self.eps if eps is None else float(eps)
+        if self._h is not None and tol != self._tol:
+            self._lib.kb_set_tol(self._h, tol)
+        self._tol = tol
+
+    def shift_duals(self) -> None:
+        """Shift the last solution's multipliers and slacks by one stage, for the next hot start."""
+        if self._h is not None:
+            self._lib.kb_shift_duals(self._h)
 
     def forget(self) -> None:
         """Make the next solve start cold (a hot start would start from a solution of another problem)."""
@@ -656,6 +675,15 @@ class HPIPMBackend(QPBackend):
         S, _, _ = self.sensitivities_with_multipliers()
         return S
 
+    def multipliers(self) -> np.ndarray:
+        """After :meth:`solve`: the solution's inequality multipliers (HPIPM's, >= 0), stage by stage:
+        each stage's input bounds' lower and upper sides, then its general rows' lower and upper sides."""
+        if self._h is None:
+            raise RuntimeError("hpipm backend: multipliers need a solve")
+        lam = np.empty(self._lib.kb_nlam(self._h))
+        self._lib.kb_multipliers(self._h, lam.ctypes.data)
+        return lam
+
     def sensitivities_with_multipliers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`sensitivities`, and the solution's inequality multipliers (HPIPM's, >= 0: each
         bound's and general row's lower and upper side, stage by stage) with their derivatives
@@ -668,8 +696,7 @@ class HPIPMBackend(QPBackend):
         dlam = np.empty((n0, m))
         if self._lib.kb_sensitivities(self._h, cols.ctypes.data, dlam.ctypes.data) != 0:
             raise RuntimeError("hpipm backend: sensitivities were not enabled")
-        lam = np.empty(m)
-        self._lib.kb_multipliers(self._h, lam.ctypes.data)
+        lam = self.multipliers()
         S = np.zeros((self.n, n0))
         S[self._sol_var] = cols.T
         S[self._x0_var, np.arange(n0)] = 1.0
