@@ -197,7 +197,10 @@ def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, 
     res = run_mission(params, course, settings, fidelity="coupled")
     s = res.summary()
     assert s["fidelity"] == s["plant_fidelity"] == "coupled" and all(s["plant_terms"].values())
-    assert s["finished"] and s["time_s"] < 0.5 * res.t_max_s and s["solver_failures"] == 0
+    # LOS weaves on this plant (behind: the heading swings by 100 deg and more on the way), and its
+    # time moves with any change of the QPs' iterates (behind 115-154 s over those of 2026-12-22):
+    # the bound catches a turn round that does not end, not a slow one.
+    assert s["finished"] and s["time_s"] < 0.6 * res.t_max_s and s["solver_failures"] == 0
     check_logged_inputs(res, settings, params)
     # The plant really was the coupled model: its inputs replayed in a coupled simulator give its
     # trajectory again, and in the paper model a different one.
@@ -441,6 +444,38 @@ def test_preparation_iterations_run_in_the_preparation_phase_alone(params, setti
     assert 0 < big < 30   # both branches were exercised
     if isinstance(backend, HPIPMBackend):
         assert (tolerances["feedback"], tolerances["prepare"]) == ({1e-6}, {3e-4})
+
+
+@pytest.mark.parametrize("budget", [4, 0])
+def test_the_preparation_budget_bounds_a_samples_interior_point_iterations(params, settings, budget):
+    # preparation_budget_iterations: the advanced-step preparation makes its first QP, and a further
+    # one only while the sample's iterations so far (its feedback's first) are under the budget. With
+    # no budget (0), some sample makes a second QP past that count: the budget is what stops them.
+    st = settings.replace(guidance="los", preparation_iterations=2, sqp_step_tol=0.1, cost_gap_every=0,
+                          preparation_budget_iterations=budget)
+    mpc = PathMPC(params, st, load_course(PATHS / "uturn.yaml"))
+    solves: list[int] = []
+    inner = mpc.solver._embed_and_solve
+
+    def counted(*a, **k):
+        w, info = inner(*a, **k)
+        solves.append(info.iterations)
+        return w, info
+    mpc.solver._embed_and_solve = counted
+    s = np.zeros(6)
+    past = 0   # second QPs made with the sample's count already at 4 or more
+    advanced = 0
+    for k in range(200):
+        mpc.feedback(k * st.dt_s, s)
+        spent = mpc.logs[-1].iterations
+        solves.clear()
+        mpc.prepare()
+        advanced += len(solves) > 0
+        for j in range(1, len(solves)):
+            past += spent + sum(solves[:j]) >= 4
+        s = np.asarray(mpc.w[mpc.ocp.iz[0]][:6])   # the plant is the model
+    assert advanced >= 5
+    assert (past == 0) if budget else (past > 0)
 
 
 def test_a_sample_prepared_for_another_waypoint_is_redone_as_one_qp(params, settings):

@@ -139,6 +139,7 @@ class MPCSettings:
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
     preparation_iterations: int = 2
+    preparation_budget_iterations: int = 8
     rti_feedback: str = "qp"
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
@@ -251,7 +252,7 @@ class MPCSettings:
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
 _BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate", "hpipm_hot_start"}
 GUIDANCES = ("plan", "los")
-_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations"}
+_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations", "preparation_budget_iterations"}
 FEEDBACKS = ("qp", "sensitivity")
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS,
             "rti_feedback": FEEDBACKS, "hpipm_mode": HPIPM_MODES}
@@ -767,41 +768,45 @@ class RTISolver:
         self.prepare(w_bar, P)
         return self._embed_and_solve(P[:NZ])
 
-    def advance(self, w_bar: np.ndarray, P: np.ndarray, iterations: int) -> np.ndarray:
+    def advance(self, w_bar: np.ndarray, P: np.ndarray, iterations: int, budget: int | None = None) -> np.ndarray:
         """Up to ``iterations`` SQP iterations on the prepared QP with ``P``'s own initial state (the
         predicted one), each linearised anew; returns the point the QP is prepared at for the feedback.
 
         The advanced-step RTI's preparation: the plan converges on the problem of the predicted
         state while the vessel swims, and the feedback's one QP starts from there. Stops early
-        once the inputs move by less than ``sqp_step_tol`` of a rate limit, or on a failed solve
-        (the QP is then prepared at the last good point).
+        once the inputs move by less than ``sqp_step_tol`` of a rate limit, once its QPs have
+        taken ``budget`` interior-point iterations (the first QP is always made), or on a failed
+        solve (the QP is then prepared at the last good point).
         """
         # Iterates on the way to the feedback's QP: HPIPM's tolerance is the looser hpipm_preparation_eps
         # there (the feedback's QP is solved to hpipm_eps from the last of them).
-        loose = isinstance(self._backend, HPIPMBackend)
-        if loose:
-            self._backend.set_tolerance(self.ocp.settings.hpipm_preparation_eps)
+        hpipm = self._backend if isinstance(self._backend, HPIPMBackend) else None
+        if hpipm is not None:
+            hpipm.set_tolerance(self.ocp.settings.hpipm_preparation_eps)
         try:
             w, info = self._embed_and_solve(P[:NZ])
             if info.ok:
-                w, info = self._further_iterations(w_bar, w, P, info, iterations - 1)
+                w, info = self._further_iterations(w_bar, w, P, info, iterations - 1, budget)
         finally:
-            if loose:
-                self._backend.set_tolerance(None)
+            if hpipm is not None:
+                hpipm.set_tolerance(None)
         self.prepare(w, P)
         return w
 
     # ---- inside
     def _further_iterations(self, w_bar: np.ndarray, w: np.ndarray, P: np.ndarray, first: SolveInfo,
-                            more: int | None = None) -> tuple[np.ndarray, SolveInfo]:
+                            more: int | None = None, budget: int | None = None) -> tuple[np.ndarray, SolveInfo]:
         """Up to ``more`` (default ``sqp_iterations - 1``) iterations after the QP linearised at
         ``w_bar`` gave ``w``, while the plan's inputs still move by ``sqp_step_tol`` rate limits or
-        more: after a reference switch, not in steady tracking. On a failed solve, the last point
-        linearised at and a failed SolveInfo."""
+        more: after a reference switch, not in steady tracking; with a ``budget``, only while the
+        QPs so far (``first`` included) took fewer interior-point iterations than it. On a failed
+        solve, the last point linearised at and a failed SolveInfo."""
         s = self.ocp.settings
         iters, inaccurate, info = first.iterations, first.inaccurate, first
         for _ in range(s.sqp_iterations - 1 if more is None else more):
             if input_step(self.ocp, w, w_bar) < s.sqp_step_tol:
+                break
+            if budget is not None and iters >= budget:
                 break
             self.prepare(w, P)
             w_bar = w
@@ -870,7 +875,7 @@ class IpoptSolver:
     def prepare(self, w_bar: np.ndarray, P: np.ndarray) -> None:
         self._w_bar = w_bar
 
-    def advance(self, w_bar: np.ndarray, P: np.ndarray, iterations: int) -> np.ndarray:
+    def advance(self, w_bar: np.ndarray, P: np.ndarray, iterations: int, budget: int | None = None) -> np.ndarray:
         """Nothing to iterate in the preparation: the feedback solves the NLP to convergence."""
         return w_bar
 
@@ -1219,7 +1224,10 @@ class PathMPC(FollowsProgress):
         self.solver.prepare(w_bar, P)
         n_iter = self.settings.preparation_iterations
         if advance and n_iter and self.last_step >= self.settings.sqp_step_tol:
-            self.w = self.solver.advance(w_bar, P, n_iter)
+            # The sample's interior-point iterations so far (its feedback's) count against the budget.
+            cap = self.settings.preparation_budget_iterations
+            budget = cap - (self.logs[-1].iterations if self.logs else 0) if cap else None
+            self.w = self.solver.advance(w_bar, P, n_iter, budget)
         self.solver.predict(P)
         self._prepared = (P, self._guidance_token(), stage)
         return planning_s
