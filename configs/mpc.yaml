@@ -178,14 +178,15 @@ preparation_iterations: 2  # advanced-step RTI: after a feedback whose QP moved 
                     # it cut the wave to hold the cross-track error and lost the yaw authority it needed (f^2) to turn
                     # back. Tank campaign (100 runs): 87 clean with 0, 98 with 2 (99 when every sample iterates twice,
                     # 98 at sqp_step_tol 0.05); the misses left count a waypoint on the estimate that the true path missed
-preparation_budget_iterations: 8  # the interior-point iterations a sample's QPs may take (its feedback's counted
+preparation_budget_iterations: 0  # the interior-point iterations a sample's QPs may take (its feedback's counted
                     # first) before the advanced-step preparation stops: its first QP is always made, a further one
                     # only while the sample is under this (0: no budget). Counted in iterations, not seconds, so that a
-                    # run is the same on any machine; it bounds the whole step where the feedback and the first QP
-                    # were long, the samples at the whole step's p99 (4 courses: per-sample p99 14.9 -> 11
-                    # iterations paper, 18.5 -> 16 coupled; the paper course times the same to 0.1 s). Tank campaign
-                    # (noisy; seeds 42 and 7): 100/100 and 99/100 against 99 and 99 without, p95 127.0 and 129.3 s
-                    # against 116.0 and 115.0: its feedbacks take more iterations, so more preparations stop at one QP
+                    # run is the same on any machine. At 8 it bounds the samples at the whole step's p99 (4 courses:
+                    # per-sample p99 14.9 -> 11 iterations paper, 18.5 -> 16 coupled), but the preparations it stops
+                    # cost manoeuvres: random paper courses (bench_manoeuvre --random 20, seeds 0 and 1) max 1.26 and
+                    # 1.76 of the reference, 3 over 1.25, against 1.23 and 1.40, 1 over, without (at 10: 1.25, 2.10,
+                    # 2 over); the noisy tank campaign p95 127.0 and 129.3 s against 116.0 and 115.0 (success 100 and
+                    # 99 of 100 against 99 and 99). So it is off: a controller on a slower computer may want it
 rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at the measured state; sensitivity
                    # solves it in the preparation at the predicted state and keeps the solution's derivative with
                    # respect to the initial state (HPIPM's forward sensitivities on its last KKT factorisation, a

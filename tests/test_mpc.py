@@ -197,10 +197,7 @@ def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, 
     res = run_mission(params, course, settings, fidelity="coupled")
     s = res.summary()
     assert s["fidelity"] == s["plant_fidelity"] == "coupled" and all(s["plant_terms"].values())
-    # LOS weaves on this plant (behind: the heading swings by 100 deg and more on the way), and its
-    # time moves with any change of the QPs' iterates (behind 115-154 s over those of 2026-12-22):
-    # the bound catches a turn round that does not end, not a slow one.
-    assert s["finished"] and s["time_s"] < 0.6 * res.t_max_s and s["solver_failures"] == 0
+    assert s["finished"] and s["time_s"] < 0.5 * res.t_max_s and s["solver_failures"] == 0
     check_logged_inputs(res, settings, params)
     # The plant really was the coupled model: its inputs replayed in a coupled simulator give its
     # trajectory again, and in the paper model a different one.

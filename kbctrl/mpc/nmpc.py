@@ -139,7 +139,7 @@ class MPCSettings:
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
     preparation_iterations: int = 2
-    preparation_budget_iterations: int = 8
+    preparation_budget_iterations: int = 0
     rti_feedback: str = "qp"
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
