@@ -113,15 +113,17 @@ LEG_S = 40.0   # do-mpc's heading reference: straight this long, then 90 deg to 
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 # hpipm-sens: HPIPM with rti_feedback: sensitivity (the QP solved in the preparation, the feedback its predictor);
-# hpipm-cold: the shipped HPIPM without its hot start; hpipm-abs: its speed_abs mode, cold (the default before)
+# hpipm-cold: the shipped HPIPM without its hot start; hpipm-abs: its speed_abs mode, cold (the default before);
+# hpipm-budget: the advanced-step preparation within a budget of 8 interior-point iterations a sample (an option)
 VARIANTS = {"hpipm-sens": ("hpipm", {"rti_feedback": "sensitivity"}),
+            "hpipm-budget": ("hpipm", {"preparation_budget_iterations": 8}),
             "hpipm-cold": ("hpipm", {"hpipm_hot_start": False}),
             "hpipm-abs": ("hpipm", {"hpipm_mode": "speed_abs", "hpipm_hot_start": False})}
 ap.add_argument("--qp", nargs="+", choices=QP_SOLVERS + tuple(VARIANTS),
                 default=["osqp", "daqp", "hpipm", "hpipm-cold", "hpipm-abs", "hpipm-sens"],
                 help="the RTI's QP solvers (default osqp daqp hpipm hpipm-cold hpipm-abs hpipm-sens; hpipm-sens: "
                      "HPIPM with rti_feedback: sensitivity; hpipm-cold: without the hot start; hpipm-abs: its "
-                     "speed_abs mode, cold)")
+                     "speed_abs mode, cold; hpipm-budget: with preparation_budget_iterations 8)")
 ap.add_argument("--fidelity", choices=("paper", "coupled"), default="paper")
 ap.add_argument("--dompc-steps", type=int, default=0,
                 help="run this many do-mpc steps after the kbctrl runs (default: interleaved with them, about "
