@@ -639,7 +639,9 @@ class HPIPMBackend(QPBackend):
         x = self._xu[self._gather]
         res = self._res.value
         finite = bool(np.all(np.isfinite(x)))
-        ok = finite and (status == 0 or (status in (1, 2) and res < 1e3 * self._tol))
+        # Stopped short of the tolerance (max iterations, minimum step): kept as inaccurate near the
+        # backend's own eps, whatever looser tolerance set_tolerance asked for.
+        ok = finite and (status == 0 or (status in (1, 2) and res < 1e3 * self.eps))
         inaccurate = ok and status != 0
         name = {0: "solved", 1: "max iterations", 2: "minimum step", 3: "nan"}.get(status, str(status))
         return QPResult(x, None, ok, inaccurate, name, int(self._iter.value))
