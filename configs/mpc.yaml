@@ -41,11 +41,13 @@ plan_headings: 36   # headings searched at each waypoint (10 deg), besides the h
 plan_reverse: auto  # allow the reversed wave on the plan where backing is faster: true (backing along arcs and lines:
                     # Reeds-Shepp legs), false (forwards only), or auto: backing arcs where the model steers astern
                     # with its fin (the paper fidelity), backing along straight lines only where it does not (the
-                    # coupled fidelity: backing from straight, the fin's +alpha first yaws it one way and the
-                    # unstable Munk mode settles it on the other after ~30 s, so no backing arc can be steered, but
-                    # a line can be held). Coupled fidelity, 20 random tank courses (time / reference, median, max,
+                    # coupled fidelity: backing from straight at the short trailing segments, the fin's +alpha
+                    # first yaws it one way and the unstable Munk mode settles it on the other after ~30 s, so a
+                    # backing arc cannot be steered there, but a line can be held). Coupled fidelity, 20 random tank courses (time / reference, median, max,
                     # over 1.25): forwards only 1.56, 2.73, 20; straight backing 1.44, 2.21, 15; the 6 tank courses
-                    # max 1.92 (inside) against 1.49
+                    # max 1.92 (inside) against 1.49. At its long trailing segments (x_br_reverse_m) the coupled
+                    # fin does steer astern, but arcs planned there (plan_reverse: true, 2026-12-23, seed 0) did
+                    # worse than straights: 19/20 finished, median 1.30, max 2.82, against 20/20, 1.29, 1.62
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
@@ -144,8 +146,24 @@ w_speed: 50.0
 w_f: 0.01           # regularisation of f towards the steady wave of the stage's speed reference (the cruise f
                     # forwards, about f_min backing: before, a backing f was pulled towards the forward cruise f,
                     # which made hovering cheaper than backing; waypoints inside the turning circle 1.98 -> 1.61)
-w_x_br: 1.0         # weak regularisation of x_br towards x_br_nominal_m, leaving the MPC free to move the break
+w_x_br: 1.0         # weak regularisation of x_br towards x_br_nominal_m forwards and x_br_reverse_m on the plan's
+                    # backing stages, leaving the MPC free to move the break
 x_br_nominal_m: 0.04
+x_br_reverse_m: auto  # the breaking point backing (m), or auto: x_br_nominal_m where the fin steers astern at it
+                    # (the paper fidelity: its turn astern goes the fin's way at every ray), else the middle of the
+                    # rays where it does (kbctrl.plan.turning.astern_breaking_point): the coupled fidelity at
+                    # -2 Hz steers astern from 0.16 to 0.30 m, so 0.23 m; at the short trailing segments its
+                    # fin first yaws it one way and the unstable Munk mode settles the turn on the other
+w_x_br_reverse: 20.0  # the weight of x_br's regularisation on every stage, in place of w_x_br, where the breaking
+                    # point astern is not the nominal one, so that the MPC carries x_br between the two at each cusp.
+                    # At w_x_br the RTI left it where the last leg had it: the tail's rays carried into a forward
+                    # leg, where the coupled fin steers the wrong way first. Coupled fidelity, 20 random tank
+                    # courses (time / reference median, max, over 1.25), 2026-12-23: x_br_nominal_m throughout
+                    # 1.47, 2.51, 14 (seed 1: 1.19, 1.93, 8); 0.22 m astern, 20 on the backing stages alone and 1
+                    # forwards 1.40, 3.33, 14 (0.26 m so: 16/20 finished, 1.84, 2.99); 0.23 m and 20 throughout 1.29,
+                    # 1.62, 10 (seed 1 1.02, 2.21, 6). The paper fidelity
+                    # (astern at the nominal) keeps w_x_br: at 20 its seed 0 went 0.78, 1.23, 0 -> 0.79, 1.10, 0 and
+                    # seed 1 0.83, 1.40, 1 -> 0.83, 1.85, 2
 w_alpha: 0.2
 w_rate_f: 0.5
 w_rate_x_br: 50.0

@@ -361,6 +361,73 @@ def test_auto_reversing_follows_whether_the_fin_steers_astern(params, settings):
         load_mpc_settings(params=params, overrides={"plan_reverse": "sometimes"})
 
 
+def _yaw_rate_history(params, fidelity, f_hz, x_br, alpha, t_end_s=40.0):
+    from kbctrl.sim.simulator import Simulator
+    from kbctrl.sim.steady import steady_state
+    sim = Simulator(params, fidelity)
+    u_back = steady_state(params, (f_hz, 0.0, 0.0), fidelity).u
+    a = np.array([f_hz, x_br, alpha])
+    sim.reset(a)
+    return sim.advance(np.array([0.0, 0.0, 0.0, u_back, 0.0, 0.0]), a, int(round(t_end_s / sim.dt_s)))[:, 5]
+
+
+def test_the_astern_breaking_point_is_where_the_fins_first_yaw_is_its_last(params, settings):
+    from kbctrl.model.fin import alpha_max
+    from kbctrl.plan.turning import astern_breaking_point, astern_rays
+    f, amax = settings.f_min_hz, settings.alpha_max_deg
+    nominal = settings.x_br_nominal_m
+    # paper: the fin steers astern at every ray, so the MPC backs at its nominal breaking point
+    assert all(ok for _, ok in astern_rays(params, f, amax, "paper"))
+    assert astern_breaking_point(params, f, amax, nominal, "paper") == nominal
+    assert astern_rays(params, 0.5, amax, "paper") == ()        # no reversed wave: nothing to back at
+    # coupled: at the short trailing segments the turn astern reverses; the breaking point chosen
+    # is the middle of the rays where it does not
+    rays = astern_rays(params, f, amax, "coupled")
+    steering = [x for x, ok in rays if ok]
+    assert steering and len(steering) < len(rays)
+    x_astern = astern_breaking_point(params, f, amax, nominal, "coupled")
+    assert min(steering) < x_astern < max(steering)
+    assert x_astern == pytest.approx(np.median(steering))
+    # Checked by integrating the vessel from straight backing: at the nominal breaking point the
+    # yaw rate starts the fin's way and ends the other; at the astern one it keeps its sign.
+    for x_br, keeps in ((nominal, False), (x_astern, True)):
+        alpha = 0.5 * min(float(alpha_max(x_br, params)), math.radians(amax))
+        r = _yaw_rate_history(params, "coupled", f, x_br, alpha)
+        first = np.sign(r[np.argmax(np.abs(r) > 1e-4)])
+        assert (np.sign(r[-1]) == first) == keeps, x_br
+
+
+def test_the_cost_draws_the_breaking_point_astern_on_backing_stages(params, settings):
+    from kbctrl.mpc import guidance as G
+    from kbctrl.mpc.nmpc import build_ocp
+    st = settings
+    for fidelity in ("paper", "coupled"):
+        ocp = build_ocp(st, params, fidelity)
+        x_astern = st.x_br_astern(params, fidelity)
+        assert ocp.x_br_astern_m == x_astern
+        stage = np.zeros(G.N_STAGE_PARAMS)
+        stage[[G.TX, G.M_LOS, G.U_SCALE, G.LOOK]] = [1.0, 1.0, 1.0, 2.5]
+        z = np.array([0.0, 0.0, 0.0, 0.14, 0.0, 0.0, 1.7, 0.1, 0.0])
+        x_br = 0.1
+        for direction, ref in ((1.0, st.x_br_nominal_m), (-1.0, x_astern)):
+            stage[G.DIR] = direction
+            res = np.asarray(ocp.stage_residual(z, np.array([1.7, x_br, 0.0]), stage, np.zeros(2))).ravel()
+            res0 = np.asarray(ocp.stage_residual(z, np.array([1.7, ref, 0.0]), stage, np.zeros(2))).ravel()
+            # only the x_br terms differ: its regularisation by sqrt(w) (x_br - ref), its rate's
+            # by sqrt(w_rate) (x_br - ref) / dt
+            diff = np.abs(res - res0)
+            w = st.w_x_br if fidelity == "paper" else st.w_x_br_reverse
+            expected = sorted([math.sqrt(w) * abs(x_br - ref), math.sqrt(st.w_rate_x_br) * abs(x_br - ref) / st.dt_s])
+            assert np.count_nonzero(diff > 1e-12) == 2
+            assert np.sort(diff[diff > 1e-12]) == pytest.approx(expected, rel=1e-9)
+    fixed = load_mpc_settings(params=params, overrides={"x_br_reverse_m": 0.2})
+    assert fixed.x_br_astern(params, "coupled") == 0.2
+    with pytest.raises(ConfigError, match="'x_br_reverse_m'"):
+        load_mpc_settings(params=params, overrides={"x_br_reverse_m": "aft"})
+    with pytest.raises(Exception, match="'x_br_reverse_m' \\(0.9\\) exceeds L_fin"):
+        load_mpc_settings(params=params, overrides={"x_br_reverse_m": 0.9})
+
+
 def test_feedback_on_a_prepared_qp_equals_the_whole_iteration(params, settings):
     # The preparation linearises with a placeholder initial state; the feedback embeds the
     # measured one in the initial-value rows alone. Two fresh solvers, one prepared at the

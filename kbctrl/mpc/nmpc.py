@@ -64,7 +64,7 @@ from kbctrl.mpc import guidance as G
 from kbctrl.mpc.progress import RULES, FollowsProgress, WaypointProgress
 from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, HPIPMBackend, OCPStructure, QPBackend, hpipm_blasfeo, make_qp
 from kbctrl.mpc.tracking import PlanGuidance
-from kbctrl.plan.turning import steers_astern, turn_limits
+from kbctrl.plan.turning import astern_breaking_point, steers_astern, turn_limits
 from kbctrl.resources import shipped
 from kbctrl.sim.steady import min_turn_radius, steady_state, tightest_turn, turn_in_distance_m, velocity_poles
 
@@ -121,6 +121,8 @@ class MPCSettings:
     w_f: float = 0.01
     w_x_br: float = 1.0
     x_br_nominal_m: float = 0.04
+    x_br_reverse_m: float | str = "auto"
+    w_x_br_reverse: float = 20.0
     w_alpha: float = 0.2
     w_rate_f: float = 0.5
     w_rate_x_br: float = 50.0
@@ -187,6 +189,21 @@ class MPCSettings:
         if self.plan_reverse != "auto":
             return bool(self.plan_reverse)
         return self.f_min_hz < 0.0
+
+    def x_br_astern(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None) -> float:
+        """The breaking point the cost draws x_br to on the plan's backing stages (m):
+        ``x_br_reverse_m``, with ``auto`` resolved by :func:`kbctrl.plan.turning.astern_breaking_point`
+        (``x_br_nominal_m`` where the fin steers astern at it, as in the paper fidelity; the middle of
+        the rays where it does otherwise, 0.23 m on the coupled fidelity)."""
+        if self.x_br_reverse_m != "auto":
+            return float(self.x_br_reverse_m)
+        return astern_breaking_point(params, self.f_min_hz, self.alpha_max_deg, self.x_br_nominal_m, fidelity, terms)
+
+    def x_br_weight(self, x_br_astern_m: float) -> float:
+        """The weight on x_br's regularisation on every stage: ``w_x_br``, or ``w_x_br_reverse`` where
+        the breaking point astern differs from the nominal one, so that the MPC carries x_br between
+        the two at each cusp (the weak ``w_x_br`` left it where the last leg had it)."""
+        return self.w_x_br if x_br_astern_m == self.x_br_nominal_m else self.w_x_br_reverse
 
     def plan_limits(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None):
         """The planner's turning limits (:class:`kbctrl.plan.turning.TurnLimits`): the model's minimum
@@ -307,6 +324,8 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
             if not isinstance(raw, bool):
                 raise ConfigError(f"{at}: expected true or false, got {raw!r}")
             values[name] = raw
+        elif name == "x_br_reverse_m":
+            values[name] = raw if raw == "auto" else number(raw, at, nonneg=True)
         elif name == "plan_reverse":
             if not (isinstance(raw, bool) or raw == "auto"):
                 raise ConfigError(f"{at}: expected true or false or auto, got {raw!r}")
@@ -381,6 +400,8 @@ def check_against_vessel(s: MPCSettings, params: VesselParams, where: str = "MPC
                         f"f_max = {params.f_max_hz:g} Hz")
     if s.x_br_nominal_m > params.l_fin_m:
         raise UserError(f"{where}: 'x_br_nominal_m' ({s.x_br_nominal_m:g}) exceeds L_fin = {params.l_fin_m:g} m")
+    if s.x_br_reverse_m != "auto" and float(s.x_br_reverse_m) > params.l_fin_m:
+        raise UserError(f"{where}: 'x_br_reverse_m' ({float(s.x_br_reverse_m):g}) exceeds L_fin = {params.l_fin_m:g} m")
 
 
 # --------------------------------------------------------------------------- problem
@@ -462,7 +483,8 @@ class OCP:
         # ---- cost: least-squares residuals per stage, L1 on the slacks
         # The centre of f's regulariser: the wave that swims steadily at u_ref (u is linear in f).
         f_cruise = s.u_ref_m_s / speed_per_hz(params, fidelity, terms)
-        self.stage_residual = self._stage_residual_function(s, f_cruise)
+        self.x_br_astern_m = s.x_br_astern(params, fidelity, terms)
+        self.stage_residual = self._stage_residual_function(s, f_cruise, self.x_br_astern_m)
         res = [self.stage_residual(Z[k], A[k] if k < N else Z[k][NX:], SP[:, k], current) for k in range(N + 1)]
         R = ca.vertcat(*res)
         slack = ca.vertcat(*SL)
@@ -500,7 +522,7 @@ class OCP:
         return reg
 
     @staticmethod
-    def _stage_residual_function(s: MPCSettings, f_cruise: float) -> ca.Function:
+    def _stage_residual_function(s: MPCSettings, f_cruise: float, x_br_astern: float) -> ca.Function:
         z = ca.SX.sym("z", NZ)
         a = ca.SX.sym("a", NU)
         sp_ = ca.SX.sym("sp", G.N_STAGE_PARAMS)
@@ -521,6 +543,8 @@ class OCP:
         water = s.u_ref_m_s * ca.fabs(sp_[G.U_SCALE]) * course - c
         h_ref = sp_[G.DIR] * ca.norm_2(course) * water / ca.norm_2(water)
         h = ca.vertcat(ca.cos(psi), ca.sin(psi))
+        astern = 0.5 * (1.0 - sp_[G.DIR])   # 1 on a backing stage, 0 forwards
+        x_br_ref = s.x_br_nominal_m + (x_br_astern - s.x_br_nominal_m) * astern
         r = ca.vertcat(
             math.sqrt(s.w_cross_track) * sp_[G.W_CTE] * e,
             math.sqrt(s.w_heading) * (h - h_ref),
@@ -529,7 +553,9 @@ class OCP:
             # f towards the steady wave of the stage's speed reference (u is linear in f): the cruise
             # value forwards, its reversed counterpart when backing, so backing is not pulled forwards.
             math.sqrt(s.w_f) * (a[0] - f_cruise * sp_[G.U_SCALE]),
-            math.sqrt(s.w_x_br) * (a[1] - s.x_br_nominal_m),
+            # x_br towards its nominal forwards and towards x_br_astern on the plan's backing stages
+            # (DIR = -1), where the fin may steer only at other rays (the coupled fidelity).
+            math.sqrt(s.x_br_weight(x_br_astern)) * (a[1] - x_br_ref),
             math.sqrt(s.w_alpha) * a[2],
             math.sqrt(s.w_rate_f) * (a[0] - a_prev[0]) / s.dt_s,
             math.sqrt(s.w_rate_x_br) * (a[1] - a_prev[1]) / s.dt_s,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import math
+import statistics
 from dataclasses import dataclass, replace
 
 from kbctrl.errors import UserError
@@ -107,36 +108,66 @@ _forward_radius = functools.lru_cache(maxsize=32)(min_turn_radius)
 
 
 @functools.lru_cache(maxsize=32)
-def steers_astern(params: VesselParams, f_min_hz: float, alpha_max_deg: float, fidelity: str = "paper",
-                  terms: CoupledTerms | None = None) -> bool:
-    """Whether the fin steers the vessel when it backs: its steady turn astern goes the fin's way.
+def astern_rays(params: VesselParams, f_min_hz: float, alpha_max_deg: float, fidelity: str = "paper",
+                terms: CoupledTerms | None = None) -> tuple[tuple[float, bool], ...]:
+    """Each ray's breaking point and whether the fin steers the vessel there when it backs.
 
-    Backing straight at ``f_min_hz`` (< 0), the trailing segment deflected to ``+alpha`` at each
-    ray first yaws the vessel one way (the sign of ``r_dot`` at ``v = r = 0``: the fin's own
-    moment). Where the steady turn at that input has the same sign at every ray, the fin sets
-    the turn and a controller can steer astern along an arc. Where it has the other sign, an
-    unstable yaw mode, not the fin, decides the turn (the coupled fidelity's Munk moment: from
-    rest the yaw first goes the fin's way, then reverses and settles on the other side after
-    about 30 s), so a backing arc cannot be steered. False where reversing is unavailable.
+    Backing straight at ``f_min_hz`` (< 0), the trailing segment deflected to ``+alpha`` (half the
+    ray's largest angle) first yaws the vessel one way: the sign of ``r_dot`` at ``v = r = 0``, the
+    fin's own moment. The fin steers at that ray where the steady turn at the same input goes the
+    same way. Where it goes the other way an unstable yaw mode, not the fin, sets the turn (the
+    coupled fidelity's Munk moment at the rays near the tail: from rest the yaw first goes the
+    fin's way, then reverses and settles on the other side), and a controller that steers by
+    the fin's first response turns the vessel the wrong way. A segment centred on midship,
+    which exerts no moment, is left out. Empty where reversing is unavailable.
     """
     import numpy as np
 
     from kbctrl.model.dynamics import model_for, param_vector
     if not f_min_hz < 0.0:
-        return False
+        return ()
     model = model_for(params, fidelity, terms)
     p = param_vector(params)
     u_back = steady_state(params, (f_min_hz, 0.0, 0.0), fidelity, terms).u
+    out = []
     for x_br in ray_positions(params):
         alpha = 0.5 * min(float(alpha_max(x_br, params)), math.radians(alpha_max_deg))
         a = (f_min_hz, x_br, alpha)
         r_dot = float(np.asarray(model.dynamics([0.0, 0.0, 0.0, u_back, 0.0, 0.0], a, p, [0.0, 0.0]))[5, 0])
         r_steady = steady_state(params, a, fidelity, terms).r
         if abs(r_dot) < 1e-12 or abs(r_steady) < 1e-9:
-            continue        # a segment centred on midship exerts no moment
-        if (r_dot > 0.0) != (r_steady > 0.0):
-            return False
-    return True
+            continue
+        out.append((float(x_br), (r_dot > 0.0) == (r_steady > 0.0)))
+    return tuple(out)
+
+
+def steers_astern(params: VesselParams, f_min_hz: float, alpha_max_deg: float, fidelity: str = "paper",
+                  terms: CoupledTerms | None = None) -> bool:
+    """Whether the fin steers the vessel when it backs at every ray (:func:`astern_rays`), so that
+    a backing arc can be steered whatever the breaking point. False where reversing is unavailable.
+    """
+    rays = astern_rays(params, f_min_hz, alpha_max_deg, fidelity, terms)
+    return bool(rays) and all(ok for _, ok in rays)
+
+
+def astern_breaking_point(params: VesselParams, f_min_hz: float, alpha_max_deg: float, nominal_m: float,
+                          fidelity: str = "paper", terms: CoupledTerms | None = None) -> float:
+    """The breaking point (m) to back at: ``nominal_m`` where the fin steers astern at the ray nearest
+    it (:func:`astern_rays`), else the middle one of the rays where it does, else ``nominal_m``.
+
+    The middle, not an end: at the first steering ray the fin's first moment is near zero, and at
+    the last the whole fin is deflected, by the smallest angle the coupling allows. Shipped vessel,
+    coupled fidelity at f = -2 Hz: the fin steers astern from 0.16 m to 0.30 m, the middle 0.23 m
+    (forwards its best rays are the short trailing segments, 0.02-0.14 m).
+    """
+    rays = astern_rays(params, f_min_hz, alpha_max_deg, fidelity, terms)
+    if not rays:
+        return float(nominal_m)
+    nearest = min(rays, key=lambda r: abs(r[0] - nominal_m))
+    steering = [x for x, ok in rays if ok]
+    if nearest[1] or not steering:
+        return float(nominal_m)
+    return float(statistics.median(steering))
 
 
 def turn_limits(params: VesselParams, *, u_ref_m_s: float, f_min_hz: float, alpha_max_deg: float,
