@@ -47,7 +47,8 @@ plan_reverse: auto  # allow the reversed wave on the plan where backing is faste
                     # over 1.25): forwards only 1.56, 2.73, 20; straight backing 1.44, 2.21, 15; the 6 tank courses
                     # max 1.92 (inside) against 1.49. At its long trailing segments (x_br_reverse_m) the coupled
                     # fin does steer astern, but arcs planned there (plan_reverse: true, 2026-12-23, seed 0) did
-                    # worse than straights: 19/20 finished, median 1.30, max 2.82, against 20/20, 1.29, 1.62
+                    # worse than straights: 19/20 finished, median 1.30, max 2.82, against 20/20, 1.29, 1.62 (both
+                    # at w_x_br_reverse 20)
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
@@ -154,14 +155,15 @@ x_br_reverse_m: auto  # the breaking point backing (m), or auto: x_br_nominal_m 
                     # rays where it does (kbctrl.plan.turning.astern_breaking_point): the coupled fidelity at
                     # -2 Hz steers astern from 0.16 to 0.30 m, so 0.23 m; at the short trailing segments its
                     # fin first yaws it one way and the unstable Munk mode settles the turn on the other
-w_x_br_reverse: 20.0  # the weight of x_br's regularisation on every stage, in place of w_x_br, where the breaking
+w_x_br_reverse: 5.0   # the weight of x_br's regularisation on every stage, in place of w_x_br, where the breaking
                     # point astern is not the nominal one, so that the MPC carries x_br between the two at each cusp.
                     # At w_x_br the RTI left it where the last leg had it: the tail's rays carried into a forward
-                    # leg, where the coupled fin steers the wrong way first. Coupled fidelity, 20 random tank
-                    # courses (time / reference median, max, over 1.25), 2026-12-23: x_br_nominal_m throughout
-                    # 1.47, 2.51, 14 (seed 1: 1.19, 1.93, 8); 0.22 m astern, 20 on the backing stages alone and 1
-                    # forwards 1.40, 3.33, 14 (0.26 m so: 16/20 finished, 1.84, 2.99); 0.23 m and 20 throughout 1.29,
-                    # 1.62, 10 (seed 1 1.02, 2.21, 6). The paper fidelity
+                    # leg, where the coupled fin steers the wrong way first. Coupled fidelity, 2026-12-23, 20
+                    # random tank courses of seeds 0 and 1 (time / reference median, max, over 1.25) and the 11
+                    # shipped courses (max, over): x_br_nominal_m throughout 1.47, 2.51, 14 and 1.19, 1.93, 8; 1.47,
+                    # 1 (the slalom 1.19). 0.23 m astern at 5: 1.18, 2.51, 8 and 1.06, 1.75, 5; 1.46, 1 (slalom
+                    # 1.21). At 20: 1.29, 1.62, 10 and 1.02, 2.21, 6; 1.47, 2 (slalom 1.44). 20 on the backing stages
+                    # alone, 1 forwards, 0.22 m: seed 0 1.40, 3.33, 14 (0.26 m: 16/20 finished). The paper fidelity
                     # (astern at the nominal) keeps w_x_br: at 20 its seed 0 went 0.78, 1.23, 0 -> 0.79, 1.10, 0 and
                     # seed 1 0.83, 1.40, 1 -> 0.83, 1.85, 2
 w_alpha: 0.2

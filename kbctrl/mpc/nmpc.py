@@ -122,7 +122,7 @@ class MPCSettings:
     w_x_br: float = 1.0
     x_br_nominal_m: float = 0.04
     x_br_reverse_m: float | str = "auto"
-    w_x_br_reverse: float = 20.0
+    w_x_br_reverse: float = 5.0
     w_alpha: float = 0.2
     w_rate_f: float = 0.5
     w_rate_x_br: float = 50.0
