@@ -216,6 +216,14 @@ rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at 
                    # counts the others). The feedback then never re-prepares: a QP prepared
                    # before the active waypoint or the plan changed gives that sample's input. Needs qp_solver hpipm
                    # and sqp_iterations 1. The preparation grows by a QP solve and 9 sensitivity solves
+feedback_reprepare: true  # a waypoint reached since the preparation: the feedback prepares the sample again
+                   # for the new one (linearisation and loading, ~0.5 ms) before its QP; false: it solves the QP
+                   # prepared for the old waypoint (its references one sample old) and the next preparation takes
+                   # the change, so that after the first sample the feedback is always one QP on a prepared one
+                   # (what rti_feedback: sensitivity does). 4 courses (square, uturn, slalom, tank_square), paper,
+                   # 2026-12-23: 12 of 1111 samples re-prepared (median 0.47 ms); without, each course 0.2-0.7 s
+                   # slower (166.1, 103.4, 84.9, 90.5 -> 166.4, 103.6, 85.5, 91.2 s) and the feedback's p99
+                   # 0.665 -> 0.62-0.65 ms on a loaded machine, within its noise
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
                     # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
 qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): hpipm, osqp, daqp, qpoases, piqp,

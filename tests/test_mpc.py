@@ -542,11 +542,14 @@ def test_the_preparation_budget_bounds_a_samples_interior_point_iterations(param
     assert (past == 0) if budget else (past > 0)
 
 
-def test_a_sample_prepared_for_another_waypoint_is_redone_as_one_qp(params, settings):
+@pytest.mark.parametrize("reprepare", [True, False])
+def test_a_sample_prepared_for_another_waypoint_is_redone_as_one_qp(params, settings, reprepare):
     # Where the waypoint changed since the preparation, the feedback prepares that sample again for
     # the new one, and solves one QP: the preparation before it already made the advanced-step
-    # iterations (only the first sample, prepared by none, makes them in its feedback).
-    st = settings.replace(preparation_iterations=2, sqp_step_tol=0.0, cost_gap_every=0)
+    # iterations (only the first sample, prepared by none, makes them in its feedback). With
+    # feedback_reprepare false it solves the QP prepared for the old waypoint instead.
+    st = settings.replace(preparation_iterations=2, sqp_step_tol=0.0, cost_gap_every=0,
+                          feedback_reprepare=reprepare)
     course = Course.from_waypoints([(1.0, 0.0), (2.0, 0.6), (3.0, 0.0)], acceptance_radius_m=0.3)
     mpc = PathMPC(params, st, course)
     calls = {"n": 0}
@@ -558,10 +561,13 @@ def test_a_sample_prepared_for_another_waypoint_is_redone_as_one_qp(params, sett
     mpc.solver._embed_and_solve = counted
     s = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     redone = 0
+    actives = []
     for k in range(400):
         before = calls["n"]
         active = mpc.active
         mpc.feedback(k * st.dt_s, s)
+        if k > 0:
+            actives.append((active, mpc.active))
         if k == 0:
             assert calls["n"] - before == 3   # the start: two advanced-step QPs, then the feedback's
         else:
@@ -573,7 +579,9 @@ def test_a_sample_prepared_for_another_waypoint_is_redone_as_one_qp(params, sett
             break
         mpc.prepare()
         s = np.asarray(mpc.w[mpc.ocp.iz[0]][:6])   # the plant is the model
-    assert mpc.finished and redone >= 2
+    changes = sum(before != after for before, after in actives)
+    assert mpc.finished and changes >= 2
+    assert redone == (changes if reprepare else 0)
 
 
 def test_phases_are_timed_and_a_budget_overrun_applies_the_shifted_plan(params, settings):

@@ -143,6 +143,7 @@ class MPCSettings:
     preparation_iterations: int = 2
     preparation_budget_iterations: int = 0
     rti_feedback: str = "qp"
+    feedback_reprepare: bool = True
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
     waypoint_rule: str = "circle"
@@ -267,7 +268,8 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate", "hpipm_hot_start"}
+_BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate", "hpipm_hot_start",
+                "feedback_reprepare"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations", "preparation_budget_iterations"}
 FEEDBACKS = ("qp", "sensitivity")
@@ -1145,9 +1147,10 @@ class PathMPC(FollowsProgress):
         The waypoint progress is advanced on the measurement first. When no QP was
         prepared for this sample, or the preparation assumed another active waypoint
         or plan, the preparation is redone here on the measurement (and timed here);
-        with ``rti_feedback: sensitivity`` only when none was prepared: a QP prepared
-        before the waypoint or the plan changed gives this sample's input (its
-        references one sample old), and the next preparation takes the change.
+        with ``rti_feedback: sensitivity`` or ``feedback_reprepare: false`` only when none
+        was prepared: a QP prepared before the waypoint or the plan changed gives this
+        sample's input (its references one sample old), and the next preparation takes
+        the change.
         """
         s = np.asarray(s, dtype=float)
         t0 = time.perf_counter()
@@ -1156,7 +1159,8 @@ class PathMPC(FollowsProgress):
         self.progress.update(t_last, xy_last, t, s[:2])
         self._last = (t, s[:2].copy())
         prepared = self._prepared is not None and (self._prepared[1] == self._guidance_token()
-                                                   or self.settings.rti_feedback == "sensitivity")
+                                                   or self.settings.rti_feedback == "sensitivity"
+                                                   or not self.settings.feedback_reprepare)
         planning_s = 0.0
         if not prepared:
             # A preparation for this sample made its advanced-step iterations already: once redone for
