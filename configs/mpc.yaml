@@ -47,8 +47,11 @@ plan_reverse: auto  # allow the reversed wave on the plan where backing is faste
                     # over 1.25): forwards only 1.56, 2.73, 20; straight backing 1.44, 2.21, 15; the 6 tank courses
                     # max 1.92 (inside) against 1.49. At its long trailing segments (x_br_reverse_m) the coupled
                     # fin does steer astern, but arcs planned there (plan_reverse: true, 2026-12-23, seed 0) did
-                    # worse than straights: 19/20 finished, median 1.30, max 2.82, against 20/20, 1.29, 1.62 (both
-                    # at w_x_br_reverse 20)
+                    # worse than straights: at w_x_br_reverse 20 seed 0 19/20 finished, median 1.30, max 2.82, against
+                    # 20/20, 1.29, 1.62; at 5 seeds 0 and 1 1.17, 2.68, 9 over and 1.14, 2.84, 9 against 1.18, 2.51,
+                    # 8 and 1.06, 1.75, 5 (inside 1.46 -> 0.96, but the slalom 1.21 -> 1.60). Bimodal: 0.69-0.76 on
+                    # four courses, 2.2-2.7 on four where the vessel hovered at |f| < 0.5 Hz at the start of a
+                    # backing arc (rand0-8: 25 s, until the lag rule's third replan went forwards only)
 plan_turn_margin: 1.5   # the plan's radii are the model's minimum turning radii times this: the yaw rate takes
                         # about 10 s to build up (Fig. 7), 1.4 m at cruise, so arcs at the minimum radius cannot be
                         # entered on time; at 1.15 the vessel fell off the arcs of the tank courses (measured)
