@@ -422,8 +422,10 @@ def test_the_cost_draws_the_breaking_point_astern_on_backing_stages(params, sett
             assert np.sort(diff[diff > 1e-12]) == pytest.approx(expected, rel=1e-9)
     fixed = load_mpc_settings(params=params, overrides={"x_br_reverse_m": 0.2})
     assert fixed.x_br_astern(params, "coupled") == 0.2
-    with pytest.raises(ConfigError, match="'x_br_reverse_m'"):
+    with pytest.raises(ConfigError, match="'x_br_reverse_m': expected a breaking point in m or auto, got 'aft'"):
         load_mpc_settings(params=params, overrides={"x_br_reverse_m": "aft"})
+    with pytest.raises(ConfigError, match="'x_br_reverse_m'"):
+        load_mpc_settings(params=params, overrides={"x_br_reverse_m": -0.1})
     with pytest.raises(Exception, match="'x_br_reverse_m' \\(0.9\\) exceeds L_fin"):
         load_mpc_settings(params=params, overrides={"x_br_reverse_m": 0.9})
 

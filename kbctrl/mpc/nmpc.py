@@ -327,6 +327,8 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
                 raise ConfigError(f"{at}: expected true or false, got {raw!r}")
             values[name] = raw
         elif name == "x_br_reverse_m":
+            if isinstance(raw, str) and raw != "auto":
+                raise ConfigError(f"{at}: expected a breaking point in m or auto, got {raw!r}")
             values[name] = raw if raw == "auto" else number(raw, at, nonneg=True)
         elif name == "plan_reverse":
             if not (isinstance(raw, bool) or raw == "auto"):
