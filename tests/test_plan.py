@@ -616,6 +616,39 @@ def test_straights_in_a_current_are_straight_over_ground():
         check_straights(again, d)
 
 
+@pytest.mark.parametrize("name", ["lawn", "close"])
+def test_a_plan_in_a_current_meets_every_waypoint_over_ground(name):
+    # The planner's choices are discrete, so its fixed point on the arrival times can cycle: a plan
+    # made for the times of the plan before meets a waypoint where the water had carried it then,
+    # not at its own time. Before the headings were held, 4 of these 6 plans missed a waypoint
+    # over ground by 14 to 48 cm.
+    from kbctrl.plan.planner import plan_course_in_current
+    start, wps, _ = COURSES[name]
+    for c in [(0.0, 0.05), (0.04, 0.0), (-0.05, 0.0)]:
+        plan = plan_course_in_current(start, wps, KNIFEBOT, c, cusp_s=1.5)
+        g = plan.ground_samples(0.005)
+        for wp, s_wp in zip(plan.waypoints_m, plan.waypoint_s_m):
+            j = min(int(np.searchsorted(g.s_m, s_wp - 1e-9)), len(g.s_m) - 1)
+            assert math.hypot(g.x_m[j] - wp[0], g.y_m[j] - wp[1]) < 0.01, c
+        # and the times are the path's own: each waypoint where the water has carried it by then
+        t_wp = np.interp(plan.waypoint_s_m, g.s_m, g.t_s)
+        assert np.allclose(t_wp, plan.waypoint_t_s, atol=0.1)
+
+
+def test_heading_sets_fix_the_heading_at_a_waypoint():
+    free = plan_course(ORIGIN, [(3.0, 0.0), (3.0, 3.0)], KNIFEBOT)
+    fixed = plan_course(ORIGIN, [(3.0, 0.0), (3.0, 3.0)], KNIFEBOT,
+                        heading_sets_rad=[[math.pi / 2], [math.pi / 2 + 2 * math.pi]])
+    assert np.allclose(fixed.headings_rad, [math.pi / 2, math.pi / 2])
+    assert fixed.time_s >= free.time_s - 1e-9            # a constraint on the search: never faster
+    end = fixed.path.sample(0.01)
+    assert end.heading_rad[-1] == pytest.approx(math.pi / 2, abs=1e-6)
+    with pytest.raises(UserError, match="one non-empty set of finite headings per waypoint"):
+        plan_course(ORIGIN, [(3.0, 0.0), (3.0, 3.0)], KNIFEBOT, heading_sets_rad=[[0.0]])
+    with pytest.raises(UserError, match="one non-empty set"):
+        plan_course(ORIGIN, [(3.0, 0.0)], KNIFEBOT, heading_sets_rad=[[]])
+
+
 def _brute_force_with_straights(start, wps, lim, reverse, cusp, d, headings=4):
     """Every heading and direction of passing at every waypoint, and every direction class of every leg."""
     sets = heading_sets(start[:2], wps, headings, reverse)

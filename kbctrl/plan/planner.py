@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path as FilePath
 
@@ -224,7 +225,7 @@ def heading_sets(start_xy: ArrayLike, waypoints_m: ArrayLike, n_headings: int,
 
 def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, *,
                 headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
-                pass_straight_m: float = 0.0) -> CoursePlan:
+                pass_straight_m: float = 0.0, heading_sets_rad: Sequence[ArrayLike] | None = None) -> CoursePlan:
     """The fastest path from a pose through every waypoint in turn.
 
     Parameters
@@ -257,6 +258,10 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         The direction of passing is then part of the state of the dynamic programme, and a
         cusp where a straight begins or ends is charged ``cusp_s`` like any other. 0 (the
         default) plans as without the option.
+    heading_sets_rad : sequence of array_like, optional
+        The headings (rad) searched at each waypoint, one non-empty set per waypoint, in
+        place of :func:`heading_sets` (``headings`` is then unused): a single heading fixes the
+        heading the vessel passes that waypoint at.
 
     Returns
     -------
@@ -265,8 +270,9 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     Raises
     ------
     UserError
-        For a malformed start pose or waypoints, fewer than 4 headings, a negative cusp charge
-        or a negative or infinite straight.
+        For a malformed start pose or waypoints, fewer than 4 headings, a negative cusp charge,
+        a negative or infinite straight, or heading sets that are not one non-empty set of
+        finite headings per waypoint.
     """
     t0 = time.perf_counter()
     start = np.asarray(start_pose, dtype=float).ravel()
@@ -284,7 +290,13 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         raise UserError(f"plan: the straight through each waypoint must be finite and not negative, "
                         f"got {pass_straight_m!r} m")
     d = float(pass_straight_m)
-    sets = heading_sets(start[:2], wps, int(headings), reverse)
+    if heading_sets_rad is None:
+        sets = heading_sets(start[:2], wps, int(headings), reverse)
+    else:
+        sets = [np.unique(ssa(np.atleast_1d(np.asarray(h, dtype=float)).ravel())) for h in heading_sets_rad]
+        if len(sets) != len(wps) or any(len(h) == 0 or not np.all(np.isfinite(h)) for h in sets):
+            raise UserError(f"plan: one non-empty set of finite headings per waypoint ({len(wps)}), "
+                            f"got {len(sets)} sets")
     n_wp = len(wps)
     # The directions the vessel can pass a waypoint in, as the state of the dynamic programme
     # (0 forwards, 1 backing). Without a straight the state is the direction of arrival and the
@@ -423,6 +435,10 @@ def _viterbi_step(value: np.ndarray, leave_charge: np.ndarray, leg: np.ndarray, 
     return (np.take_along_axis(flat, arg[..., None], axis=-1)[..., 0], came[g_a, f, a_], g_a, f, l_, a_)
 
 
+SETTLE_ITERATIONS = 30
+"""Iterations of a plan in a current with its headings held (:func:`plan_course_in_current`)."""
+
+
 def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, current_ne: ArrayLike,
                            *, headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
                            pass_straight_m: float = 0.0, iterations: int = 6, tol_s: float = 0.05) -> CoursePlan:
@@ -447,9 +463,12 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
         The current (north, east) in m/s, slower than the reverse speed for reversing to stay
         useful (the water-frame plan is feasible whatever its speed).
     iterations : int
-        At most this many re-plans for the arrival times.
+        At most this many free re-plans for the arrival times; then up to
+        ``SETTLE_ITERATIONS`` more with each waypoint's heading held at the last plan's.
     tol_s : float
-        Their convergence tolerance (s).
+        Their convergence tolerance (s): the plan's own arrival time at each waypoint within
+        this of the time the waypoint was moved for, so that over ground it passes within
+        ``|c| tol_s`` of every waypoint.
 
     Returns
     -------
@@ -461,15 +480,29 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
     wps = np.atleast_2d(np.asarray(waypoints, dtype=float))
     t0 = time.perf_counter()
     t_i = np.zeros(len(wps))
-    plan = plan_course(start_pose, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
-                       pass_straight_m=pass_straight_m)
+    kw = dict(reverse=reverse, cusp_s=cusp_s, pass_straight_m=pass_straight_m)
+    plan = plan_course(start_pose, wps, limits, headings=headings, **kw)
     if np.hypot(*c) > 0.0:
-        for _ in range(iterations):
-            t_new = plan.waypoint_t_s
-            if np.max(np.abs(t_new - t_i)) < tol_s:
+        # The search's choices are discrete: from one iteration to the next it may swap a waypoint's
+        # heading or a leg's word, and the arrival times jump. Such a plan meets a waypoint where it
+        # was at the times of the plan before, not at its own, and misses it over ground by the current
+        # times the jump. So after ``iterations`` free ones the headings are held at the last plan's
+        # and the times iterated on (a contraction, the current being slower than the vessel) until
+        # the plan meets every waypoint at its own times; the plan returned is the one that comes
+        # closest to that, measured over ground (|c| times the largest time error).
+        fixed = None
+        best, best_err = plan, math.inf
+        for k in range(iterations + SETTLE_ITERATIONS + 1):
+            err = float(np.max(np.abs(plan.waypoint_t_s - t_i)))
+            if err < best_err:
+                best, best_err = plan, err
+            if err < tol_s or k == iterations + SETTLE_ITERATIONS:
                 break
-            t_i = t_new
+            if k >= iterations and fixed is None:
+                fixed = [[h] for h in plan.headings_rad]
+            t_i = plan.waypoint_t_s
             plan = plan_course(start_pose, wps - c[None, :] * t_i[:, None], limits, headings=headings,
-                               reverse=reverse, cusp_s=cusp_s, pass_straight_m=pass_straight_m)
+                               heading_sets_rad=fixed, **kw)
+        plan = best
     return dataclasses.replace(plan, waypoints_m=wps.copy(), current_ne=(float(c[0]), float(c[1])),
                                plan_s=time.perf_counter() - t0)
