@@ -105,6 +105,12 @@ current_prior_north_m_s: 0.0 # the current (north, east; m/s) known before the r
 current_prior_east_m_s: 0.0  # MPC predicts with it until an estimator gives its estimate, the offset-free EKF starts
                              # from it, and the plan is made for it in the water's frame. tank_square campaign
                              # (100 runs): 48 clean and 95 finished with the 0.05 m/s prior east, 56 and 89 without
+current_prior_sigma_m_s: 0.1 # the spread of that prior (m/s, one standard deviation per axis) the offset-free EKF starts
+                             # with: 0.1 for a current not known, less for one that is. With a 0.05 m/s prior at 0.1, the
+                             # estimate swung by 0.05 m/s in the first seconds of a run, through 0 and round to the north,
+                             # and a vessel backing across the current steered for the wrong one and missed its first
+                             # waypoint. Tank campaigns (0.25 m circles, noise.yaml, the 0.05 m/s pump current, 50 runs
+                             # each, seed 7): astern 47 -> 50 clean, lawnmower 48 -> 49, inside 49 -> 48 at 0.02
 plan_current_replan_s: 10.0  # with plan_in_current: replan on a changed estimate at most this often (s)
 plan_replan_on_current: true # with plan_in_current: replan when the estimate has moved 0.02 m/s from the plan's; false:
                              # the estimate enters only the plans made for other reasons

@@ -197,3 +197,30 @@ def test_paper_model_mpc_steers_the_coupled_plant():
     assert off["plant_terms"] == {"coriolis": True, "munk_reduction": True, "lift": False, "crossflow": False,
                                   "segment": True}
     assert off["path"] != rec["path"]
+
+
+def test_the_current_prior_spread_sets_where_the_offset_free_ekf_starts(params):
+    # The EKF starts from the prior current with current_prior_sigma_m_s as its spread, and a
+    # known current (the pumps' in a tank) held to 0.02 m/s keeps the estimate near the truth in
+    # the first seconds of a backing start, where one held to 0.1 m/s swings by about its size.
+    from kbctrl.campaign.scenario import setup_run
+    from kbctrl.mpc.course import load_course
+    from kbctrl.mpc.mission import run_mission
+    from kbctrl.mpc.nmpc import load_mpc_settings
+    sc = Scenario.from_dict({"course": "configs/paths/astern.yaml", "seed": 7, "run_id": 6, "t_max_s": 10.0,
+                             "current": {"kind": "uniform", "north": 0.0, "east": 0.05}, "noise": NOISE,
+                             "estimator": "ekf-current"})
+    course = sc.start(load_course(sc.resolved(sc.course)))
+    worst = {}
+    for sigma in (0.1, 0.02):
+        settings = load_mpc_settings(params=params, overrides={"current_prior_east_m_s": 0.05,
+                                                               "current_prior_sigma_m_s": sigma})
+        run = setup_run(sc, params, settings, course)
+        run_mission(params, course, settings, t_max_s=sc.t_max_s, plant=run.plant, mpc=run.mpc, sensor=run.sensor)
+        log = run.sensor.log
+        assert np.allclose(log["c_hat"][0], [0.0, 0.05])                    # from the prior
+        assert run.sensor.tuning.p0_current_m_s == sigma
+        worst[sigma] = float(np.max(np.hypot(*np.asarray(log["c_err"]).T)))
+    assert worst[0.1] > 0.04 and worst[0.02] < 0.5 * worst[0.1]   # measured 0.058 and 0.022
+    with pytest.raises(ConfigError, match="current_prior_sigma_m_s"):
+        load_mpc_settings(overrides={"current_prior_sigma_m_s": -0.01})

@@ -25,5 +25,6 @@ mpc_settings:                     # the planned-path guidance, planned in the wa
   plan_replan_on_current: false   # 100 finished (OSQP with one iteration a sample: 87, 93). Without the prior (40
                                   # runs, OSQP, one iteration a sample): 28 clean, 37 finished
   current_prior_east_m_s: 0.05
+  current_prior_sigma_m_s: 0.02   # known to +-0.02 m/s: the pumps' current is measured (0.1 is for an unknown one)
 success:
   missed_approaches: 0

@@ -42,7 +42,7 @@ from kbctrl.model.config import check_keys, number
 from kbctrl.model.dynamics import FIDELITIES, TERM_NAMES, CoupledTerms
 from kbctrl.model.params import load_params
 from kbctrl.mpc.course import load_course
-from kbctrl.mpc.estimator import EKFObserver
+from kbctrl.mpc.estimator import EKFObserver, EKFTuning
 from kbctrl.mpc.mission import run_mission
 from kbctrl.mpc.nmpc import PathMPC, load_mpc_settings
 from kbctrl.resources import resolve
@@ -225,7 +225,8 @@ def setup_run(sc, params, settings, course) -> RunSetup:
                         np.random.default_rng([sc.seed, sc.run_id]))
         observer = EKFObserver(params, settings.dt_s, sensor, estimate_current=(estimator == "ekf-current"),
                                fidelity=sc.fidelity,
-                               current_prior=(settings.current_prior_north_m_s, settings.current_prior_east_m_s))
+                               current_prior=(settings.current_prior_north_m_s, settings.current_prior_east_m_s),
+                               tuning=EKFTuning(p0_current_m_s=settings.current_prior_sigma_m_s))
     return RunSetup(plant, mpc, observer)
 
 

@@ -167,6 +167,7 @@ class MPCSettings:
     plan_in_current: bool = False
     current_prior_north_m_s: float = 0.0
     current_prior_east_m_s: float = 0.0
+    current_prior_sigma_m_s: float = 0.1
     plan_pass_straight_m: float = 0.0
     plan_cusp_s: float = 1.5
     plan_current_replan_s: float = 10.0
@@ -279,7 +280,7 @@ _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
                     "plan_pass_straight_m", "plan_cusp_s", "plan_approach_speed_m_s", "plan_lag_fraction", "budget_ms",
-                    "plan_cusp_replan_deg", "plan_turn_in",
+                    "plan_cusp_replan_deg", "plan_turn_in", "current_prior_sigma_m_s",
                     "f_step_hz", "qp_backoff"})
 
 
