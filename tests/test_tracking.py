@@ -292,6 +292,26 @@ def test_a_vessel_falling_behind_its_plan_is_replanned_and_then_planned_forwards
     assert [e.reason for e in h.events] == ["start"]
 
 
+def test_stuck_by_waypoints_inside_the_turning_circle_the_vessel_keeps_backing():
+    # Waypoints 0.4 and 0.8 m abeam, inside the turning circle: forwards only they cost a loop, over
+    # forward_only_ratio times the plan that backs, so the stuck replans keep the backing plan;
+    # with the ratio 0 the third one plans forwards only, as for the waypoints astern above.
+    def stuck(**kw):
+        g = _guidance([[0.0, 0.4], [0.0, 0.8]], lag_fraction=0.25, lag_s=8.0, forward_after=3, **kw)
+        p = np.zeros(2)
+        g.stage_params(p[None, :], p, 0.0, t_s=0.0)
+        t = 0.0
+        while len(g.events) < 5 and t < 200.0:
+            t += 0.4
+            g.stage_params(p[None, :], p, 0.0, t_s=t)    # not moving at all
+        assert [e.reason[:15] for e in g.events[1:]] == ["behind the plan"] * 4
+        return g
+    keep, forwards = stuck(), stuck(forward_only_ratio=0.0)
+    assert all(p.reverse_length_m > 0.0 for p in keep.plans)
+    assert forwards.plans[3].reverse_length_m == 0.0 == forwards.plans[4].reverse_length_m
+    assert forwards.plans[3].time_s > 3.0 * keep.plans[3].time_s
+
+
 def test_the_vessel_turns_its_wave_at_a_cusp_on_a_waypoint_only_once_it_has_the_waypoint():
     # Forwards 2 m to a waypoint (radius 0.05 m) on the cusp, then 3 m back to the next one.
     g = _guidance([[2.0, 0.0], [-1.0, 0.0]], radius=0.05)

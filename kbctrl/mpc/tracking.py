@@ -91,6 +91,10 @@ class TrackingSettings:
     """After this many replans for being stuck (stall or lag) towards one waypoint, plan forwards only,
     for the rest of the course: backing the vessel failed to sail, in these conditions, is not offered
     again (0: never)."""
+    forward_only_ratio: float = 3.0
+    """... unless the forwards-only plan takes over this many times as long as the plan that may back
+    (0: always forwards only): waypoints inside the turning circle cost loops of several circles
+    forwards, which no failed backing makes up for."""
     window_m: float = 3.0
     """How far ahead of the last projection a position may project (m): more than a stage's travel."""
 
@@ -174,9 +178,17 @@ class PlanGuidance(FollowsProgress):
             # The vessel has not followed its plans' backing here: forwards only, for the rest of the course.
             self._forwards_only = True
         reverse = self.settings.reverse and not self._forwards_only
-        self.plan = plan_course_in_current(pose, self.course.waypoints_m[i:], self.limits, c,
-                                           headings=self.settings.headings, reverse=reverse,
-                                           pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s)
+
+        def plan(reverse: bool) -> CoursePlan:
+            return plan_course_in_current(pose, self.course.waypoints_m[i:], self.limits, c,
+                                          headings=self.settings.headings, reverse=reverse,
+                                          pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s)
+        self.plan = plan(reverse)
+        ratio = self.settings.forward_only_ratio
+        if self.settings.reverse and not reverse and ratio > 0.0:
+            backing = plan(True)
+            if self.plan.time_s > ratio * backing.time_s:
+                self.plan = backing
         self.plans.append(self.plan)
         self._take_samples(self.plan.ground_samples(self.settings.sample_m))
         sm = self.samples
