@@ -352,3 +352,20 @@ def test_shipped_specs_are_valid():
     assert [t.drawn for t in pc.tasks] == [t.drawn for t in cm.tasks]
     psi = np.array([t.payload["start_offset"]["psi_deg"] for t in pc.tasks])
     assert np.all(np.abs(psi) <= 45.0) and np.ptp(psi) > 45.0
+
+
+def test_course_on_the_command_line_replaces_the_specs_and_keeps_its_circles(tmp_path):
+    # --course runs the spec on another course; the spec's acceptance_radius_m still sets the
+    # circles, and the spec copy in the output folder records the override.
+    spec = write_spec(tmp_path / "s.yaml", {**SMALL, "runs": 1, "t_max_s": 2.0, "acceptance_radius_m": 0.2})
+    out, js = tmp_path / "out", tmp_path / "s.json"
+    proc = run_module("kbctrl.campaign", "--spec", str(spec), "--course", "configs/paths/close.yaml", "--out", str(out),
+                      "--json", str(js), "--quiet", cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(js.read_text())
+    assert summary["course"] == "configs/paths/close.yaml"
+    rec = json.loads((out / RESULTS_FILE).read_text().splitlines()[0])
+    assert rec["course"] == "close" and rec["scenario"]["acceptance_radius_m"] == 0.2
+    assert "course: configs/paths/close.yaml" in (out / "spec.yaml").read_text()
+    assert_user_error(run_module("kbctrl.campaign", "--spec", str(spec), "--course", str(tmp_path / "none.yaml"),
+                                 "--quiet", cwd=tmp_path), "none.yaml")

@@ -150,6 +150,8 @@ def test_plant_mismatch_slows_the_plant(params):
     ({"start_offset": {"heading": 10}}, "unknown key 'heading'"),
     ({"start_offset": {"psi_deg": "north"}}, "start_offset.psi_deg"),
     ({"start_offset": 10}, "mapping"),
+    ({"acceptance_radius_m": 0.0}, "acceptance_radius_m"),
+    ({"acceptance_radius_m": "wide"}, "acceptance_radius_m"),
 ])
 def test_bad_scenario(bad, fragment):
     with pytest.raises(ConfigError, match=fragment):
@@ -224,3 +226,14 @@ def test_the_current_prior_spread_sets_where_the_offset_free_ekf_starts(params):
     assert worst[0.1] > 0.04 and worst[0.02] < 0.5 * worst[0.1]   # measured 0.058 and 0.022
     with pytest.raises(ConfigError, match="current_prior_sigma_m_s"):
         load_mpc_settings(overrides={"current_prior_sigma_m_s": -0.01})
+
+
+def test_a_scenario_can_set_every_waypoints_circle():
+    from kbctrl.mpc.course import load_course
+    sc = Scenario.from_dict({"course": "configs/paths/slalom.yaml", "acceptance_radius_m": 0.25,
+                             "start_offset": {"x_m": 0.1}})
+    course = load_course(sc.resolved(sc.course))
+    assert np.all(course.radii_m == 0.3)                 # the file's
+    started = sc.start(course)
+    assert np.all(started.radii_m == 0.25) and started.start_xy_m[0] == pytest.approx(0.1)
+    assert np.all(Scenario.from_dict({"course": "configs/paths/slalom.yaml"}).start(course).radii_m == 0.3)

@@ -6,6 +6,7 @@
 # mpc_settings to run the LOS guidance (its loop-backs are not counted: it has no plan to miss).
 name: tank_square
 course: configs/paths/tank_square.yaml
+acceptance_radius_m: 0.25   # the tank's circles, whatever the course file says: swap the course to run another one here
 runs: 100
 seed: 42
 current:

@@ -28,6 +28,9 @@ def parse_args(argv):
     engine.add_argument("--dask-local", action="store_true", help="start a Dask LocalCluster on this machine")
     ap.add_argument("--config", type=Path, metavar="PATH",
                     help="vessel config for every run, in place of the spec's vessel_config")
+    ap.add_argument("--course", type=Path, metavar="PATH",
+                    help="course file for every run, in place of the spec's course (the spec's "
+                         "acceptance_radius_m, where it sets one, still sets the circles)")
     ap.add_argument("--fidelity", choices=FIDELITIES,
                     help="the model for every run (the MPC's, and the plant's unless the spec names one), "
                          "in place of the spec's fidelity")
@@ -92,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     args.spec = resolve(args.spec, "campaign")
     data = read_yaml(args.spec)
     overrides = {k: v for k, v in (("vessel_config", str(args.config) if args.config else None),
+                                   ("course", str(args.course) if args.course else None),
                                    ("fidelity", args.fidelity)) if v is not None}
     spec = spec_from_dict({**data, **overrides}, str(args.spec), default_name=args.spec.stem)
     spec_text = args.spec.read_text()

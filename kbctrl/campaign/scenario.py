@@ -23,6 +23,7 @@ What a scenario can switch on (all off by default):
   (``{x_m, y_m, psi_deg}``, each optional), e.g. drawn initial conditions.
 * ``input_lag_s``: a first-order lag on each fin input (f, x_br, alpha).
 * ``mpc_settings``: MPC settings replacing the mpc_config's (e.g. ``{guidance: plan}``).
+* ``acceptance_radius_m``: every waypoint's acceptance radius, in place of the course file's.
 * ``estimator``: ``"truth"`` (the true state, no filter), ``"ekf"`` (the
   vessel's six states) or ``"ekf-current"`` (offset-free: the filter also
   estimates the current, and the MPC predicts with the estimate).
@@ -88,6 +89,9 @@ class Scenario:
     """Added to the course's start pose: {x_m, y_m, psi_deg}, each optional."""
     mpc_settings: dict | None = None
     """MPC settings that replace the mpc_config's, e.g. {"guidance": "plan"}."""
+    acceptance_radius_m: float | None = None
+    """Every waypoint's acceptance radius (m) in place of the course file's: one spec's circles
+    (a tank's 0.25 m) on any course."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -116,7 +120,9 @@ class Scenario:
         return self.plant_fidelity or self.fidelity
 
     def start(self, course):
-        """The course with its start pose moved by ``start_offset``."""
+        """The course with its start pose moved by ``start_offset`` and its circles ``acceptance_radius_m``."""
+        if self.acceptance_radius_m is not None:
+            course = dataclasses.replace(course, radii_m=np.full(len(course.radii_m), float(self.acceptance_radius_m)))
         if not self.start_offset:
             return course
         o = self.start_offset
@@ -189,6 +195,8 @@ class Scenario:
                 number(value, f"{where}: noise.{key}", nonneg=True)
         if self.current is not None:
             CurrentField.from_dict(self.current, f"{where}: current")
+        if self.acceptance_radius_m is not None:
+            number(self.acceptance_radius_m, f"{where}: acceptance_radius_m", positive=True)
         if self.t_max_s is not None and not (math.isfinite(self.t_max_s) and self.t_max_s > 0):
             raise ConfigError(f"{where}: 't_max_s' must be positive, got {self.t_max_s!r}")
 

@@ -1,6 +1,7 @@
 """Figures of a campaign (kbctrl.campaign): histograms, all paths on the course, sensitivities."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +54,11 @@ def plot_paths(spec, records, path: str | Path) -> Path:
 
     good, bad = _split(records, spec.success)
     fig, ax = subplots(figsize=(7, 7))
-    plot_course(ax, load_course(_resolve(spec.course)))
+    course = load_course(_resolve(spec.course))
+    radius = spec.raw.get("acceptance_radius_m")
+    if isinstance(radius, (int, float)):   # the spec's own circles (a constant) in place of the file's
+        course = dataclasses.replace(course, radii_m=np.full(len(course.radii_m), float(radius)))
+    plot_course(ax, course)
     for group, color, label in ((good, SUCCESS_COLOR, "successful run"), (bad, FAILURE_COLOR, "failed run")):
         for k, r in enumerate(group):
             p = r.get("path") or {}
