@@ -480,8 +480,8 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
     wps = np.atleast_2d(np.asarray(waypoints, dtype=float))
     t0 = time.perf_counter()
     t_i = np.zeros(len(wps))
-    kw = dict(reverse=reverse, cusp_s=cusp_s, pass_straight_m=pass_straight_m)
-    plan = plan_course(start_pose, wps, limits, headings=headings, **kw)
+    plan = plan_course(start_pose, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
+                       pass_straight_m=pass_straight_m)
     if np.hypot(*c) > 0.0:
         # The search's choices are discrete: from one iteration to the next it may swap a waypoint's
         # heading or a leg's word, and the arrival times jump. Such a plan meets a waypoint where it
@@ -506,7 +506,8 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
             relax = 0.5 if k >= iterations + 10 else 1.0
             t_i = t_i + relax * (plan.waypoint_t_s - t_i)
             plan = plan_course(start_pose, wps - c[None, :] * t_i[:, None], limits, headings=headings,
-                               heading_sets_rad=fixed, **kw)
+                               reverse=reverse, cusp_s=cusp_s, pass_straight_m=pass_straight_m,
+                               heading_sets_rad=fixed)
         plan = best
     return dataclasses.replace(plan, waypoints_m=wps.copy(), current_ne=(float(c[0]), float(c[1])),
                                plan_s=time.perf_counter() - t0)
