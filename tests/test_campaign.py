@@ -360,10 +360,11 @@ def test_course_on_the_command_line_replaces_the_specs_and_keeps_its_circles(tmp
     spec = write_spec(tmp_path / "s.yaml", {**SMALL, "runs": 1, "t_max_s": 2.0, "acceptance_radius_m": 0.2})
     out, js = tmp_path / "out", tmp_path / "s.json"
     proc = run_module("kbctrl.campaign", "--spec", str(spec), "--course", "configs/paths/close.yaml", "--out", str(out),
-                      "--json", str(js), "--quiet", cwd=REPO)
+                      "--json", str(js), "--quiet", "--plot", cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(js.read_text())
     assert summary["course"] == "configs/paths/close.yaml"
+    assert summary["plots"] and all((out / name).is_file() for name in summary["plots"])
     rec = json.loads((out / RESULTS_FILE).read_text().splitlines()[0])
     assert rec["course"] == "close" and rec["scenario"]["acceptance_radius_m"] == 0.2
     assert "course: configs/paths/close.yaml" in (out / "spec.yaml").read_text()

@@ -122,7 +122,7 @@ class Scenario:
     def start(self, course):
         """The course with its start pose moved by ``start_offset`` and its circles ``acceptance_radius_m``."""
         if self.acceptance_radius_m is not None:
-            course = dataclasses.replace(course, radii_m=np.full(len(course.radii_m), float(self.acceptance_radius_m)))
+            course = course.with_acceptance_radius(self.acceptance_radius_m)
         if not self.start_offset:
             return course
         o = self.start_offset

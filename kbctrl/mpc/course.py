@@ -16,7 +16,7 @@ consecutive identical waypoints, a negative radius, an unknown key) raises
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +66,10 @@ class Course:
     @property
     def n(self) -> int:
         return len(self.waypoints_m)
+
+    def with_acceptance_radius(self, radius_m: float) -> Course:
+        """The same course with every waypoint's acceptance radius ``radius_m`` (m)."""
+        return replace(self, radii_m=np.full(self.n, float(radius_m)))
 
     def polyline(self) -> np.ndarray:
         """The start followed by the waypoints, (n + 1, 2)."""

@@ -1,7 +1,6 @@
 """Figures of a campaign (kbctrl.campaign): histograms, all paths on the course, sensitivities."""
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +56,7 @@ def plot_paths(spec, records, path: str | Path) -> Path:
     course = load_course(_resolve(spec.course))
     radius = spec.raw.get("acceptance_radius_m")
     if isinstance(radius, (int, float)):   # the spec's own circles (a constant) in place of the file's
-        course = dataclasses.replace(course, radii_m=np.full(len(course.radii_m), float(radius)))
+        course = course.with_acceptance_radius(radius)
     plot_course(ax, course)
     for group, color, label in ((good, SUCCESS_COLOR, "successful run"), (bad, FAILURE_COLOR, "failed run")):
         for k, r in enumerate(group):
