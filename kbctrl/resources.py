@@ -24,6 +24,11 @@ def shipped(relative: str) -> Path:
     return shipped_dir() / relative
 
 
+def shipped_names(kind: str) -> list[str]:
+    """The names of the shipped courses (``kind="course"``) or campaign specs (``"campaign"``), sorted."""
+    return sorted(f.stem for f in (shipped_dir() / _KINDS[kind]).glob("*.yaml"))
+
+
 def resolve(path: str | Path, kind: str | None = None) -> Path:
     """``path`` if it exists, else the shipped file it names, else ``path`` unchanged.
 

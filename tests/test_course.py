@@ -22,6 +22,15 @@ def test_shipped_courses_load():
         assert course.n >= 2 and np.all(course.radii_m > 0)
 
 
+def test_a_shipped_course_by_name_and_a_name_that_is_none(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)   # no file of these names here
+    assert load_course("slalom").name == "slalom" and load_course("slalom.yaml").n == load_course("slalom").n
+    with pytest.raises(ConfigError) as err:
+        load_course("slalomm")
+    msg = str(err.value)
+    assert msg.startswith("slalomm: no such course file") and all(p.stem in msg for p in PATHS), msg
+
+
 def test_format_and_geometry(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text(yaml.safe_dump(GOOD))

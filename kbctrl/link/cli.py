@@ -24,7 +24,7 @@ from kbctrl.mpc.flags import add_setting_flags, setting_flags
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
 from kbctrl.options import add_config, add_fidelity, check_writable, default_out, positive
 from kbctrl.progress import ProgressBar
-from kbctrl.resources import resolve
+from kbctrl.resources import resolve, shipped_names
 
 NOISE_KEYS = ("position_m", "heading_deg", "yaw_rate_deg_s")
 
@@ -32,7 +32,8 @@ NOISE_KEYS = ("position_m", "heading_deg", "yaw_rate_deg_s")
 def parse_args(argv):
     ap = ArgumentParser(prog="python -m kbctrl.link", description=__doc__.splitlines()[0])
     ap.add_argument("--waypoints", type=Path, required=True,
-                    help="course file (YAML), or the name of a shipped course (square, zigzag, uturn, ...)")
+                    help="course file (YAML), or the name of a shipped course ("
+                    f"{', '.join(shipped_names('course'))})")
     ap.add_argument("--robot", required=True, metavar="URL",
                     help="udp://HOST:PORT or serial:///dev/ttyUSB0?baud=57600")
     ap.add_argument("--tracker", metavar="URL",

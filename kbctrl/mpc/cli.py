@@ -22,13 +22,14 @@ from kbctrl.mpc.mission import default_t_max_s, run_mission
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, PathMPC, load_mpc_settings
 from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, default_out
 from kbctrl.progress import ProgressBar
-from kbctrl.resources import resolve
+from kbctrl.resources import resolve, shipped_names
 
 
 def parse_args(argv):
     ap = ArgumentParser(prog="python -m kbctrl.mpc", description=__doc__.splitlines()[0])
     ap.add_argument("--waypoints", type=Path, required=True,
-                    help="course file (YAML), or the name of a shipped course (square, zigzag, uturn, behind, close)")
+                    help="course file (YAML), or the name of a shipped course ("
+                    f"{', '.join(shipped_names('course'))})")
     add_config(ap)
     ap.add_argument("--mpc", type=Path, default=DEFAULT_MPC_CONFIG, help="MPC settings (YAML)")
     ap.add_argument("--solver", choices=SOLVERS, help="the NMPC's solver (default: the MPC config's, rti)")

@@ -24,7 +24,7 @@ import numpy as np
 from kbctrl.errors import ConfigError
 from kbctrl.model.config import check_keys, number, read_yaml
 from kbctrl.model.geometry import cross_track
-from kbctrl.resources import resolve
+from kbctrl.resources import resolve, shipped_names
 
 
 @dataclass(frozen=True)
@@ -137,11 +137,16 @@ def load_course(path: str | Path) -> Course:
     ----------
     path : path
         A course file (``start: {x, y, psi_deg}``, ``acceptance_radius``, ``waypoints``), or a
-        shipped course by name (``square``, ``zigzag``, ``uturn``, ``behind``, ``close``).
+        shipped course by name (``square``, ``tank_square``, ...: :func:`kbctrl.resources.shipped_names`).
 
     Returns
     -------
     Course
     """
+    given = Path(path)
     path = resolve(path, "course")
+    if not path.exists() and len(given.parts) == 1 and given.suffix in ("", ".yaml", ".yml"):
+        # A bare name that is neither a file here nor a shipped course: say which names there are.
+        raise ConfigError(f"{given}: no such course file, nor a shipped course "
+                          f"(the shipped ones: {', '.join(shipped_names('course'))})")
     return course_from_dict(read_yaml(path), str(path), default_name=path.stem)
