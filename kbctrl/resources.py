@@ -29,6 +29,18 @@ def shipped_names(kind: str) -> list[str]:
     return sorted(f.stem for f in (shipped_dir() / _KINDS[kind]).glob("*.yaml"))
 
 
+def resolve_named(path: str | Path, kind: str) -> Path:
+    """:func:`resolve` for a file of ``kind`` ("course" or "campaign"); a bare name that is neither a
+    file here nor a shipped one is refused with the shipped names (ConfigError)."""
+    given = Path(path)
+    found = resolve(given, kind)
+    if not found.exists() and len(given.parts) == 1 and given.suffix in ("", ".yaml", ".yml"):
+        from kbctrl.errors import ConfigError
+        raise ConfigError(f"{given}: no such {kind} file, nor a shipped {kind} "
+                          f"(the shipped ones: {', '.join(shipped_names(kind))})")
+    return found
+
+
 def resolve(path: str | Path, kind: str | None = None) -> Path:
     """``path`` if it exists, else the shipped file it names, else ``path`` unchanged.
 

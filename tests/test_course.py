@@ -29,6 +29,10 @@ def test_a_shipped_course_by_name_and_a_name_that_is_none(tmp_path, monkeypatch)
         load_course("slalomm")
     msg = str(err.value)
     assert msg.startswith("slalomm: no such course file") and all(p.stem in msg for p in PATHS), msg
+    # the campaign CLI's --spec takes names the same way
+    proc = run_module("kbctrl.campaign", "--spec", "tank_squares", "--out", str(tmp_path / "out"))
+    assert_user_error(proc, "tank_squares: no such campaign file", "tank_square")
+    assert not (tmp_path / "out").exists()
 
 
 def test_format_and_geometry(tmp_path):

@@ -15,7 +15,7 @@ from kbctrl.io import write_json
 from kbctrl.model.config import read_yaml
 from kbctrl.model.dynamics import FIDELITIES
 from kbctrl.options import add_outputs, check_writable
-from kbctrl.resources import resolve
+from kbctrl.resources import resolve_named
 
 
 def parse_args(argv):
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         raise UserError("--plot and --no-plots contradict each other")
     check_writable(args.out, "--out", folder=True)
     check_writable(args.json, "--json")
-    args.spec = resolve(args.spec, "campaign")
+    args.spec = resolve_named(args.spec, "campaign")
     data = read_yaml(args.spec)
     overrides = {k: v for k, v in (("vessel_config", str(args.config) if args.config else None),
                                    ("course", str(args.course) if args.course else None),

@@ -24,7 +24,7 @@ import numpy as np
 from kbctrl.errors import ConfigError
 from kbctrl.model.config import check_keys, number, read_yaml
 from kbctrl.model.geometry import cross_track
-from kbctrl.resources import resolve, shipped_names
+from kbctrl.resources import resolve_named
 
 
 @dataclass(frozen=True)
@@ -143,10 +143,5 @@ def load_course(path: str | Path) -> Course:
     -------
     Course
     """
-    given = Path(path)
-    path = resolve(path, "course")
-    if not path.exists() and len(given.parts) == 1 and given.suffix in ("", ".yaml", ".yml"):
-        # A bare name that is neither a file here nor a shipped course: say which names there are.
-        raise ConfigError(f"{given}: no such course file, nor a shipped course "
-                          f"(the shipped ones: {', '.join(shipped_names('course'))})")
+    path = resolve_named(path, "course")
     return course_from_dict(read_yaml(path), str(path), default_name=path.stem)
