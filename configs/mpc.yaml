@@ -136,6 +136,13 @@ plan_cusp_replan_deg: 0.0  # replan on reaching a cusp with the heading off the 
                         # paper-model MPC on the coupled plant (plant_coupled) fell from 14 to 11 of 20 (19 finished),
                         # replanning at every cusp its model mispredicts; the tank campaign 100/100 either way
 plan_waypoint_focus: 2.0 # factor on the cross-track residual within 0.6 m (along the path) of the active waypoint
+plan_waypoint_lookahead_m: 0.0  # the line of sight's lookahead within those 0.6 m (0: plan_lookahead_m there too), so
+                        # the vessel steers back onto the path harder where the circle is. At 1.2 (2026-12-24, time /
+                        # reference; paper random courses, 40 each, median, max, over 1.25): seed 0 0.78, 1.65, 1
+                        # against 0.79, 1.71, 2; seed 1 0.82, 1.23, 0 against 0.82, 1.40, 2 (its missed approach
+                        # gone, replans 50 -> 43 over both); but seed 2 0.82, 1.23, 0 against 0.80, 1.14, 0, coupled
+                        # seed 0 1.15, 2.56, 14 against 1.14, 2.51, 13, tank_uturn 63.2 -> 69.7 s, and the six tank
+                        # campaigns 345/350 clean against 346: no better overall, so off
 plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)
 waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a waypoint this many standard deviations

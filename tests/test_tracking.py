@@ -67,6 +67,30 @@ def test_speed_references_are_the_plan_s_own_and_slow_to_the_approach_speed_near
     np.testing.assert_allclose(st0[:, G.U_SCALE], 0.20 / 0.14)
 
 
+def test_near_the_active_waypoint_the_line_of_sight_looks_shorter_and_steers_back_harder():
+    course = Course.from_waypoints([[3.0, 0.0], [6.0, 0.0]], start=(0.0, 0.0), acceptance_radius_m=0.3)
+    xs = np.arange(0.0, 4.01, 0.2)
+    xy = np.column_stack([xs, np.full_like(xs, 0.3)])   # stages 0.3 m east of the straight plan north
+    st = {}
+    for look in (0.0, 1.2):
+        g = PlanGuidance(course, LIMITS, 0.14, TrackingSettings(waypoint_focus_m=0.6, waypoint_lookahead_m=look))
+        st[look] = g.stage_params(xy, np.zeros(2), 0.0)
+    near = np.abs(xs - 3.0) < 0.6 - 0.03   # within waypoint_focus_m of waypoint 0 along the path
+    far = np.abs(xs - 3.0) > 0.6 + 0.03
+    np.testing.assert_allclose(st[0.0][:, G.LOOK], 2.5)          # off: the plan's lookahead throughout
+    np.testing.assert_allclose(st[1.2][near, G.LOOK], 1.2)
+    np.testing.assert_allclose(st[1.2][far, G.LOOK], 2.5)
+    # the course the line of sight asks for, back towards the path: atan(e / lookahead) to the west
+    for look, rows in ((1.2, near), (2.5, far)):
+        p = st[1.2][rows]
+        n, e, cte = G.los_direction(p[:, G.P0X], p[:, G.P0Y], p[:, G.TX], p[:, G.TY], xy[rows, 0], xy[rows, 1],
+                                    p[:, G.LOOK])
+        np.testing.assert_allclose(cte, 0.3, atol=1e-9)
+        np.testing.assert_allclose(np.degrees(np.arctan2(-e, n)), np.degrees(np.arctan(0.3 / look)), atol=1e-9)
+    with pytest.raises(ConfigError, match="plan_waypoint_lookahead_m"):
+        load_mpc_settings(overrides={"plan_waypoint_lookahead_m": -1.0})
+
+
 def test_plan_limits_sail_at_the_plan_speed_and_refuse_one_beyond_f_max(params):
     from kbctrl.errors import UserError
     from kbctrl.sim.steady import steady_state

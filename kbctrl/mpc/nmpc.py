@@ -175,6 +175,7 @@ class MPCSettings:
     plan_lag_s: float = 8.0
     plan_cusp_replan_deg: float = 0.0
     plan_waypoint_focus: float = 2.0
+    plan_waypoint_lookahead_m: float = 0.0
     plan_replan_on_current: bool = True
     budget_ms: float = 0.0
     f_step_hz: float = 0.0
@@ -255,6 +256,7 @@ class MPCSettings:
                                 lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
                                 cusp_replan_deg=self.plan_cusp_replan_deg,
                                 waypoint_focus=self.plan_waypoint_focus,
+                                waypoint_lookahead_m=self.plan_waypoint_lookahead_m,
                                 approach_speed_m_s=self.plan_approach_speed_m_s,
                                 current_change_m_s=0.02 if self.plan_replan_on_current else math.inf)
 
@@ -278,7 +280,7 @@ _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "q
             "rti_feedback": FEEDBACKS, "hpipm_mode": HPIPM_MODES}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
-                  | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
+                  | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma", "plan_waypoint_lookahead_m",
                     "plan_pass_straight_m", "plan_cusp_s", "plan_approach_speed_m_s", "plan_lag_fraction", "budget_ms",
                     "plan_cusp_replan_deg", "plan_turn_in", "current_prior_sigma_m_s",
                     "f_step_hz", "qp_backoff"})

@@ -69,6 +69,7 @@ class TrackingSettings:
     waypoint_focus: float = 2.0
     """Factor on the cross-track residual within ``waypoint_focus_m`` of the active waypoint along the path."""
     waypoint_focus_m: float = 0.6
+    waypoint_lookahead_m: float = 0.0
     approach_speed_m_s: float = 0.0
     """Forward speed reference near the active waypoint (m/s; 0: the plan's own throughout): along the
     path within its acceptance radius + 0.35 m of it, and at least ``waypoint_focus_m``."""
@@ -411,6 +412,8 @@ class PlanGuidance(FollowsProgress):
                 # Around the active waypoint's place on the path the cross-track error weighs more:
                 # the acceptance circle is small and the path passes through its centre.
                 out[to_wp < self.settings.waypoint_focus_m, G.W_CTE] *= self.settings.waypoint_focus
+            if self.settings.waypoint_lookahead_m > 0.0:
+                out[to_wp < self.settings.waypoint_focus_m, G.LOOK] = self.settings.waypoint_lookahead_m
             if self.settings.approach_speed_m_s > 0.0:
                 # Forwards at the approach speed from the acceptance circle's edge on (at least
                 # waypoint_focus_m out), along the path.
