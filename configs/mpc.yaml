@@ -240,6 +240,9 @@ feedback_reprepare: true  # a waypoint reached since the preparation: the feedba
                    # 2026-12-23: 12 of 1111 samples re-prepared (median 0.47 ms); without, each course 0.2-0.7 s
                    # slower (166.1, 103.4, 84.9, 90.5 -> 166.4, 103.6, 85.5, 91.2 s) and the feedback's p99
                    # 0.665 -> 0.62-0.65 ms on a loaded machine, within its noise
+sqp_iterations: 1   # Gauss-Newton SQP iterations in the feedback phase, each after the first only while the step is
+                    # sqp_step_tol or more (1: the real-time iteration, one QP a sample, whose further iterations are
+                    # the advanced-step preparation's, after the input is out)
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
                     # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
 qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): hpipm, osqp, daqp, qpoases, piqp,

@@ -233,6 +233,23 @@ def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
     assert not bad.exists() and not (tmp_path / "bad.json").exists()
 
 
+def test_the_shipped_mpc_yaml_sets_every_setting_at_its_default(tmp_path):
+    """mpc.yaml documents every setting (MPCSettings' docstring sends readers there), each at the
+    value the code takes without it: a user's file that leaves a key out gets the shipped behaviour."""
+    import dataclasses
+
+    import yaml
+
+    from kbctrl.mpc.nmpc import MPCSettings
+    shipped = yaml.safe_load((REPO / "configs" / "mpc.yaml").read_text())
+    defaults = MPCSettings()
+    assert set(shipped) == {f.name for f in dataclasses.fields(MPCSettings)}
+    assert {k: v for k, v in shipped.items() if getattr(defaults, k) != v} == {}
+    partial = tmp_path / "mine.yaml"
+    partial.write_text("horizon: 20\n")
+    assert load_mpc_settings(partial) == dataclasses.replace(load_mpc_settings(), horizon=20)
+
+
 @pytest.mark.parametrize("text, fragment", [
     ("rti_step_damping: -0.1\n", "'rti_step_damping'"),
     ("rti_step_damping: fast\n", "'rti_step_damping'"),

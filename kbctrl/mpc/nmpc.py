@@ -159,7 +159,7 @@ class MPCSettings:
     plan_cusp_brake_m: float = 0.0
     plan_replan_distance_m: float = 0.6
     plan_turn_margin: float = 1.5
-    plan_turn_in: float = 0.0
+    plan_turn_in: float = 2.55
     plan_reverse_speed: float = 1.0
     plan_speed_m_s: float = 0.20
     plan_approach_speed_m_s: float = 0.14
@@ -280,9 +280,9 @@ _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "q
             "rti_feedback": FEEDBACKS, "hpipm_mode": HPIPM_MODES}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}
 _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_")}
-                  | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma", "plan_waypoint_lookahead_m",
-                    "plan_pass_straight_m", "plan_cusp_s", "plan_approach_speed_m_s", "plan_lag_fraction", "budget_ms",
-                    "plan_cusp_replan_deg", "plan_turn_in", "current_prior_sigma_m_s",
+                  | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
+                    "plan_waypoint_lookahead_m", "plan_pass_straight_m", "plan_cusp_s", "plan_approach_speed_m_s",
+                    "plan_lag_fraction", "budget_ms", "plan_cusp_replan_deg", "plan_turn_in", "current_prior_sigma_m_s",
                     "f_step_hz", "qp_backoff"})
 
 
