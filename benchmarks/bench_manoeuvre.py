@@ -37,11 +37,11 @@ import tempfile
 os.environ.setdefault("KBCTRL_CACHE", tempfile.mkdtemp(prefix="kbctrl-bench-"))
 
 import numpy as np  # noqa: E402
-import yaml  # noqa: E402
 
 from kbctrl.errors import UserError  # noqa: E402
 from kbctrl.model.params import load_params  # noqa: E402
 from kbctrl.mpc.course import Course, load_course  # noqa: E402
+from kbctrl.mpc.flags import parse_set  # noqa: E402
 from kbctrl.mpc.mission import run_mission  # noqa: E402
 from kbctrl.mpc.nmpc import load_mpc_settings, speed_per_hz  # noqa: E402
 from kbctrl.plan.planner import plan_course  # noqa: E402
@@ -64,13 +64,8 @@ try:
     params = load_params(args.config) if args.config else load_params()
 except UserError as err:
     ap.error(str(err))
-overrides = {}
-for item in args.set:
-    key, sep, value = item.partition("=")
-    if not sep:
-        ap.error(f"--set {item!r}: expected KEY=VALUE")
-    overrides[key] = yaml.safe_load(value)
 try:
+    overrides = parse_set(args.set)
     base = load_mpc_settings(params=params, overrides=overrides)
 except UserError as err:
     ap.error(str(err))

@@ -233,6 +233,29 @@ def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
     assert not bad.exists() and not (tmp_path / "bad.json").exists()
 
 
+def test_cli_set_replaces_any_setting_and_refuses_a_bad_one(tmp_path):
+    runs = {}
+    for tag, extra in (("set", ["--set", "horizon=15", "--set", "plan_speed_m_s=0.16"]), ("shipped", [])):
+        proc = run_module("kbctrl.mpc", "--waypoints", "close", *extra, "--t-max", "2", "--out", str(tmp_path / tag),
+                          "--json", str(tmp_path / f"{tag}.json"), "--quiet")
+        assert proc.returncode == 0, proc.stderr
+        runs[tag] = json.loads((tmp_path / f"{tag}.json").read_text())
+    assert runs["set"]["horizon"] == 15 and runs["shipped"]["horizon"] == 25
+    # the plan at 0.16 m/s takes longer than the shipped 0.20 m/s one, by up to 0.20 / 0.16 (backing is as fast)
+    ratio = runs["set"]["planned_time_s"] / runs["shipped"]["planned_time_s"]
+    assert 1.05 < ratio <= 0.20 / 0.16 + 1e-9, ratio
+    for args, fragments in ((["--set", "horizon"], ("--set 'horizon'", "KEY=VALUE")),
+                            (["--set", "horizon=15", "--set", "horizon=16"], ("--set horizon", "twice")),
+                            (["--set", "qp_solver=osqp", "--qp", "hpipm"], ("qp_solver", "contradicts")),
+                            (["--set", "horizon_s=10"], ("unknown key 'horizon_s'",)),
+                            (["--set", "plan_speed_m_s=fast"], ("'plan_speed_m_s'", "expected a number"))):
+        bad = tmp_path / "bad"
+        proc = run_module("kbctrl.mpc", "--waypoints", "close", *args, "--out", str(bad),
+                          "--json", str(tmp_path / "bad.json"))
+        assert_user_error(proc, *fragments)
+        assert not bad.exists() and not (tmp_path / "bad.json").exists()
+
+
 def test_the_shipped_mpc_yaml_sets_every_setting_at_its_default(tmp_path):
     """mpc.yaml documents every setting (MPCSettings' docstring sends readers there), each at the
     value the code takes without it: a user's file that leaves a key out gets the shipped behaviour."""
