@@ -152,6 +152,11 @@ def test_plant_mismatch_slows_the_plant(params):
     ({"start_offset": 10}, "mapping"),
     ({"acceptance_radius_m": 0.0}, "acceptance_radius_m"),
     ({"acceptance_radius_m": "wide"}, "acceptance_radius_m"),
+    ({"noise": NOISE, "estimator_tuning": {"q_pos": 0.01}}, "unknown key 'q_pos'"),
+    ({"noise": NOISE, "estimator_tuning": {"p0_current_m_s": 0.01}}, "unknown key 'p0_current_m_s'"),
+    ({"noise": NOISE, "estimator_tuning": {"q_position_m": 0.0}}, "estimator_tuning.q_position_m"),
+    ({"noise": NOISE, "estimator_tuning": 0.01}, "mapping"),
+    ({"estimator_tuning": {"q_position_m": 0.01}}, "has none"),
 ])
 def test_bad_scenario(bad, fragment):
     with pytest.raises(ConfigError, match=fragment):
@@ -226,6 +231,34 @@ def test_the_current_prior_spread_sets_where_the_offset_free_ekf_starts(params):
     assert worst[0.1] > 0.04 and worst[0.02] < 0.5 * worst[0.1]   # measured 0.058 and 0.022
     with pytest.raises(ConfigError, match="current_prior_sigma_m_s"):
         load_mpc_settings(overrides={"current_prior_sigma_m_s": -0.01})
+
+
+def test_a_scenario_tunes_the_filter_and_its_process_noise_sets_how_far_it_trusts_the_fixes(params):
+    # Position fixes of 0.1 m each 0.4 s on the uturn course (no current, the six-state EKF). With a
+    # position random walk as large as the fixes (q_position_m 0.1) the filter follows them: a
+    # random walk alone (q = r) would give sigma^2 = r^2 (sqrt(5) - 1) / 2 after each fix, 0.0786 m a
+    # coordinate, 0.111 m in the plane (the raw fixes 0.141), and the model's velocity can only
+    # help. With less process noise than the default it averages more fixes.
+    from kbctrl.campaign.scenario import setup_run
+    from kbctrl.mpc.course import load_course
+    from kbctrl.mpc.mission import run_mission
+    from kbctrl.mpc.nmpc import load_mpc_settings
+    settings = load_mpc_settings(params=params)
+    rms = {}
+    for name, tuning in (("default", None), ("loose", {"q_position_m": 0.1}),
+                         ("tight", {"q_position_m": 0.002, "q_velocity_m_s": 0.002})):
+        sc = Scenario.from_dict({"course": "configs/paths/uturn.yaml", "seed": 3, "t_max_s": 40.0, "noise": NOISE,
+                                 "estimator": "ekf", **({"estimator_tuning": tuning} if tuning else {})})
+        course = sc.start(load_course(sc.resolved(sc.course)))
+        run = setup_run(sc, params, settings, course)
+        q = np.sqrt(np.diag(run.sensor.Q))
+        assert q[0] == q[1] == (tuning or {}).get("q_position_m", 0.01)
+        run_mission(params, course, settings, t_max_s=sc.t_max_s, plant=run.plant, mpc=run.mpc, sensor=run.sensor)
+        t, err = np.asarray(run.sensor.log["t"]), np.asarray(run.sensor.log["s_err"])
+        rms[name] = float(np.sqrt(np.mean(np.sum(err[t > 10.0, :2] ** 2, axis=1))))
+    walk = math.sqrt(2.0 * 0.1 * 0.1 * (math.sqrt(5.0) - 1.0) / 2.0)
+    assert 0.8 * walk < rms["loose"] < 1.05 * walk            # measured 0.100 against 0.111
+    assert rms["default"] < 0.6 * rms["loose"] and rms["tight"] < 0.7 * rms["default"]   # 0.048, 0.024
 
 
 def test_a_scenario_can_set_every_waypoints_circle():

@@ -27,6 +27,9 @@ What a scenario can switch on (all off by default):
 * ``estimator``: ``"truth"`` (the true state, no filter), ``"ekf"`` (the
   vessel's six states) or ``"ekf-current"`` (offset-free: the filter also
   estimates the current, and the MPC predicts with the estimate).
+* ``estimator_tuning``: the filter's process noise and initial spread in place of
+  :class:`kbctrl.mpc.estimator.EKFTuning`'s defaults (``{q_position_m: 0.005}``;
+  the current's initial spread is the MPC setting ``current_prior_sigma_m_s``).
 """
 from __future__ import annotations
 
@@ -51,6 +54,8 @@ from kbctrl.sim.disturbance import CurrentField, Sensor
 from kbctrl.sim.simulator import Simulator
 
 ESTIMATORS = ("truth", "ekf", "ekf-current")
+TUNING_KEYS = tuple(f.name for f in dataclasses.fields(EKFTuning) if f.name != "p0_current_m_s")
+"""What ``estimator_tuning`` may set: the current's initial spread is the MPC's ``current_prior_sigma_m_s``."""
 SCALABLE = ("c_t", "c_d_surge", "c_dc", "c_d_fin", "m_kg", "i_z_kg_m2", "a_surge", "a_sway", "a_yaw",
             "k_munk", "k_lift")
 COUPLED_ONLY = ("k_munk", "k_lift")
@@ -92,6 +97,9 @@ class Scenario:
     acceptance_radius_m: float | None = None
     """Every waypoint's acceptance radius (m) in place of the course file's: one spec's circles
     (a tank's 0.25 m) on any course."""
+    estimator_tuning: dict | None = None
+    """The EKF's process noise and initial velocity spread (keys of :data:`TUNING_KEYS`, each > 0),
+    in place of :class:`kbctrl.mpc.estimator.EKFTuning`'s defaults."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -172,6 +180,16 @@ class Scenario:
                     raise ConfigError(f"{where}: plant_terms.{key} must be true or false, got {b!r}")
         if self.estimator is not None and self.estimator not in ESTIMATORS:
             raise ConfigError(f"{where}: 'estimator' must be one of {', '.join(ESTIMATORS)}, got {self.estimator!r}")
+        if self.estimator_tuning is not None:
+            if not isinstance(self.estimator_tuning, dict):
+                raise ConfigError(f"{where}: 'estimator_tuning' must be a mapping of {', '.join(TUNING_KEYS)}, "
+                                  f"got {self.estimator_tuning!r}")
+            if self.estimator_name == "truth":
+                raise ConfigError(f"{where}: 'estimator_tuning' tunes a filter, but the run has none "
+                                  f"(estimator: truth; give noise or an ekf estimator)")
+            check_keys(self.estimator_tuning, f"{where}: estimator_tuning", required=(), optional=TUNING_KEYS)
+            for key, value in self.estimator_tuning.items():
+                number(value, f"{where}: estimator_tuning.{key}", positive=True)
         for key, value in self.plant_scale.items():
             if key not in SCALABLE:
                 raise ConfigError(f"{where}: plant_scale '{key}' is not a scalable parameter "
@@ -234,7 +252,8 @@ def setup_run(sc, params, settings, course) -> RunSetup:
         observer = EKFObserver(params, settings.dt_s, sensor, estimate_current=(estimator == "ekf-current"),
                                fidelity=sc.fidelity,
                                current_prior=(settings.current_prior_north_m_s, settings.current_prior_east_m_s),
-                               tuning=EKFTuning(p0_current_m_s=settings.current_prior_sigma_m_s))
+                               tuning=EKFTuning(p0_current_m_s=settings.current_prior_sigma_m_s,
+                                                **{k: float(v) for k, v in (sc.estimator_tuning or {}).items()}))
     return RunSetup(plant, mpc, observer)
 
 
