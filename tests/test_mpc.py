@@ -119,6 +119,37 @@ def test_time_limit_ends_an_unfinished_run(params, settings):
     assert s["time_s"] == pytest.approx(20.0) and s["n_steps"] == math.ceil(20.0 / settings.dt_s)
 
 
+def test_a_replan_extends_the_default_time_limit_up_to_twice_the_first():
+    from kbctrl.mpc.mission import replanned_t_max_s
+    # by hand: twice the new plan plus a minute from the replan, kept if shorter, capped at twice the first
+    assert replanned_t_max_s(100.0, 100.0, 50.0, 40.0) == pytest.approx(190.0)
+    assert replanned_t_max_s(100.0, 100.0, 10.0, 10.0) == pytest.approx(100.0)   # 90 s: the limit stays
+    assert replanned_t_max_s(190.0, 100.0, 60.0, 100.0) == pytest.approx(200.0)
+
+
+def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limit(tmp_path):
+    # A vessel the project does not ship (hull 0.70 m, fin 0.45 x 0.10 m, 8 kg), coupled fidelity, on
+    # the slalom: its backing legs after forward arcs fail, three stuck replans later it plans forwards
+    # only at t = 119 s, a 173 s plan, past the first limit (282.8 s = 2 x 111.3 + 60). The replan's
+    # limit lets it finish (297.7 s, measured); an explicit limit is kept as given.
+    import yaml
+
+    from kbctrl.model.params import load_params
+    data = yaml.safe_load((REPO / "configs" / "knifebot.yaml").read_text())
+    for key, value in dict(l_hull=0.70, w_hull=0.11, h_hull=0.18, l_fin=0.45, h_fin=0.10, l_te=0.25,
+                           h_ref=0.05, mass=8.0, i_z=0.33).items():
+        data[key]["value"] = value
+    (tmp_path / "large.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    large = load_params(tmp_path / "large.yaml")
+    settings = load_mpc_settings(params=large)
+    res = run_mission(large, load_course("slalom"), settings, fidelity="coupled")
+    s = res.summary()
+    first = 2.0 * s["planned_time_s"] + 60.0
+    assert s["finished"] and s["replans"] >= 3 and s["time_s"] > first and first < s["t_max_s"] <= 2 * first
+    held = run_mission(large, load_course("slalom"), settings, fidelity="coupled", t_max_s=first).summary()
+    assert not held["finished"] and held["t_max_s"] == first and held["time_s"] == pytest.approx(first, abs=0.4)
+
+
 def _square_nlp(params, settings):
     """One NLP on the square course: its OCP, the initial plan, the parameters and IPOPT's solution."""
     st = settings.replace(osqp_eps=1e-6, osqp_max_iter=50000, guidance="los", sqp_step_tol=0.0)

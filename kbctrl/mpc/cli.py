@@ -76,8 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     t_max = args.t_max if args.t_max is not None else default_t_max_s(course, settings, mpc.planned_time_s(s0))
 
     progress = Progress(t_max, not args.quiet)
-    res = run_mission(params, course, settings, solver=solver, t_max_s=t_max, rays=args.rays, on_step=progress,
-                      fidelity=args.fidelity, mpc=mpc)
+    # Without --t-max the run's own default, which a replan extends (the progress bar's scale stays the first).
+    res = run_mission(params, course, settings, solver=solver, t_max_s=args.t_max, rays=args.rays,
+                      on_step=progress, fidelity=args.fidelity, mpc=mpc)
     progress.close()
     summary = res.summary()
     summary.update({"waypoints_file": str(args.waypoints), "rays": args.rays})
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quiet:
         return 0
     s = summary
-    state = "finished" if s["finished"] else f"NOT finished within {t_max:.0f} s"
+    state = "finished" if s["finished"] else f"NOT finished within {s['t_max_s']:.0f} s"
     print(f"kbctrl.mpc [{solver}{', rays' if args.rays else ''}, {args.fidelity} fidelity] {course.name}: {state}: "
           f"{s['waypoints_reached']}/{s['waypoints_total']} waypoints in {s['time_s']:.1f} s")
     print(f"  cross-track RMS {s['cte_rms_m']:.3f} m, max {s['cte_max_m']:.3f} m; energy {s['energy_j']:.1f} J")

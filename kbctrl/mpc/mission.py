@@ -44,6 +44,13 @@ def default_t_max_s(course: Course, settings: MPCSettings, planned_time_s: float
     return limit if planned_time_s is None else max(limit, 2.0 * planned_time_s + 60.0)
 
 
+def replanned_t_max_s(limit_s: float, first_limit_s: float, t_s: float, planned_time_s: float) -> float:
+    """The default time limit after a replan at ``t_s`` whose plan takes ``planned_time_s``: at least
+    twice that plan plus a minute from the replan, as :func:`default_t_max_s` gives the first plan,
+    but never more than twice the first limit (a run that keeps replanning still ends)."""
+    return min(max(limit_s, t_s + 2.0 * planned_time_s + 60.0), 2.0 * first_limit_s)
+
+
 @dataclass
 class MissionResult:
     """One course run. ``log_*`` arrays have a row per MPC step; ``trajectory`` is the plant at 0.01 s."""
@@ -227,16 +234,22 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         With an observer that estimates the current, the MPC predicts with its estimate.
     on_step : callable, optional
         Called after every MPC step with (t, mpc), e.g. for a progress bar.
+    t_max_s : float, optional
+        The time limit (s). Default: :func:`default_t_max_s`, extended at each replan by
+        :func:`replanned_t_max_s`; the summary's ``t_max_s`` is the limit the run ended with.
     """
     settings = settings if settings is not None else (mpc.settings if mpc is not None
                                                       else load_mpc_settings(params=params))
     mpc = mpc or PathMPC(params, settings, course, solver=solver, rays=rays, fidelity=fidelity)
     plant = plant or Simulator(params, fidelity)
     s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
+    adaptive = t_max_s is None
     if t_max_s is None:
         t_max_s = default_t_max_s(course, settings, mpc.planned_time_s(s))
+    first_limit_s = t_max_s
     n_sub = int(round(settings.dt_s / plant.dt_s))
     n_max = int(math.ceil(t_max_s / settings.dt_s))
+    n_events = len(mpc.plan_events)
     s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
     a0 = mpc.a_prev.copy()
     plant.reset(a0)
@@ -277,6 +290,12 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         inputs.append(applied)
         s = traj[-1]
         k += 1
+        if adaptive and len(mpc.plan_events) > n_events:
+            # A replan: the default limit allows for the new plan (up to twice the first limit).
+            for e in mpc.plan_events[n_events:]:
+                t_max_s = replanned_t_max_s(t_max_s, first_limit_s, e.t_s, e.planned_time_s)
+            n_events = len(mpc.plan_events)
+            n_max = int(math.ceil(t_max_s / settings.dt_s))
         if on_step is not None:
             on_step(t + settings.dt_s, mpc)
     all_states = np.vstack(states)
