@@ -24,7 +24,7 @@ from kbctrl.mpc.flags import add_setting_flags, setting_flags
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
 from kbctrl.options import add_config, add_fidelity, check_writable, default_out, positive
 from kbctrl.progress import ProgressBar
-from kbctrl.resources import resolve, shipped_names
+from kbctrl.resources import shipped_names
 
 NOISE_KEYS = ("position_m", "heading_deg", "yaw_rate_deg_s")
 
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                         connect_wall_s=positive("--connect-timeout-s", args.connect_timeout_s))
     params = load_params(args.config)
     settings = load_mpc_settings(args.mpc, params, overrides=setting_flags(args))
-    course = load_course(resolve(args.waypoints, "course"))
+    course = load_course(args.waypoints)
     noise = load_noise(args.noise) if args.noise else None
     out = args.out or default_out(f"link-{course.name}")
     fixes = open_transport(tracker, listen=True, option="--tracker") if tracker else None

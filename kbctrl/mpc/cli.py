@@ -22,7 +22,7 @@ from kbctrl.mpc.mission import default_t_max_s, run_mission
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, PathMPC, load_mpc_settings
 from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, default_out
 from kbctrl.progress import ProgressBar
-from kbctrl.resources import resolve, shipped_names
+from kbctrl.resources import shipped_names
 
 
 def parse_args(argv):
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     check_writable(args.json, "--json")
     params = load_params(args.config)
     settings = load_mpc_settings(args.mpc, params, overrides=setting_flags(args))
-    course = load_course(resolve(args.waypoints, "course"))
+    course = load_course(args.waypoints)
     solver = args.solver or settings.solver
     if solver not in SOLVERS:
         raise UserError(f"--solver {solver!r}: expected one of {', '.join(SOLVERS)}")
