@@ -11,7 +11,7 @@ from kbctrl.mpc import guidance as G
 from kbctrl.mpc.course import Course, load_course
 from kbctrl.mpc.mission import run_mission
 from kbctrl.mpc.nmpc import MPCSettings, PathMPC, load_mpc_settings
-from kbctrl.mpc.tracking import PlanGuidance, TrackingSettings
+from kbctrl.mpc.tracking import WAYPOINT_CUSP_TOL_M, PlanGuidance, TrackingSettings
 from kbctrl.plan.turning import TurnLimits
 
 LIMITS = TurnLimits(r_forward_m=1.5, r_reverse_m=1.5, v_forward_m_s=0.14, v_reverse_m_s=0.084)
@@ -348,9 +348,14 @@ def test_the_vessel_turns_its_wave_at_a_cusp_on_a_waypoint_only_once_it_has_the_
     p = np.array([2.0 - 0.5 * tol, 0.0])
     g.progress.update(0.0, np.zeros(2), 1.0, p)
     st = g.stage_params(np.array([p, p, p]), p, 0.0, t_s=1.0)
-    assert g.active == 0 and st[0, G.DIR] == 1.0
-    # the predicted stages there do come to the cusp and turn (so the plan brakes for it) ...
-    assert st[1, G.DIR] == 1.0 and st[2, G.DIR] == -1.0
+    assert g.active == 0 and list(st[:, G.DIR]) == [1.0, 1.0, 1.0]
+    # the predicted stages there stay on the arriving leg too (the plan sails to the waypoint, not
+    # to 0.2 m short of it); a stage predicted past the cusp, or within WAYPOINT_CUSP_TOL_M of it,
+    # has come to it, and the stages after it turn (so the plan brakes at the cusp)
+    for at in (2.0 + 0.05, 2.0 - 0.5 * WAYPOINT_CUSP_TOL_M):
+        q = np.array([at, 0.0])
+        st = g.stage_params(np.array([p, q, q]), p, 0.0, t_s=1.0)
+        assert g.active == 0 and list(st[:, G.DIR]) == [1.0, 1.0, -1.0]
     # ... and once the vessel has the waypoint, it reverses at the tolerance as at any cusp
     q = np.array([2.0 - 0.02, 0.0])
     g.progress.update(1.0, p, 2.0, q)

@@ -223,15 +223,19 @@ class PlanGuidance(FollowsProgress):
         self._is_cusp_end = np.arange(len(self._leg_end)) < len(self._leg_end) - 1
         self._cusp_js = self._leg_end[self._is_cusp_end]
 
-    def _project(self, p: np.ndarray, j0: int, tol: float | None = None, vessel: bool = False,
+    def _project(self, p: np.ndarray, j0: int, tol: float | None = None,
                  d2: np.ndarray | None = None, base: int = 0) -> tuple[int, bool]:
         """Nearest sample to p from j0 on, within its leg and the window; and whether p has come to the leg's end.
 
         p has come to a cusp when it is less than ``tol`` (default ``cusp_tolerance_m``) short of it
-        along the arriving leg, or past it. The vessel's own position (``vessel``), at a cusp on a
-        waypoint it has not reached yet, only within ``WAYPOINT_CUSP_TOL_M`` of it: the predicted
-        stages still turn at the tolerance, so the plan brakes for the cusp, but the reference
-        stays forwards until the waypoint is there. ``d2``: p's squared distances to the samples
+        along the arriving leg, or past it. At a cusp on a waypoint not reached yet, only within
+        ``WAYPOINT_CUSP_TOL_M`` of it, the vessel's own position and the predicted stages alike:
+        the stages turn onto the next leg only where the prediction comes to the cusp itself or
+        passes it, so the plan sails to the waypoint and brakes there, and the vessel's
+        reference stays on the arriving leg until it has the waypoint. (With the stages turning
+        at ``cusp_tolerance_m``, 0.2 m, the plan braked 0.2 m short, and a vessel steering on an
+        estimate counted the waypoint at the edge of its circle, where the true position was
+        outside it in 3 of 50 tank slaloms.) ``d2``: p's squared distances to the samples
         from ``base`` on, where the caller has them.
         """
         leg = int(self.samples.leg[j0])
@@ -245,7 +249,7 @@ class PlanGuidance(FollowsProgress):
             j = j0 + int(d2[j0 - base:j1 + 1 - base].argmin())
         at_end = False
         tol = self.settings.cusp_tolerance_m if tol is None else tol
-        if vessel and self._is_cusp_end[leg] and self._cusp_wp[leg] >= self.active:
+        if self._is_cusp_end[leg] and self._cusp_wp[leg] >= self.active:
             tol = min(tol, WAYPOINT_CUSP_TOL_M)
         if self._is_cusp_end[leg] and self.samples.s_m[j_end] - self.samples.s_m[j] <= tol + self.settings.sample_m:
             along = float((self._xy[j_end] - p) @ self._t[j_end])   # > 0: short of the cusp
@@ -295,13 +299,13 @@ class PlanGuidance(FollowsProgress):
               > self.settings.current_change_m_s
               and t_s - self.events[-1].t_s >= self.settings.current_replan_s):
             self.replan(t_s, np.r_[xy0, psi0], "the current's estimate changed")
-        j, at_end = self._project(xy0, self._j, vessel=True)
+        j, at_end = self._project(xy0, self._j)
         if not at_end and self._last_xy is not None:
             # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there.
             leg = int(self.samples.leg[j])
             moved = float((xy0 - self._last_xy) @ self._t[self._leg_end[leg]])
             if moved <= 0.0:
-                j, at_end = self._project(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m, vessel=True)
+                j, at_end = self._project(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
         self._last_xy = xy0.copy()
         if at_end:
             j += 1   # over the cusp: the next leg starts with the same point, the other way
