@@ -27,7 +27,7 @@ from kbctrl.identify.logs import load_log
 from kbctrl.link import cli as link_cli
 from kbctrl.link.topside import Topside
 from kbctrl.mpc.course import Course, load_course
-from kbctrl.mpc.mission import run_mission
+from kbctrl.mpc.mission import default_t_max_s, replanned_t_max_s, run_mission
 from kbctrl.mpc.nmpc import load_mpc_settings
 from kbctrl.robot import cli as robot_cli
 from kbctrl.robot.robot import RobotSettings, SimRobot
@@ -330,6 +330,37 @@ def test_an_unsolvable_step_commands_the_stop(course_file, robots, tmp_path, par
     after = next(st for st in res.steps if st["t_s"] > stops[1]["t_s"] + 0.1)
     assert not after["failsafe"] and after["a"][0] > 0                         # the MPC steers again
     assert s["finished"]
+
+
+def test_a_replan_extends_the_default_time_limit_in_the_link_as_in_process(course_file, robots, tmp_path, params):
+    # A replan forced from a pose 8 m away (then one from the vessel's own, off that path): the
+    # default limit grows with the replans by replanned_t_max_s, over the link as in run_mission.
+    def far_replan(t, mpc):
+        if len(mpc.plan_events) == 1 and t >= 4.0:
+            mpc.guidance.replan(t, np.array([-6.0, -6.0, math.pi]), "forced (test)")
+
+    def expected(events, course, settings):
+        first = lim = default_t_max_s(course, settings, events[0]["planned_time_s"])
+        for e in events[1:]:
+            lim = replanned_t_max_s(lim, first, e["t_s"], e["planned_time_s"])
+        return first, lim
+
+    settings, course = load_mpc_settings(params=params), load_course(course_file)
+    robot = robots(tmp_path, scale=20)
+    transport = open_transport(parse_endpoint(robot.url, "--robot"), listen=False, option="--robot")
+    top = Topside(params, settings, course, transport, Clock(20), on_step=far_replan)
+    try:
+        s = top.run().summary()
+    finally:
+        transport.close()
+    robot.stop()
+    local = run_mission(params, course, settings, on_step=far_replan).summary()
+    for run in (s, local):
+        assert [e["reason"] for e in run["plan_events"][:2]] == ["start", "forced (test)"]
+        assert run["replans"] >= 2   # the forced one, then one from the vessel's own pose
+        first, lim = expected(run["plan_events"], course, settings)
+        assert lim > first and run["t_max_s"] == pytest.approx(lim)
+        assert run["finished"] and run["time_s"] < run["t_max_s"]
 
 
 # ---------------------------------------------------------------- bad input: one line, exit 2

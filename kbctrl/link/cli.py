@@ -21,6 +21,7 @@ from kbctrl.model.config import check_keys, number, read_yaml
 from kbctrl.model.params import load_params
 from kbctrl.mpc.course import load_course
 from kbctrl.mpc.flags import add_setting_flags, setting_flags
+from kbctrl.mpc.mission import T_MAX_HELP
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, load_mpc_settings
 from kbctrl.options import add_config, add_fidelity, check_writable, default_out, positive
 from kbctrl.progress import ProgressBar
@@ -48,7 +49,7 @@ def parse_args(argv):
     ap.add_argument("--noise", type=Path, metavar="YAML",
                     help="the sensor noise the EKF assumes when the robot sends no velocities "
                          "{position_m, heading_deg, yaw_rate_deg_s} (default: configs/campaigns/noise.yaml's)")
-    ap.add_argument("--t-max", type=float, help="time limit in s (default: from the course's length)")
+    ap.add_argument("--t-max", type=float, help=T_MAX_HELP)
     ap.add_argument("--stale-s", type=float, default=LinkSettings.stale_s, metavar="S",
                     help=f"stop when a sample's state is this late (simulated s); default {LinkSettings.stale_s:g}")
     ap.add_argument("--link-timeout-s", type=float, default=LinkSettings.link_timeout_s, metavar="S",

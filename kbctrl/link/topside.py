@@ -19,7 +19,8 @@ failsafe stop and records why. It never repeats an old command: every command li
 computed at its sample, from a state no older than ``stale_s``.
 
 The run ends when the MPC has passed its last waypoint, at the time limit
-(:func:`kbctrl.mpc.mission.default_t_max_s`), or after the link has been lost for
+(:func:`kbctrl.mpc.mission.default_t_max_s`, extended at each replan as in the in-process
+mission, unless ``--t-max`` gives one), or after the link has been lost for
 ``abort_s``; then the topside sends a final stop.
 """
 from __future__ import annotations
@@ -53,7 +54,7 @@ from kbctrl.model.geometry import ssa
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc.course import Course
 from kbctrl.mpc.estimator import EKFObserver
-from kbctrl.mpc.mission import default_t_max_s, time_stats_ms
+from kbctrl.mpc.mission import TimeLimit, plan_summary, time_stats_ms
 from kbctrl.mpc.nmpc import MPCSettings, PathMPC
 from kbctrl.mpc.progress import WaypointProgress
 from kbctrl.sim.simulator import SimResult, Simulator
@@ -139,6 +140,9 @@ class LinkResult:
     failsafe: list[dict]
     counts: dict
     planned_time_s: float | None = None
+    plan_events: list = field(default_factory=list)
+    """The controller's (re)plans (:class:`kbctrl.mpc.tracking.PlanEvent`)."""
+    missed_approaches: int = 0
     qp_hot_start: dict | None = None
     """HPIPM's hot starts (:attr:`kbctrl.mpc.nmpc.PathMPC.qp_hot_start`)."""
     qp_blasfeo: str | None = None
@@ -201,6 +205,7 @@ class LinkResult:
             "waypoint_final_gate": self.settings.waypoint_final_gate,
             "guidance": self.settings.guidance,
             "planned_time_s": self.planned_time_s,
+            **plan_summary(self.plan_events, self.missed_approaches),
             "robot_t0_s": self.robot_t0_s,
             "clock_rate": self.clock_rate,
             "link_latency_ms": stats(rtt),
@@ -258,7 +263,9 @@ class Topside:
         The sensor noise the EKF assumes ({position_m, heading_deg, yaw_rate_deg_s}),
         used when the robot does not send the whole state.
     t_max_s : float, optional
-        Time limit; default :func:`kbctrl.mpc.mission.default_t_max_s`.
+        Time limit (s), hard. Default: :func:`kbctrl.mpc.mission.default_t_max_s`, extended at
+        each replan as in :func:`kbctrl.mpc.mission.run_mission` (:class:`kbctrl.mpc.mission.TimeLimit`);
+        the summary's ``t_max_s`` is the limit the run ended with.
     on_step : callable, optional
         Called after every sample with (t, mpc).
     """
@@ -473,14 +480,14 @@ class Topside:
         first = self.newest
         t0 = first.msg.t_s
         s0, _ = self._measured(first)
-        t_max = self.t_max_s if self.t_max_s is not None else default_t_max_s(self.course, st, planned)
+        limit = TimeLimit(self.t_max_s, self.course, st, planned, mpc.plan_events)
         steps: list[dict] = []
         k = 0
         ended = "time limit"
         used_t: float | None = None
         while True:
             t_due = t0 + k * dt
-            if t_due - t0 > t_max + 1e-9:
+            if t_due - t0 > limit.s + 1e-9:
                 break
             # wait for the sample's state, or until it is stale
             while not self._ready(t_due):
@@ -585,6 +592,7 @@ class Topside:
                     steps.append(step)
                     break
             steps.append(step)
+            limit.extend(mpc.plan_events)   # a replan extends the default limit, as in run_mission
             if self.on_step is not None:
                 self.on_step(t + dt, mpc)
             # the next sample; when late, the next one still ahead on the robot's clock
@@ -594,7 +602,7 @@ class Topside:
         w_end = self.clock.now() + self.link.link_timeout_s
         while final not in self.acked and self.clock.now() < w_end:
             self._poll(self.clock.wall_s(0.02))
-        return self._result(t0, t_max, ended, steps, estimator, planned)
+        return self._result(t0, limit.s, ended, steps, estimator, planned)
 
     def _result(self, t0: float, t_max: float, ended: str, steps: list[dict], estimator: str,
                 planned: float | None) -> LinkResult:
@@ -662,4 +670,6 @@ class Topside:
             counts={**self.counts, "robot_errors": dict(self.robot_errors)}, planned_time_s=planned,
             bytes_up=self.transport.bytes_received, bytes_down=self.transport.bytes_sent, duration_s=duration,
             state_ages_s=list(self.state_ages), robot_t0_s=t0, clock_rate=rate,
-            qp_hot_start=self.mpc.qp_hot_start, qp_blasfeo=self.mpc.qp_blasfeo)
+            qp_hot_start=self.mpc.qp_hot_start, qp_blasfeo=self.mpc.qp_blasfeo,
+            plan_events=list(self.mpc.plan_events),
+            missed_approaches=getattr(self.mpc.guidance, "missed_approaches", 0))

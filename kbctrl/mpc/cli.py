@@ -18,7 +18,7 @@ from kbctrl.io import write_json
 from kbctrl.model.params import load_params
 from kbctrl.mpc.course import load_course
 from kbctrl.mpc.flags import add_setting_flags, setting_flags
-from kbctrl.mpc.mission import default_t_max_s, run_mission
+from kbctrl.mpc.mission import T_MAX_HELP, default_t_max_s, run_mission
 from kbctrl.mpc.nmpc import DEFAULT_MPC_CONFIG, SOLVERS, PathMPC, load_mpc_settings
 from kbctrl.options import add_config, add_fidelity, add_outputs, check_writable, default_out
 from kbctrl.progress import ProgressBar
@@ -34,7 +34,7 @@ def parse_args(argv):
     ap.add_argument("--mpc", type=Path, default=DEFAULT_MPC_CONFIG, help="MPC settings (YAML)")
     ap.add_argument("--solver", choices=SOLVERS, help="the NMPC's solver (default: the MPC config's, rti)")
     add_fidelity(ap, "model fidelity of the plant and of the MPC's prediction (default: paper)")
-    ap.add_argument("--t-max", type=float, help="time limit in s (default: from the course's length)")
+    ap.add_argument("--t-max", type=float, help=T_MAX_HELP)
     ap.add_argument("--rays", action="store_true", help="keep x_br on the robot's ray positions k L_fin / 15")
     add_setting_flags(ap)
     add_outputs(ap)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -49,6 +49,48 @@ def replanned_t_max_s(limit_s: float, first_limit_s: float, t_s: float, planned_
     twice that plan plus a minute from the replan, as :func:`default_t_max_s` gives the first plan,
     but never more than twice the first limit (a run that keeps replanning still ends)."""
     return min(max(limit_s, t_s + 2.0 * planned_time_s + 60.0), 2.0 * first_limit_s)
+
+
+def plan_summary(plan_events: Sequence, missed_approaches: int) -> dict:
+    """The summary JSON's keys of the plans, of ``kbctrl mpc`` and ``kbctrl link`` alike: ``replans``,
+    ``missed_approaches`` and ``plan_events`` (each (re)plan's time, reason, first waypoint, wall
+    time, planned time and backing length)."""
+    return {"replans": max(0, len(plan_events) - 1),
+            "missed_approaches": missed_approaches,
+            "plan_events": [{"t_s": e.t_s, "reason": e.reason, "from_waypoint": e.from_waypoint,
+                             "plan_ms": 1e3 * e.plan_s, "planned_time_s": e.planned_time_s,
+                             "reverse_length_m": e.reverse_length_m} for e in plan_events]}
+
+
+T_MAX_HELP = ("time limit in s, hard (default: 2.5 times the course at u_ref, at least twice the plan, plus a "
+              "minute; extended at each replan, up to twice that)")
+"""The ``--t-max`` flag's help, of ``kbctrl mpc`` and ``kbctrl link`` alike."""
+
+
+class TimeLimit:
+    """A run's time limit (s), as the in-process mission and the topside link keep it alike.
+
+    An explicit limit (``explicit_s``) is hard. Without one the limit is
+    :func:`default_t_max_s` of the first plan, and each replan extends it by
+    :func:`replanned_t_max_s` (:meth:`extend`, after every sample, with the controller's
+    plan events).
+    """
+
+    def __init__(self, explicit_s: float | None, course: Course, settings: MPCSettings,
+                 planned_time_s: float | None, plan_events: Sequence = ()):
+        self.adaptive = explicit_s is None
+        self.s = float(explicit_s) if explicit_s is not None else default_t_max_s(course, settings, planned_time_s)
+        self.first_s = self.s
+        self._seen = len(plan_events)
+
+    def extend(self, plan_events: Sequence) -> bool:
+        """Take the replans among ``plan_events`` since the last call; True when the limit moved."""
+        before = self.s
+        if self.adaptive:
+            for e in plan_events[self._seen:]:
+                self.s = replanned_t_max_s(self.s, self.first_s, e.t_s, e.planned_time_s)
+        self._seen = len(plan_events)
+        return self.s != before
 
 
 @dataclass
@@ -156,11 +198,7 @@ class MissionResult:
             "guidance": self.settings.guidance,
             "planned_time_s": (self.plan_events[0].planned_time_s if self.plan_events
                                else self.reference_plan_time_s),
-            "replans": max(0, len(self.plan_events) - 1),
-            "missed_approaches": self.missed_approaches,
-            "plan_events": [{"t_s": e.t_s, "reason": e.reason, "from_waypoint": e.from_waypoint,
-                             "plan_ms": 1e3 * e.plan_s, "planned_time_s": e.planned_time_s,
-                             "reverse_length_m": e.reverse_length_m} for e in self.plan_events],
+            **plan_summary(self.plan_events, self.missed_approaches),
         }
 
     def cost_gap_summary(self) -> dict | None:
@@ -243,13 +281,12 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
     mpc = mpc or PathMPC(params, settings, course, solver=solver, rays=rays, fidelity=fidelity)
     plant = plant or Simulator(params, fidelity)
     s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
-    adaptive = t_max_s is None
-    if t_max_s is None:
-        t_max_s = default_t_max_s(course, settings, mpc.planned_time_s(s))
-    first_limit_s = t_max_s
+    # (the first plan, for the default limit, is made here only without an explicit limit: with one
+    # it is made at the first sample, for the current the estimator then gives)
+    limit = TimeLimit(t_max_s, course, settings, mpc.planned_time_s(s) if t_max_s is None else None,
+                      mpc.plan_events)
     n_sub = int(round(settings.dt_s / plant.dt_s))
-    n_max = int(math.ceil(t_max_s / settings.dt_s))
-    n_events = len(mpc.plan_events)
+    n_max = int(math.ceil(limit.s / settings.dt_s))
     s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
     a0 = mpc.a_prev.copy()
     plant.reset(a0)
@@ -290,12 +327,9 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         inputs.append(applied)
         s = traj[-1]
         k += 1
-        if adaptive and len(mpc.plan_events) > n_events:
+        if limit.extend(mpc.plan_events):
             # A replan: the default limit allows for the new plan (up to twice the first limit).
-            for e in mpc.plan_events[n_events:]:
-                t_max_s = replanned_t_max_s(t_max_s, first_limit_s, e.t_s, e.planned_time_s)
-            n_events = len(mpc.plan_events)
-            n_max = int(math.ceil(t_max_s / settings.dt_s))
+            n_max = int(math.ceil(limit.s / settings.dt_s))
         if on_step is not None:
             on_step(t + settings.dt_s, mpc)
     all_states = np.vstack(states)
@@ -325,7 +359,7 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         log_prepared=np.array([lg.prepared for lg in steps], dtype=bool),
         log_overrun=np.array([lg.overrun for lg in steps], dtype=bool),
         log_ok=np.array([lg.ok for lg in steps]), log_stage_cost=np.array(log["cost"]), trajectory=trajectory,
-        t_max_s=t_max_s, violations=input_violations(a_solver, a_prev, settings, mpc.params),
+        t_max_s=limit.s, violations=input_violations(a_solver, a_prev, settings, mpc.params),
         applied_violations=input_violations(log_inputs, applied_prev, settings, mpc.params),
         controller_reached_at_s=list(mpc.reached_at_s), log_inaccurate=np.array([lg.inaccurate for lg in steps]),
         cost_gaps=list(mpc.cost_gaps), plan_events=list(mpc.plan_events),
