@@ -41,7 +41,9 @@ for fid in FIDELITIES:
     build_ocp(settings, params, fid)
     print(f"{fid} OCP build with C code generation and gcc (empty cache): {time.perf_counter() - t0:.1f} s "
           f"(gcc: {sum(codegen.compile_seconds.values()) - gcc0:.1f} s)")
-print(f"horizon {settings.horizon} x {settings.dt_s} s = {settings.horizon * settings.dt_s:g} s")
+for fid in FIDELITIES:
+    n = settings.stages(params, fid)
+    print(f"{fid}: horizon {n} x {settings.dt_s} s = {n * settings.dt_s:g} s")
 print()
 head = (f"{'fidelity':8s} {'course':8s} {'solver':6s} {'median':>7s} {'p95':>7s} {'p99':>7s} {'max':>7s} {'fail':>5s} "
         f"{'steps':>6s} {'done':>5s} {'time s':>7s} {'cte rms':>8s} {'cost':>8s}")

@@ -146,7 +146,7 @@ solvers = [q for q in args.qp if VARIANTS.get(q, (q,))[0] in installed]
 for q in args.qp:
     if VARIANTS.get(q, (q,))[0] not in installed:
         print(f"qp solver {q}: its package is not installed, skipped", flush=True)
-settings0 = load_mpc_settings(params=params)
+settings0 = load_mpc_settings(params=params).for_model(params, fid)   # the horizon kbctrl's MPC of this model runs
 print(f"fidelity {fid}; horizon {settings0.horizon} x {settings0.dt_s} s; targets: feedback median <= "
       f"{FEEDBACK_MEDIAN_MS} ms, p99 <= {FEEDBACK_P99_MS} ms; whole step median <= {STEP_MEDIAN_MS} ms, "
       f"p99 <= {STEP_P99_MS} ms; <= {DOMPC_RATIO} of do-mpc")

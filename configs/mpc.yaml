@@ -6,6 +6,13 @@ dt_s: 0.4           # MPC sample time: the yaw dynamics' time constants are 3-10
 horizon: 25         # stages: 25 x 0.4 s = 10 s of prediction. A 90 deg turn takes ~13 s at full authority; with
                     # a 6 s horizon the MPC turned myopic (it slowed down in a turn downstream of a current, where
                     # every metre swum first takes it further off), with 10 s it completes its turns (measured)
+horizon_yaw_reversals: 1.6  # ... and at least this many of the model's yaw reversal times (from its tightest turn one
+                    # way, full deflection the other, until the yaw rate comes through zero: kbctrl.sim.steady.
+                    # yaw_reversal_s, at the plan's wave frequency; 0: horizon alone). The paper model reverses in
+                    # 3.8 s and keeps 25 stages; the coupled fidelity's yaw runs on (8.9 s): 36 stages, 14.4 s.
+                    # 40 random tank courses, coupled, time / reference median, max, over 1.25: 25 stages 1.16, 2.60,
+                    # 14 (seed 0), 1.12, 2.33, 17 (seed 1); 35: 1.11, 1.56, 9 and 1.12, 1.75, 10; 45 (the first 28
+                    # of seed 0): the same as 35 (7 over 1.25 either way, 0.3 % longer); 25 x 0.5 s: 1.17, 1.88, 13
 rk4_substeps: 1     # RK4 steps per stage in the prediction: at 0.4 s the fastest mode (surge, ~1 /s) is resolved
 solver: rti         # rti: SQP real-time iteration, its QP by qp_solver (default); ipopt: the full NLP to convergence (reference)
 

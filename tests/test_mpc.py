@@ -119,6 +119,31 @@ def test_time_limit_ends_an_unfinished_run(params, settings):
     assert s["time_s"] == pytest.approx(20.0) and s["n_steps"] == math.ceil(20.0 / settings.dt_s)
 
 
+def test_the_horizon_covers_the_model_s_yaw_reversal(params):
+    # At least horizon_yaw_reversals times the yaw reversal time at the plan's wave frequency: the
+    # paper model (3.8 s) keeps the 25 stages, the coupled one, whose yaw runs on, gets more; and a
+    # controller of that model runs them (its OCP, its settings, the summary).
+    from kbctrl.mpc.nmpc import speed_per_hz
+    from kbctrl.sim.steady import yaw_reversal_s
+    s = load_mpc_settings(params=params)
+    f_plan = s.plan_speed_m_s / speed_per_hz(params)
+    t = {fid: yaw_reversal_s(params, f_plan, s.alpha_max_deg, fid) for fid in ("paper", "coupled")}
+    assert s.horizon_yaw_reversals * t["paper"] < s.horizon * s.dt_s < s.horizon_yaw_reversals * t["coupled"]
+    assert s.stages(params, "paper") == s.horizon == 25
+    n = math.ceil(s.horizon_yaw_reversals * t["coupled"] / s.dt_s)
+    assert s.stages(params, "coupled") == n and n * s.dt_s >= s.horizon_yaw_reversals * t["coupled"] > (n - 1) * s.dt_s
+    assert s.replace(horizon_yaw_reversals=0.0).stages(params, "coupled") == 25
+    assert s.replace(horizon=n + 5).stages(params, "coupled") == n + 5
+    # a slower wave: the same vessel reverses its yaw more slowly, and is planned slower
+    slow = s.replace(plan_speed_m_s=0.1)
+    assert slow.stages(params, "coupled") == math.ceil(s.horizon_yaw_reversals * t["coupled"] * 2.0 / s.dt_s - 1e-9)
+    course = Course.from_waypoints([(2.0, 0.0)], acceptance_radius_m=0.3)
+    mpc = PathMPC(params, s, course, fidelity="coupled")
+    assert mpc.ocp.N == mpc.settings.horizon == n and len(mpc.ocp.iz) == n + 1
+    summary = run_mission(params, course, s, fidelity="coupled", t_max_s=2.0).summary()
+    assert summary["horizon"] == n and summary["horizon_s"] == pytest.approx(n * s.dt_s)
+
+
 def test_a_replan_extends_the_default_time_limit_up_to_twice_the_first():
     from kbctrl.mpc.mission import replanned_t_max_s
     # by hand: twice the new plan plus a minute from the replan, kept if shorter, capped at twice the first
@@ -131,7 +156,9 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
     # A vessel the project does not ship (hull 0.70 m, fin 0.45 x 0.10 m, 8 kg), coupled fidelity, on
     # the slalom: its backing legs after forward arcs fail, three stuck replans later it plans forwards
     # only at t = 119 s, a 173 s plan, past the first limit (282.8 s = 2 x 111.3 + 60). The replan's
-    # limit lets it finish (297.7 s, measured); an explicit limit is kept as given.
+    # limit lets it finish (297.7 s, measured); an explicit limit is kept as given. That is with the
+    # 10 s horizon of 25 stages alone (horizon_yaw_reversals 0): with the default horizon over 1.6 of
+    # its yaw reversal times (39 stages) it backs well enough to finish in 137.2 s after one replan (measured).
     import yaml
 
     from kbctrl.model.params import load_params
@@ -141,9 +168,10 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
         data[key]["value"] = value
     (tmp_path / "large.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     large = load_params(tmp_path / "large.yaml")
-    settings = load_mpc_settings(params=large)
+    settings = load_mpc_settings(params=large).replace(horizon_yaw_reversals=0.0)
     res = run_mission(large, load_course("slalom"), settings, fidelity="coupled")
     s = res.summary()
+    assert s["horizon"] == 25
     first = 2.0 * s["planned_time_s"] + 60.0
     assert s["finished"] and s["replans"] >= 3 and s["time_s"] > first and first < s["t_max_s"] <= 2 * first
     held = run_mission(large, load_course("slalom"), settings, fidelity="coupled", t_max_s=first).summary()
@@ -228,7 +256,9 @@ def test_coupled_fidelity_finishes_against_the_unstable_plant(params, settings, 
     res = run_mission(params, course, settings, fidelity="coupled")
     s = res.summary()
     assert s["fidelity"] == s["plant_fidelity"] == "coupled" and all(s["plant_terms"].values())
-    assert s["finished"] and s["time_s"] < 0.5 * res.t_max_s and s["solver_failures"] == 0
+    # (with the LOS guidance, at the coupled model's 36-stage horizon, measured: close 97.2 s of a
+    # 188.6 s limit, behind 98.8 of 274.3; at 25 stages 80.6 and 119.3)
+    assert s["finished"] and s["time_s"] < 0.6 * res.t_max_s and s["solver_failures"] == 0
     check_logged_inputs(res, settings, params)
     # The plant really was the coupled model: its inputs replayed in a coupled simulator give its
     # trajectory again, and in the paper model a different one.
@@ -266,12 +296,13 @@ def test_cli_fidelity_is_recorded_and_a_bad_one_refused(tmp_path):
 
 def test_cli_set_replaces_any_setting_and_refuses_a_bad_one(tmp_path):
     runs = {}
-    for tag, extra in (("set", ["--set", "horizon=15", "--set", "plan_speed_m_s=0.16"]), ("shipped", [])):
+    for tag, extra in (("set", ["--set", "horizon=22", "--set", "plan_speed_m_s=0.16"]), ("shipped", [])):
         proc = run_module("kbctrl.mpc", "--waypoints", "close", *extra, "--t-max", "2", "--out", str(tmp_path / tag),
                           "--json", str(tmp_path / f"{tag}.json"), "--quiet")
         assert proc.returncode == 0, proc.stderr
         runs[tag] = json.loads((tmp_path / f"{tag}.json").read_text())
-    assert runs["set"]["horizon"] == 15 and runs["shipped"]["horizon"] == 25
+    # (22 stages, above the 20 the yaw reversal asks for at 0.16 m/s, 1.9 Hz: horizon_yaw_reversals)
+    assert runs["set"]["horizon"] == 22 and runs["shipped"]["horizon"] == 25
     # the plan at 0.16 m/s takes longer than the shipped 0.20 m/s one, by up to 0.20 / 0.16 (backing is as fast)
     ratio = runs["set"]["planned_time_s"] / runs["shipped"]["planned_time_s"]
     assert 1.05 < ratio <= 0.20 / 0.16 + 1e-9, ratio

@@ -7,6 +7,7 @@ import pytest
 
 from kbctrl.model.fin import alpha_from_theta_end
 from kbctrl.model.geometry import fit_circle, ssa
+from kbctrl.sim import steady
 from kbctrl.sim.simulator import Schedule, Simulator
 from kbctrl.sim.steady import min_turn_radius, steady_state, tightest_turn, turn_in_distance_m, velocity_poles
 
@@ -160,6 +161,27 @@ def test_turn_in_distance_scales_with_the_yaw_inertia_not_the_wave(params):
     heavier = turn_in_distance_m(params.replace(m_kg=3.6, i_z_kg_m2=0.07))
     assert heavier > 1.3 * d
     assert min_turn_radius(params.replace(m_kg=3.6, i_z_kg_m2=0.07)) == pytest.approx(min_turn_radius(params), rel=1e-6)
+
+
+@pytest.mark.parametrize("fidelity", ["paper", "coupled"])
+def test_yaw_reversal_from_the_simulated_run_and_its_scaling_with_f(params, fidelity):
+    # From the tightest steady turn, the trailing segment deflected as far the other way: the time
+    # the yaw rate takes through zero, against the same run through the Simulator; times scale
+    # with 1/f (every force with V_wave^2), and the coupled fidelity's yaw, which runs on, takes
+    # over twice as long as the paper model's.
+    _, (f, x_br, alpha) = tightest_turn(params, fidelity=fidelity)
+    turn = steady_state(params, (f, x_br, alpha), fidelity)
+    t_rev = steady.yaw_reversal_s(params, fidelity=fidelity)
+    res = Simulator(params, fidelity).run(np.array([0.0, 0.0, 0.0, turn.u, turn.v, turn.r]),
+                                          Schedule((0.0,), ((f, x_br, -alpha),)), 60.0)
+    r = res.states[:, 5]
+    k = int(np.argmax(np.sign(r) != np.sign(turn.r)))
+    assert k > 0
+    t_sim = res.t_s[k - 1] + (res.t_s[k] - res.t_s[k - 1]) * r[k - 1] / (r[k - 1] - r[k])
+    assert t_rev == pytest.approx(t_sim, rel=1e-6)
+    assert steady.yaw_reversal_s(params, 1.5, fidelity=fidelity) == pytest.approx(t_rev * f / 1.5, rel=1e-12)
+    if fidelity == "coupled":
+        assert t_rev > 2.0 * steady.yaw_reversal_s(params, fidelity="paper")
 
 
 @pytest.mark.parametrize("fidelity", ["paper", "coupled"])

@@ -286,6 +286,7 @@ class Topside:
         self.t_max_s = t_max_s
         self.on_step = on_step
         self.mpc = PathMPC(params, self.settings, course, solver=solver, fidelity=fidelity)
+        self.settings = self.mpc.settings   # its model's horizon (MPCSettings.for_model)
         self.observer: EKFObserver | None = None
         self._sensor = _Measured(self.noise)
         # what has come in

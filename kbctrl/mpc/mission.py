@@ -279,6 +279,7 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
     settings = settings if settings is not None else (mpc.settings if mpc is not None
                                                       else load_mpc_settings(params=params))
     mpc = mpc or PathMPC(params, settings, course, solver=solver, rays=rays, fidelity=fidelity)
+    settings = mpc.settings   # as the controller runs them (its model's horizon: MPCSettings.for_model)
     plant = plant or Simulator(params, fidelity)
     s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
     # (the first plan, for the default limit, is made here only without an explicit limit: with one

@@ -66,7 +66,15 @@ from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, HPIPMBackend, OCPStructure, Q
 from kbctrl.mpc.tracking import PlanGuidance
 from kbctrl.plan.turning import astern_breaking_point, steers_astern, turn_limits
 from kbctrl.resources import shipped
-from kbctrl.sim.steady import min_turn_radius, steady_state, tightest_turn, turn_in_distance_m, velocity_poles
+from kbctrl.sim.steady import (
+    SteadyStateError,
+    min_turn_radius,
+    steady_state,
+    tightest_turn,
+    turn_in_distance_m,
+    velocity_poles,
+    yaw_reversal_s,
+)
 
 DEFAULT_MPC_CONFIG = shipped("mpc.yaml")
 SOLVERS = ("rti", "ipopt")
@@ -79,6 +87,27 @@ def speed_per_hz(params: VesselParams, fidelity: str = "paper", terms: CoupledTe
     """The steady straight speed per Hz of wave (m/s/Hz): the straight speed is linear in f (and the
     same in both fidelities, whose extra terms vanish at v = r = 0)."""
     return float(steady_state(params, (1.0, 0.0, 0.0), fidelity, terms).u)
+
+
+@functools.lru_cache(maxsize=32)
+def horizon_stages(params: VesselParams, horizon: int, yaw_reversals: float, dt_s: float, speed_m_s: float,
+                   alpha_max_deg: float, fidelity: str = "paper", terms: CoupledTerms | None = None) -> int:
+    """The MPC's horizon in stages of ``dt_s``: ``horizon``, or enough stages to cover ``yaw_reversals``
+    times the model's yaw reversal time (:func:`kbctrl.sim.steady.yaw_reversal_s`) at the wave frequency of
+    the straight speed ``speed_m_s`` (the plan's), whichever is longer (cached; 0 reversals: ``horizon``).
+
+    A controller that sees less than the time its vessel takes to stop a turn starts each reversal
+    too late: the coupled fidelity's yaw runs on (8.9 s to reverse at 2.4 Hz, against the paper
+    model's 3.8 s), and at the 10 s horizon it overshot the planned S-turns and lagged behind its
+    plans. Where the turn cannot be reversed within the time a turn is given to settle, ``horizon``.
+    """
+    if yaw_reversals <= 0.0:
+        return horizon
+    try:
+        t_s = yaw_reversal_s(params, speed_m_s / speed_per_hz(params, fidelity, terms), alpha_max_deg, fidelity, terms)
+    except SteadyStateError:
+        return horizon
+    return max(horizon, int(math.ceil(yaw_reversals * t_s / dt_s - 1e-9)))
 
 
 @functools.lru_cache(maxsize=32)
@@ -104,6 +133,7 @@ class MPCSettings:
 
     dt_s: float = 0.4
     horizon: int = 25
+    horizon_yaw_reversals: float = 1.6
     rk4_substeps: int = 1
     solver: str = "rti"
     f_min_hz: float = -2.0
@@ -232,6 +262,18 @@ class MPCSettings:
         return dataclasses.replace(limits, v_reverse_m_s=self.plan_reverse_speed * limits.v_reverse_m_s,
                                    reverse_arcs=bool(arcs))
 
+    def stages(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None) -> int:
+        """The horizon in stages for this model: ``horizon``, or more where ``horizon_yaw_reversals``
+        asks for that many of the model's yaw reversal times (:func:`horizon_stages`)."""
+        return horizon_stages(params, self.horizon, self.horizon_yaw_reversals, self.dt_s, self.plan_speed_m_s,
+                              self.alpha_max_deg, fidelity, terms)
+
+    def for_model(self, params: VesselParams, fidelity: str = "paper",
+                  terms: CoupledTerms | None = None) -> MPCSettings:
+        """These settings with ``horizon`` the model's (:meth:`stages`): what a controller of that model runs."""
+        n = self.stages(params, fidelity, terms)
+        return self if n == self.horizon else dataclasses.replace(self, horizon=n)
+
     def plan_margin(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None) -> float:
         """The factor on the model's minimum radii in the plan: ``plan_turn_margin``, or more where
         ``plan_turn_in`` asks for a forward radius of that many of the vessel's turn-in distances
@@ -283,7 +325,7 @@ _NONNEG_FIELDS = ({f.name for f in fields(MPCSettings) if f.name.startswith("w_"
                   | {"x_br_nominal_m", "rti_step_damping", "plan_cusp_brake_m", "waypoint_margin_sigma",
                     "plan_waypoint_lookahead_m", "plan_pass_straight_m", "plan_cusp_s", "plan_approach_speed_m_s",
                     "plan_lag_fraction", "budget_ms", "plan_cusp_replan_deg", "plan_turn_in", "current_prior_sigma_m_s",
-                    "f_step_hz", "qp_backoff"})
+                    "f_step_hz", "qp_backoff", "horizon_yaw_reversals"})
 
 
 def load_mpc_settings(path: str | Path | None = None, params: VesselParams | None = None,
@@ -428,7 +470,7 @@ class OCP:
 
     def __init__(self, settings: MPCSettings, params: VesselParams, fidelity: str = "paper",
                  terms: CoupledTerms | None = None):
-        self.settings = s = settings
+        self.settings = s = settings.for_model(params, fidelity, terms)
         self.N = N = s.horizon
         model = model_for(params, fidelity, terms)
         self.step = step = rk4_step(model, s.dt_s, s.rk4_substeps)
@@ -1041,6 +1083,7 @@ class PathMPC(FollowsProgress):
         self.fidelity, self.terms = fidelity, terms
         self.dt_s = settings.dt_s
         self.ocp = build_ocp(settings, params, fidelity, terms)
+        self.settings = settings = self.ocp.settings   # the horizon this model's (MPCSettings.for_model)
         self.current = np.array([settings.current_prior_north_m_s, settings.current_prior_east_m_s])
         """The current (north, east) the prediction assumes: an estimator's, or the settings' prior."""
         self.solver = make_solver(solver or settings.solver, self.ocp)

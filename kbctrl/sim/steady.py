@@ -205,6 +205,44 @@ TURN_IN_DT_S = 0.01
 TURN_IN_MAX_S = SETTLE_TIME_S   # as long as the turn itself is given to settle
 
 
+def yaw_reversal_s(params: VesselParams, f_hz: float | None = None, alpha_max_deg: float = 90.0,
+                   fidelity: str = "paper", terms: CoupledTerms | None = None) -> float:
+    """Time (s) to reverse the vessel's yaw: from its tightest steady turn one way
+    (:func:`tightest_turn`), with the trailing segment deflected as far the other way, until
+    the yaw rate has come through zero.
+
+    RK4 at 0.01 s from the steady turn's body velocities. Every force scales with V_wave^2,
+    so times scale with 1/f: the time is that of the turn's f (f_max) times f_max / ``f_hz``
+    (default f_max). It measures how far ahead a controller must look to stop a turn: a vessel
+    whose yaw runs on (the coupled fidelity's directionally unstable sway and yaw) takes several
+    times as long as one whose yaw answers its fin (the paper model).
+
+    Raises
+    ------
+    SteadyStateError
+        If there is no steady turn, or the yaw rate does not come through zero within the time a
+        turn is given to settle (400 s).
+    """
+    radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
+    if not math.isfinite(radius):
+        raise SteadyStateError(f"{params.source}: no steady turn at any ray position")
+    f, x_br, alpha = a
+    turn = steady_state(params, a, fidelity, terms)
+    model = model_for(params, fidelity, terms)
+    n = int(round(TURN_IN_MAX_S / TURN_IN_DT_S))
+    states = step_chain(model, TURN_IN_DT_S)(np.array([0.0, 0.0, 0.0, turn.u, turn.v, turn.r]),
+                                             np.asfortranarray(np.tile(np.reshape((f, x_br, -alpha), (NU, 1)),
+                                                                       (1, n))),
+                                             param_vector(params), np.zeros(2))
+    r = np.r_[turn.r, np.asarray(states[5]).ravel()]
+    through = np.flatnonzero(np.sign(r) != np.sign(turn.r))
+    if turn.r == 0.0 or through.size == 0:
+        raise SteadyStateError(f"{params.source}: the yaw rate did not reverse within {TURN_IN_MAX_S:g} s")
+    k = int(through[0])
+    t_s = TURN_IN_DT_S * (k - 1 + r[k - 1] / (r[k - 1] - r[k]))   # the zero between the two samples
+    return float(t_s * f / (f if f_hz is None else abs(float(f_hz))))
+
+
 def turn_in_distance_m(params: VesselParams, alpha_max_deg: float = 90.0, fidelity: str = "paper",
                        terms: CoupledTerms | None = None, turn: ArrayLike | None = None) -> float:
     """Distance (m) the vessel sails into its tightest turn before the yaw rate is 1 - 1/e of the turn's.
