@@ -205,6 +205,25 @@ TURN_IN_DT_S = 0.01
 TURN_IN_MAX_S = SETTLE_TIME_S   # as long as the turn itself is given to settle
 
 
+def _tightest(params: VesselParams, alpha_max_deg: float, fidelity: str,
+              terms: CoupledTerms | None) -> tuple[float, float, float]:
+    """The tightest steady turn's input (:func:`tightest_turn`), or a SteadyStateError where there is none."""
+    radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
+    if not math.isfinite(radius):
+        raise SteadyStateError(f"{params.source}: no steady turn at any ray position")
+    return a
+
+
+def _held(params: VesselParams, nu0: ArrayLike, a: ArrayLike, fidelity: str, terms: CoupledTerms | None) -> np.ndarray:
+    """The states (6, n) after each 0.01 s RK4 step over the time a turn is given to settle, from the
+    origin with body velocities ``nu0`` (u, v, r), the input ``a`` held, in still water."""
+    n = int(round(TURN_IN_MAX_S / TURN_IN_DT_S))
+    return np.asarray(step_chain(model_for(params, fidelity, terms), TURN_IN_DT_S)(
+        np.r_[0.0, 0.0, 0.0, np.asarray(nu0, dtype=float)],
+        np.asfortranarray(np.tile(np.reshape(np.asarray(a, dtype=float), (NU, 1)), (1, n))),
+        param_vector(params), np.zeros(2)))
+
+
 def yaw_reversal_s(params: VesselParams, f_hz: float | None = None, alpha_max_deg: float = 90.0,
                    fidelity: str = "paper", terms: CoupledTerms | None = None) -> float:
     """Time (s) to reverse the vessel's yaw: from its tightest steady turn one way
@@ -223,18 +242,9 @@ def yaw_reversal_s(params: VesselParams, f_hz: float | None = None, alpha_max_de
         If there is no steady turn, or the yaw rate does not come through zero within the time a
         turn is given to settle (400 s).
     """
-    radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
-    if not math.isfinite(radius):
-        raise SteadyStateError(f"{params.source}: no steady turn at any ray position")
-    f, x_br, alpha = a
+    f, x_br, alpha = a = _tightest(params, alpha_max_deg, fidelity, terms)
     turn = steady_state(params, a, fidelity, terms)
-    model = model_for(params, fidelity, terms)
-    n = int(round(TURN_IN_MAX_S / TURN_IN_DT_S))
-    states = step_chain(model, TURN_IN_DT_S)(np.array([0.0, 0.0, 0.0, turn.u, turn.v, turn.r]),
-                                             np.asfortranarray(np.tile(np.reshape((f, x_br, -alpha), (NU, 1)),
-                                                                       (1, n))),
-                                             param_vector(params), np.zeros(2))
-    r = np.r_[turn.r, np.asarray(states[5]).ravel()]
+    r = np.r_[turn.r, _held(params, (turn.u, turn.v, turn.r), (f, x_br, -alpha), fidelity, terms)[5]]
     through = np.flatnonzero(np.sign(r) != np.sign(turn.r))
     if turn.r == 0.0 or through.size == 0:
         raise SteadyStateError(f"{params.source}: the yaw rate did not reverse within {TURN_IN_MAX_S:g} s")
@@ -262,20 +272,14 @@ def turn_in_distance_m(params: VesselParams, alpha_max_deg: float = 90.0, fideli
         If the yaw rate does not get there within the time the turn is given to settle (400 s).
     """
     if turn is None:
-        radius, a = tightest_turn(params, alpha_max_deg, fidelity, terms)
-        if not math.isfinite(radius):
-            raise SteadyStateError(f"{params.source}: no steady turn at any ray position")
+        a = _tightest(params, alpha_max_deg, fidelity, terms)
     else:
         f_t, x_t, al_t = np.asarray(turn, dtype=float).reshape(NU)
         a = (float(f_t), float(x_t), float(al_t))
     f, x_br, _ = a
     u0 = steady_state(params, (f, x_br, 0.0), fidelity, terms).u
     r_steady = steady_state(params, a, fidelity, terms).r
-    model = model_for(params, fidelity, terms)
-    n = int(round(TURN_IN_MAX_S / TURN_IN_DT_S))
-    states = step_chain(model, TURN_IN_DT_S)(np.array([0.0, 0.0, 0.0, u0, 0.0, 0.0]),
-                                             np.asfortranarray(np.tile(np.reshape(a, (NU, 1)), (1, n))),
-                                             param_vector(params), np.zeros(2))
+    states = _held(params, (u0, 0.0, 0.0), a, fidelity, terms)
     r_abs = np.r_[0.0, np.abs(states[5])]
     target = (1.0 - math.exp(-1.0)) * abs(r_steady)
     there = np.flatnonzero(r_abs >= target)
