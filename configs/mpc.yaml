@@ -233,14 +233,15 @@ preparation_budget_iterations: 0  # the interior-point iterations a sample's QPs
                     # 2 over); the noisy tank campaign p95 127.0 and 129.3 s against 116.0 and 115.0 (success 100 and
                     # 99 of 100 against 99 and 99). So it is off: a controller on a slower computer may want it
 rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at the measured state; sensitivity
-                   # solves it in the preparation at the predicted state and keeps the solution's derivative with
-                   # respect to the initial state (HPIPM's forward sensitivities on its last KKT factorisation, a
-                   # tangential predictor), so the feedback is one matrix-vector product; where the predicted
-                   # step leaves one of the QP's inequality rows or would release an active one (its multiplier
-                   # changing sign: an active set that changes) the QP is solved after all (sensitivity_feedbacks
-                   # counts the others). The feedback then never re-prepares: a QP prepared
-                   # before the active waypoint or the plan changed gives that sample's input. Needs qp_solver hpipm
-                   # and sqp_iterations 1. The preparation grows by a QP solve and 9 sensitivity solves
+                   # solves it in the preparation at the predicted state and keeps the interior point's KKT
+                   # factorisation at its exit, so that the feedback is one solve of that KKT system with the
+                   # measured state's change (a tangential predictor: the QP's solution while its active set
+                   # holds); where that step takes a side of one of the QP's inequality rows past its bound or
+                   # would release an active one (its multiplier changing sign: an active set that changes)
+                   # the QP is solved after all (sensitivity_feedbacks counts the others). The feedback then
+                   # never re-prepares: a QP prepared before the active waypoint or the plan changed gives
+                   # that sample's input. Needs qp_solver hpipm and sqp_iterations 1. The preparation grows
+                   # by the QP's solve, the feedback's by one KKT solve when the QP is solved after all
 feedback_reprepare: true  # a waypoint reached since the preparation: the feedback prepares the sample again
                    # for the new one (linearisation and loading, ~0.5 ms) before its QP; false: it solves the QP
                    # prepared for the old waypoint (its references one sample old) and the next preparation takes

@@ -773,18 +773,31 @@ def test_sensitivity_feedback_is_the_qp_s_solution_near_the_prediction(params, s
     run_mission(params, course, st, mpc=mpc, t_max_s=40.0)
     sol, ia = mpc.solver, mpc.ocp.ia[0]
     s_pred = mpc.w[mpc.ocp.iz[0]][:6]
-    prepared = sol._prepared
-    for scale, holds in ((0.003, True), (1.0, False)):
-        z = np.concatenate([s_pred + scale * np.array([0.03, -0.02, 0.01, 0.002, 0.0, 0.0]), mpc.a_prev])
+    prepared, P = sol._prepared, mpc._prepared[0]
+
+    def compare(z):
+        # the predictor, then the QP solved at z; then the preparation as it was (the QP solved at the
+        # prediction again: the predictor is a solve on the factorisation of the last solve)
         w_pred = sol._predicted(z)
         w_qp, info = sol._embed_and_solve(z)
         sol._prepared = prepared
+        sol.predict(P)
         assert info.ok
+        return w_pred, w_qp
+    for scale, holds in ((0.003, True), (1.0, False)):
+        z = np.concatenate([s_pred + scale * np.array([0.03, -0.02, 0.01, 0.002, 0.0, 0.0]), mpc.a_prev])
+        w_pred, w_qp = compare(z)
         if holds:
             assert w_pred is not None
             np.testing.assert_allclose(w_pred[ia], w_qp[ia], atol=1e-6)
         else:
             assert w_pred is None
+    # The previous input is part of the initial state: the predictor follows a change of it too.
+    z = np.concatenate([s_pred + 0.003 * np.array([0.03, -0.02, 0.01, 0.002, 0.0, 0.0]),
+                        mpc.a_prev + np.array([1e-4, -2e-5, 1e-5])])
+    w_pred, w_qp = compare(z)
+    assert w_pred is not None
+    np.testing.assert_allclose(w_pred[ia], w_qp[ia], atol=1e-6)
     # Moved at random by up to a few centimetres and degrees: where the predictor is taken (its rows
     # and its active rows' multipliers checked), it is the QP's first input; where not, it is refused.
     rng = np.random.default_rng(0)
@@ -792,9 +805,7 @@ def test_sensitivity_feedback_is_the_qp_s_solution_near_the_prediction(params, s
     for _ in range(40):
         dz = rng.normal(size=6) * np.array([0.03, 0.03, 0.03, 0.005, 0.005, 0.005])
         z = np.concatenate([s_pred + dz, mpc.a_prev])
-        w_pred = sol._predicted(z)
-        w_qp, info = sol._embed_and_solve(z)
-        sol._prepared = prepared
+        w_pred, w_qp = compare(z)
         if w_pred is not None:
             taken += 1
             np.testing.assert_allclose(w_pred[ia], w_qp[ia], atol=2e-3 * st.rates.min())

@@ -307,6 +307,45 @@ def test_hpipm_sensitivities_match_finite_differences(active):
 
 
 @pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
+def test_hpipm_tangent_is_the_moved_qp_s_solution_while_its_active_set_holds():
+    # The tangential predictor (one solve of the last KKT system with the change of x_0) against
+    # re-solving the QP with its initial-state rows moved along one direction by more and more: equal
+    # while the active set holds (to 1e-4 of the step: the interior point's tangent is its barrier
+    # problem's), refused (None) once the move changes it.
+    rng = np.random.default_rng(7)
+    P, q, A, lo, hi, st = random_ocp_qp(rng, N=5, active=True)
+    be = Q.make_qp("hpipm", eps=1e-9, mode="speed", max_iter=100)
+    be.enable_sensitivities()
+    be.setup(P, q, A, lo, hi, st)
+    r0 = be.solve()
+    assert r0.ok
+    rows = np.asarray(st.init_rows)
+    u = rng.normal(size=len(rows))
+    u /= np.linalg.norm(u)
+    verdicts = []
+    for scale in (1e-5, 1e-3, 1e-2, 0.03, 0.1, 0.3, 1.0):
+        x_t = be.tangent(rows, lo[rows] + scale * u, 1e-6)
+        lo_j, hi_j = lo.copy(), hi.copy()
+        lo_j[rows] += scale * u
+        hi_j[rows] += scale * u
+        be.update(l=lo_j, u=hi_j)
+        r = be.solve()
+        assert r.ok, scale
+        verdicts.append(x_t is not None)
+        if x_t is not None:
+            np.testing.assert_allclose(x_t, r.x, atol=1e-4 * np.abs(r.x - r0.x).max() + 1e-8)
+        be.update(l=lo, u=hi)   # back to the QP the next tangent starts from
+        assert be.solve().ok
+    # taken for the small moves, refused from some move on, and never taken again past it
+    assert verdicts[:3] == [True] * 3 and not verdicts[-1] and verdicts == sorted(verdicts, reverse=True)
+    plain = Q.make_qp("hpipm")
+    plain.setup(P, q, A, lo, hi, st)
+    plain.solve()
+    with pytest.raises(RuntimeError, match="enable_sensitivities"):
+        plain.tangent(rows, lo[rows])
+
+
+@pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
 def test_sensitivities_need_enabling():
     P, q, A, lo, hi, st = random_ocp_qp(np.random.default_rng(1))
     be = Q.make_qp("hpipm")

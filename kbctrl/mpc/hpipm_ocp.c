@@ -298,6 +298,8 @@ void kb_shift_duals(kb_hpipm *h) {
     }
 }
 
+static double *get_ux(const kb_hpipm *h, struct d_ocp_qp_sol *sol, double *p);
+
 /* Forget the last solution: the next solve starts cold. */
 void kb_forget(kb_hpipm *h) { h->have_sol = 0; }
 
@@ -365,11 +367,7 @@ int kb_solve(kb_hpipm *h, const double *x0, double *ux, int *iter, double *res, 
     d_ocp_qp_ipm_get_max_res_comp(&h->ws, &r[3]);
     *res = r[0];
     for (int i = 1; i < 4; i++) if (r[i] > *res) *res = r[i];
-    double *p = ux;
-    for (int k = 0; k <= h->N; k++) {
-        if (k > 0) { d_ocp_qp_sol_get_x(k, &h->sol, p); p += h->nx[k]; }
-        if (k < h->N) { d_ocp_qp_sol_get_u(k, &h->sol, p); p += h->nu[k]; }
-    }
+    get_ux(h, &h->sol, ux);
     return status;
 }
 
@@ -419,36 +417,87 @@ static double *get_lam(const kb_hpipm *h, struct d_ocp_qp_sol *sol, double *p) {
 /* After kb_solve: the solution's inequality multipliers (kb_nlam of them). */
 void kb_multipliers(kb_hpipm *h, double *lam) { get_lam(h, &h->sol, lam); }
 
-/* After kb_solve: the derivative of the solution (u_0, x_1, ..., x_N, as kb_solve writes it)
- * with respect to each entry j of x0, column-major into S (one column of the solution's
- * length per entry), and where dlam is not NULL that of the inequality multipliers
- * (kb_multipliers' order, one column of kb_nlam per entry). x0 enters stage 0 as b_0 + A_0 x0,
- * r_0 + S_0 x0 and the general rows' bounds minus C_0 x0, so the seed of direction j is
- * A_0 e_j, S_0 e_j, -C_0 e_j; HPIPM's forward sensitivity solves the interior point's last
- * KKT system with it. Returns 0, or -1 when sensitivities were not enabled. */
-int kb_sensitivities(kb_hpipm *h, double *S, double *dlam) {
-    if (!h->sens) return -1;
-    double *q = dlam;
+/* One solve of the interior point's last KKT system for the change d of x0 (nx[0] entries) into
+ * dsol: x0 enters stage 0 as b_0 + A_0 x0, r_0 + S_0 x0 and the general rows' bounds minus C_0 x0,
+ * so the seed of d is A_0 d, S_0 d and -C_0 d at stage 0 (HPIPM's forward sensitivity). */
+static void solve_seed(kb_hpipm *h, const double *d) {
     blocks s = stage_blocks(h, 0);
     int nx = h->nx[0], nx1 = h->nx[1], nu = h->nu[0], ng = h->ng[0];
-    double *p = S;
+    for (int i = 0; i < nx1; i++) {
+        double v = 0.0;
+        for (int j = 0; j < nx; j++) v += s.A[i + j * nx1] * d[j];
+        h->db0[i] = v;
+    }
+    for (int i = 0; i < nu; i++) {
+        double v = 0.0;
+        for (int j = 0; j < nx; j++) v += s.S[i + j * nu] * d[j];
+        h->dr0[i] = v;
+    }
+    for (int i = 0; i < ng; i++) {
+        double v = 0.0;
+        for (int j = 0; j < nx; j++) v += s.C[i + j * ng] * d[j];
+        h->dlg0[i] = -v;
+        h->dug0[i] = -v;
+    }
+    d_ocp_qp_seed_set_zero(&h->seed);
+    d_ocp_qp_seed_set_seed_b(0, h->db0, &h->seed);
+    d_ocp_qp_seed_set_seed_r(0, h->dr0, &h->seed);
+    if (ng) {
+        d_ocp_qp_seed_set_seed_lg(0, h->dlg0, &h->seed);
+        d_ocp_qp_seed_set_seed_ug(0, h->dug0, &h->seed);
+    }
+    d_ocp_qp_ipm_sens_frw(&h->qp, &h->seed, &h->dsol, &h->arg, &h->ws);
+}
+
+/* dsol's primal part in kb_solve's order (u_0, x_1, ..., x_N); returns the end of what it wrote. */
+static double *get_ux(const kb_hpipm *h, struct d_ocp_qp_sol *sol, double *p) {
+    for (int k = 0; k <= h->N; k++) {
+        if (k > 0) { d_ocp_qp_sol_get_x(k, sol, p); p += h->nx[k]; }
+        if (k < h->N) { d_ocp_qp_sol_get_u(k, sol, p); p += h->nu[k]; }
+    }
+    return p;
+}
+
+/* After kb_solve: the derivative of the solution (kb_solve's order) with respect to each entry j of
+ * x0, column-major into S (one column of the solution's length per entry), and where dlam is not
+ * NULL that of the inequality multipliers (kb_multipliers' order, one column of kb_nlam per
+ * entry): solve_seed of each unit direction. Returns 0, or -1 when sensitivities were not enabled. */
+int kb_sensitivities(kb_hpipm *h, double *S, double *dlam) {
+    if (!h->sens) return -1;
+    int nx = h->nx[0];
+    double *e = calloc(nx + 1, sizeof(double)), *p = S, *q = dlam;
     for (int j = 0; j < nx; j++) {
-        d_ocp_qp_seed_set_zero(&h->seed);
-        for (int i = 0; i < nx1; i++) h->db0[i] = s.A[i + j * nx1];
-        for (int i = 0; i < nu; i++) h->dr0[i] = s.S[i + j * nu];
-        for (int i = 0; i < ng; i++) { h->dlg0[i] = -s.C[i + j * ng]; h->dug0[i] = -s.C[i + j * ng]; }
-        d_ocp_qp_seed_set_seed_b(0, h->db0, &h->seed);
-        d_ocp_qp_seed_set_seed_r(0, h->dr0, &h->seed);
-        if (ng) {
-            d_ocp_qp_seed_set_seed_lg(0, h->dlg0, &h->seed);
-            d_ocp_qp_seed_set_seed_ug(0, h->dug0, &h->seed);
-        }
-        d_ocp_qp_ipm_sens_frw(&h->qp, &h->seed, &h->dsol, &h->arg, &h->ws);
-        for (int k = 0; k <= h->N; k++) {
-            if (k > 0) { d_ocp_qp_sol_get_x(k, &h->dsol, p); p += h->nx[k]; }
-            if (k < h->N) { d_ocp_qp_sol_get_u(k, &h->dsol, p); p += h->nu[k]; }
-        }
+        e[j] = 1.0;
+        solve_seed(h, e);
+        e[j] = 0.0;
+        p = get_ux(h, &h->dsol, p);
         if (q) q = get_lam(h, &h->dsol, q);
     }
+    free(e);
     return 0;
+}
+
+/* The tangential predictor's feedback, after a successful kb_solve at x0_hat with sensitivities
+ * enabled: for the change d of x0, solve_seed, whose solution is the change of the QP's solution
+ * while its active set holds (the QP is linear-quadratic in x0); dux receives it, in kb_solve's
+ * order. Returns 1 where the active set holds: every side of a row that has a bound keeps its
+ * slack t + dt >= -tol (the barrier's tangent lets a side active at x0_hat move off its bound by
+ * ~1e-5 of the change) and no side whose multiplier is above tol (an active one) is released
+ * (lam + dlam < 0); 0 where it does not (dux is then not the QP's); -1 without sensitivities or a
+ * solution. */
+int kb_tangent(kb_hpipm *h, const double *d, double tol, double *dux) {
+    if (!h->sens || !h->have_sol) return -1;
+    solve_seed(h, d);
+    for (int k = 0; k <= h->N; k++) {
+        int nc = 2 * (h->nbu[k] + h->hnbx[k] + h->ng[k]);
+        const double *t = h->sol.t[k].pa, *lam = h->sol.lam[k].pa;
+        const double *dt = h->dsol.t[k].pa, *dlam = h->dsol.lam[k].pa, *mask = h->qp.d_mask[k].pa;
+        for (int i = 0; i < nc; i++) {
+            if (mask[i] == 0.0) continue;
+            if (t[i] + dt[i] < -tol) return 0;
+            if (lam[i] > tol && lam[i] + dlam[i] < 0.0) return 0;
+        }
+    }
+    get_ux(h, &h->dsol, dux);
+    return 1;
 }

@@ -704,18 +704,8 @@ class RTISolver:
                 raise UserError("rti_feedback: sensitivity needs HPIPM's direct driver (a C compiler), "
                                 "not its casadi.conic fallback")
             self._backend.enable_sensitivities()
-        self._predictor: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._multipliers: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros((0, NZ)))
-        self._Ax: np.ndarray | None = None
-        if self.sensitivity:
-            # The predictor must keep every inequality row of the QP (the bounds, rate limits and the
-            # coupling of all stages: an active set that changes anywhere moves the first input):
-            # those rows as a CSR matrix whose nonzeros are gathered from the QP's (CSC order) by one map.
-            self._ineq = np.flatnonzero(self.lb_all < self.ub_all)
-            order = self._A.copy()
-            order.data = np.arange(1.0, order.nnz + 1.0)
-            self._A_ineq = order.tocsr()[self._ineq]
-            self._A_ineq_src = self._A_ineq.data.astype(np.intp) - 1
+        # The tangential predictor (predict): the linearisation point of the QP solved at the predicted state.
+        self._predictor: np.ndarray | None = None
 
     @property
     def qp_hot_start(self) -> dict | None:
@@ -765,50 +755,36 @@ class RTISolver:
         np.take(w_bar, self.ocp.bound_idx, out=lin[self.n_g:])
         lo, hi = self.lb_all - lin, self.ub_all - lin
         self._load(Hx, q, Ax, lo, hi)
-        self._Ax = Ax
         self._prepared = (w_bar, lo, hi)
 
     def predict(self, P: np.ndarray) -> None:
         """With ``rti_feedback: sensitivity``, the end of the preparation: solve the prepared QP at the
-        predicted initial state ``P[:NZ]`` and keep its solution's derivative with respect to the
-        initial state (HPIPM's forward sensitivities on its last KKT factorisation), so that the
-        feedback is one matrix-vector product. Without it, nothing."""
+        predicted initial state ``P[:NZ]`` and keep the interior point's KKT factorisation at its exit,
+        so that the feedback is one solve of that KKT system with the measured state's change (the
+        tangential predictor: the QP's solution while its active set holds). Without it, nothing."""
         self._predictor = None
         if not self.sensitivity or self._prepared is None or self.solver is None:
             return
-        w_hat, info = self._embed_and_solve(P[:NZ], keep=True)
+        w_bar = self._prepared[0]
+        _, info = self._embed_and_solve(P[:NZ], keep=True)
         if info.ok and not info.inaccurate:
-            # HPIPMBackend's (checked at init)
-            sens, lam, dlam = self.solver.sensitivities_with_multipliers()  # type: ignore[attr-defined]
-            self._predictor = (w_hat, sens, P[:NZ] - self._prepared[0][self._iz0])
-            self._multipliers = (lam, dlam)
-            assert self._Ax is not None
-            np.take(self._Ax, self._A_ineq_src, out=self._A_ineq.data)
+            self._predictor = w_bar
 
     def _predicted(self, z_init: np.ndarray) -> np.ndarray | None:
         """The tangential predictor's plan for the measured ``z_init``, or None where it does not hold:
-        no predictor, its step outside the QP's inequality rows, or a multiplier of an active row
-        changing sign (an active set that changes, either way).
+        no predictor, or an active set that changes either way (a side of one of the QP's inequality
+        rows taken past its bound by more than 1e-6, or an active side released: a multiplier above
+        the interior point's level of an inactive row, 1e-6, predicted to change sign).
 
         The interior point's sensitivities are its barrier problem's: a row active at the
         prediction moves off its bound by ~1e-5 of the state's change, so rows may be passed by
         ``1e-6`` (the projection enforces them exactly)."""
-        if self._predictor is None or self._prepared is None:
+        w_bar = self._predictor
+        if w_bar is None or self._prepared is None or self.solver is None:
             return None
-        w_hat, S, d_hat = self._predictor
-        w_bar, lo, hi = self._prepared
-        dd = z_init - w_bar[self._iz0] - d_hat
-        w = w_hat + S @ dd
-        g = self._A_ineq @ (w - w_bar)
-        tol = 1e-6
-        if np.any(g < lo[self._ineq] - tol) or np.any(g > hi[self._ineq] + tol):
-            return None
-        # and no active row that the moved state would release: a multiplier above the interior
-        # point's level of an inactive row (1e-6) predicted to change sign
-        lam, dlam = self._multipliers
-        if np.any((lam > tol) & (lam + dlam @ dd < 0.0)):
-            return None
-        return w
+        # HPIPMBackend's (checked at init)
+        x = self.solver.tangent(slice(0, NZ), z_init - w_bar[self._iz0], 1e-6)  # type: ignore[attr-defined]
+        return None if x is None else w_bar + x
 
     def feedback(self, z_init: np.ndarray, P: np.ndarray, budget_s: float = 0.0) -> tuple[np.ndarray, SolveInfo]:
         """Embed ``z_init`` in the prepared QP and solve it; then the further SQP iterations, if any.

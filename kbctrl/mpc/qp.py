@@ -336,6 +336,8 @@ def _hpipm_library():
     lib.kb_nlam.restype = ctypes.c_int
     lib.kb_nlam.argtypes = [vp]
     lib.kb_multipliers.argtypes = [vp, vp]
+    lib.kb_tangent.restype = ctypes.c_int
+    lib.kb_tangent.argtypes = [vp, vp, ctypes.c_double, vp]
     return lib
 
 
@@ -579,6 +581,7 @@ class HPIPMBackend(QPBackend):
         n0 = len(xs[0])
         self._xu = np.zeros(n0 + len(self._sol_var))
         self._x0, self._ux = self._xu[:n0], self._xu[n0:]
+        self._xu_tangent = np.zeros_like(self._xu)
         self._gather = np.empty(self.n, dtype=np.intp)
         self._gather[self._x0_var] = np.arange(n0)
         self._gather[self._sol_var] = n0 + np.arange(len(self._sol_var))
@@ -703,6 +706,34 @@ class HPIPMBackend(QPBackend):
         S[self._sol_var] = cols.T
         S[self._x0_var, np.arange(n0)] = 1.0
         return S, lam, dlam.T
+
+    def tangent(self, rows: slice, value: np.ndarray, tol: float = 1e-6) -> np.ndarray | None:
+        """After :meth:`solve` (sensitivities enabled): the solution of the same QP with the
+        initial-state rows ``rows`` fixed at ``value`` instead (as :meth:`set_equal` would fix them),
+        by the tangential predictor: the last solution plus one solve of the interior point's last
+        KKT system with the change of ``x_0`` (in C: ``kb_tangent``), which is the QP's solution
+        while its active set holds. None where it does not hold: a side of a row would pass its
+        bound by more than ``tol``, or an active side (multiplier above ``tol``) would be released."""
+        if self._h is None or not getattr(self, "_need_sens", False):
+            raise RuntimeError("hpipm backend: the tangent needs enable_sensitivities() and a solve")
+        if isinstance(rows, slice) and rows == self._init_slice:
+            # x_0's rows alone (the feedback's case): their values straight from the given ones
+            vals = np.asarray(value, dtype=float)[self._x0_l - rows.start]
+        else:
+            l = self.l.copy()  # noqa: E741
+            l[rows] = value
+            vals = l[self._x0_l]
+        xu = self._xu_tangent
+        d = xu[:len(self._x0)]
+        np.divide(vals, self.A.data[self._x0_a], out=d)
+        d -= self._x0
+        status = self._lib.kb_tangent(self._h, d.ctypes.data, float(tol), xu[len(self._x0):].ctypes.data)
+        if status < 0:
+            raise RuntimeError("hpipm backend: the tangent needs a successful solve")
+        if status == 0:
+            return None
+        xu += self._xu
+        return xu[self._gather]
 
     def __del__(self) -> None:
         if getattr(self, "_h", None) is not None and self._lib is not None:
