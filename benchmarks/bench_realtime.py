@@ -9,12 +9,13 @@ median at most 0.02 of do-mpc's step in the same run.
 Printed, after an environment line (versions, cores, machine load from os.getloadavg(),
 BLAS threads) so that readers can judge the noise:
 
-1. For each QP solver (``--qp``, default osqp, daqp, hpipm, hpipm-cold, hpipm-abs and
-   hpipm-sens, those installed; hpipm is the shipped HPIPM: speed mode at 1e-6, hot-started
-   from each last solution; hpipm-cold the same started cold; hpipm-abs its speed_abs mode
-   started cold, the default before the hot start; hpipm-sens is HPIPM with ``rti_feedback:
-   sensitivity``: the QP solved in the preparation at the predicted state, the feedback its
-   tangential predictor) and each
+1. For each QP solver (``--qp``, default osqp, daqp, hpipm, hpipm-qp, hpipm-cold and
+   hpipm-abs, those installed; hpipm is the shipped HPIPM: speed mode at 1e-6, hot-started
+   from each last solution, with the shipped ``rti_feedback: auto``, the sensitivity
+   feedback: the QP solved in the preparation at the predicted state, the feedback its
+   tangential predictor; hpipm-qp the same with ``rti_feedback: qp``, the feedback solving
+   the QP at the measured state (the default before 2026-12-24); hpipm-cold that started
+   cold; hpipm-abs its speed_abs mode started cold, the default before the hot start) and each
    course (default square, uturn, slalom, tank_square; ``--fidelity`` of the MPC's model
    and the plant alike, default paper) one closed-loop run (``run_mission``, the shipped
    settings with ``qp_solver`` set and ``cost_gap_every: 0``, so that no IPOPT reference
@@ -112,18 +113,20 @@ DOMPC_RATIO = 0.02
 LEG_S = 40.0   # do-mpc's heading reference: straight this long, then 90 deg to starboard
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-# hpipm-sens: HPIPM with rti_feedback: sensitivity (the QP solved in the preparation, the feedback its predictor);
-# hpipm-cold: the shipped HPIPM without its hot start; hpipm-abs: its speed_abs mode, cold (the default before);
-# hpipm-budget: the advanced-step preparation within a budget of 8 interior-point iterations a sample (an option)
-VARIANTS = {"hpipm-sens": ("hpipm", {"rti_feedback": "sensitivity"}),
+# hpipm: the shipped HPIPM (rti_feedback auto: the sensitivity feedback); hpipm-qp: with rti_feedback qp, the
+# feedback solving the QP; hpipm-cold: that without its hot start; hpipm-abs: its speed_abs mode, cold (the
+# default before); hpipm-budget: the advanced-step preparation within a budget of 8 interior-point iterations
+# a sample (an option)
+VARIANTS = {"hpipm-qp": ("hpipm", {"rti_feedback": "qp"}),
             "hpipm-budget": ("hpipm", {"preparation_budget_iterations": 8}),
-            "hpipm-cold": ("hpipm", {"hpipm_hot_start": False}),
-            "hpipm-abs": ("hpipm", {"hpipm_mode": "speed_abs", "hpipm_hot_start": False})}
+            "hpipm-cold": ("hpipm", {"rti_feedback": "qp", "hpipm_hot_start": False}),
+            "hpipm-abs": ("hpipm", {"rti_feedback": "qp", "hpipm_mode": "speed_abs", "hpipm_hot_start": False})}
 ap.add_argument("--qp", nargs="+", choices=QP_SOLVERS + tuple(VARIANTS),
-                default=["osqp", "daqp", "hpipm", "hpipm-cold", "hpipm-abs", "hpipm-sens"],
-                help="the RTI's QP solvers (default osqp daqp hpipm hpipm-cold hpipm-abs hpipm-sens; hpipm-sens: "
-                     "HPIPM with rti_feedback: sensitivity; hpipm-cold: without the hot start; hpipm-abs: its "
-                     "speed_abs mode, cold; hpipm-budget: with preparation_budget_iterations 8)")
+                default=["osqp", "daqp", "hpipm", "hpipm-qp", "hpipm-cold", "hpipm-abs"],
+                help="the RTI's QP solvers (default osqp daqp hpipm hpipm-qp hpipm-cold hpipm-abs; hpipm: the "
+                     "shipped HPIPM, its sensitivity feedback; hpipm-qp: with rti_feedback qp; hpipm-cold: that "
+                     "without the hot start; hpipm-abs: its speed_abs mode, cold; hpipm-budget: with "
+                     "preparation_budget_iterations 8)")
 ap.add_argument("--fidelity", choices=("paper", "coupled"), default="paper")
 ap.add_argument("--dompc-steps", type=int, default=0,
                 help="run this many do-mpc steps after the kbctrl runs (default: interleaved with them, about "

@@ -232,18 +232,24 @@ preparation_budget_iterations: 0  # the interior-point iterations a sample's QPs
                     # 1.76 of the reference, 3 over 1.25, against 1.23 and 1.40, 1 over, without (at 10: 1.25, 2.10,
                     # 2 over); the noisy tank campaign p95 127.0 and 129.3 s against 116.0 and 115.0 (success 100 and
                     # 99 of 100 against 99 and 99). So it is off: a controller on a slower computer may want it
-rti_feedback: qp   # the feedback phase: qp (default) solves the prepared QP at the measured state; sensitivity
-                   # solves it in the preparation at the predicted state and keeps the interior point's KKT
-                   # factorisation at its exit, so that the feedback is one solve of that KKT system with the
-                   # measured state's change (a tangential predictor: the QP's solution while its active set
-                   # holds); where that step takes a side of one of the QP's inequality rows past its bound or
-                   # would release an active one (its multiplier changing sign: an active set that changes)
-                   # the QP is solved after all (sensitivity_feedbacks counts the others). The feedback then
-                   # never re-prepares: a QP prepared before the active waypoint or the plan changed gives
-                   # that sample's input. Needs qp_solver hpipm and sqp_iterations 1. The preparation grows
-                   # by the QP's solve, the feedback's by one KKT solve when the QP is solved after all
-feedback_reprepare: true  # a waypoint reached since the preparation: the feedback prepares the sample again
-                   # for the new one (linearisation and loading, ~0.5 ms) before its QP; false: it solves the QP
+rti_feedback: auto # the feedback phase. sensitivity: the preparation solves the QP at the predicted state and
+                   # keeps the interior point's KKT factorisation at its exit, so that the feedback is one solve
+                   # of that KKT system with the measured state's change (a tangential predictor: the QP's
+                   # solution while its active set holds); where that step takes a side of one of the QP's
+                   # inequality rows past its bound or would release an active one (its multiplier changing
+                   # sign: an active set that changes) the QP is solved after all (sensitivity_feedbacks counts
+                   # the others). It never re-prepares in the feedback: a QP prepared before the active
+                   # waypoint or the plan changed gives that sample's input. Needs qp_solver hpipm through its
+                   # direct driver (a C compiler) and sqp_iterations 1. qp: the feedback solves the prepared
+                   # QP at the measured state. auto (default): sensitivity where it can run, else qp; the
+                   # summary's rti_feedback says which ran. 4 courses (square, uturn, slalom, tank_square,
+                   # bench_realtime.py, 2026-12-24, one run): feedback median 0.089 ms against qp's 0.187, p99
+                   # 0.234 against 0.787, the whole step 0.534 against 0.461 (p99 2.144, 2.137); the tank
+                   # campaigns 349/350 clean against 348/350, each course 0-1.2 s slower at p50 (no
+                   # re-preparation); 120 random paper courses 2 over 1.25 of the reference against 3, 0.8 %
+                   # slower in all; 40 coupled ones 7 over against 8, 0.5 % slower
+feedback_reprepare: true  # rti_feedback qp: a waypoint reached since the preparation, the feedback prepares the
+                   # sample again for the new one (linearisation and loading, ~0.5 ms) before its QP; false: it solves the QP
                    # prepared for the old waypoint (its references one sample old) and the next preparation takes
                    # the change, so that after the first sample the feedback is always one QP on a prepared one
                    # (what rti_feedback: sensitivity does). 4 courses (square, uturn, slalom, tank_square), paper,

@@ -157,8 +157,9 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
     # the slalom: its backing legs after forward arcs fail, three stuck replans later it plans forwards
     # only at t = 119 s, a 173 s plan, past the first limit (282.8 s = 2 x 111.3 + 60). The replan's
     # limit lets it finish (297.7 s, measured); an explicit limit is kept as given. That is with the
-    # 10 s horizon of 25 stages alone (horizon_yaw_reversals 0): with the default horizon over 1.6 of
-    # its yaw reversal times (39 stages) it backs well enough to finish in 137.2 s after one replan (measured).
+    # 10 s horizon of 25 stages alone (horizon_yaw_reversals 0) and the QP feedback: with the default horizon
+    # over 1.6 of its yaw reversal times (39 stages) it backs well enough to finish in 137.2 s after one replan,
+    # with the sensitivity feedback at 25 stages in 189.2 s, inside the first limit (measured).
     import yaml
 
     from kbctrl.model.params import load_params
@@ -168,7 +169,7 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
         data[key]["value"] = value
     (tmp_path / "large.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     large = load_params(tmp_path / "large.yaml")
-    settings = load_mpc_settings(params=large).replace(horizon_yaw_reversals=0.0)
+    settings = load_mpc_settings(params=large).replace(horizon_yaw_reversals=0.0, rti_feedback="qp")
     res = run_mission(large, load_course("slalom"), settings, fidelity="coupled")
     s = res.summary()
     assert s["horizon"] == 25
@@ -575,13 +576,16 @@ def test_preparation_iterations_converge_on_the_predicted_state(params, settings
     np.testing.assert_allclose(w_fb[o.ia[0]], w_adv[o.ia[0]], atol=1e-4)
 
 
-def test_preparation_iterations_run_in_the_preparation_phase_alone(params, settings):
+@pytest.mark.parametrize("feedback", ["qp", "sensitivity"])
+def test_preparation_iterations_run_in_the_preparation_phase_alone(params, settings, feedback):
     # The feedback phase is one QP whatever preparation_iterations says; the preparation
     # iterates only after a feedback step of at least sqp_step_tol rate limits, its QPs solved to
     # HPIPM's hpipm_preparation_eps, the feedback's to hpipm_eps.
     st = settings.replace(guidance="los", preparation_iterations=2, sqp_step_tol=0.1, cost_gap_every=0,
-                          hpipm_preparation_eps=3e-4)
+                          hpipm_preparation_eps=3e-4, rti_feedback=feedback)
     mpc = PathMPC(params, st, load_course(PATHS / "uturn.yaml"))
+    # the sensitivity feedback's preparation ends with the QP solved at the predicted state (to hpipm_eps)
+    predict = int(feedback == "sensitivity")
     calls = {"start": 0, "feedback": 0, "prepare": 0}
     tolerances: dict[str, set] = {"start": set(), "feedback": set(), "prepare": set()}
     phase = {"now": "feedback"}
@@ -600,18 +604,19 @@ def test_preparation_iterations_run_in_the_preparation_phase_alone(params, setti
         before = calls["feedback"]
         a = mpc.feedback(k * st.dt_s, s)
         if mpc.logs[-1].prepared:   # (the first sample, with nothing prepared, prepares in its feedback)
-            assert calls["feedback"] - before == 1
+            # one QP, or none where the predictor holds
+            assert calls["feedback"] - before == (1 if mpc.logs[-1].status != "sensitivity" else 0)
         big += mpc.last_step >= st.sqp_step_tol
         phase["now"] = "prepare"
         before = calls["prepare"]
         mpc.prepare()
-        n = calls["prepare"] - before
+        n = calls["prepare"] - before - predict
         assert n <= 2 and (n == 0) == (mpc.last_step < st.sqp_step_tol)
         s = np.asarray(mpc.w[mpc.ocp.iz[0]][:6])   # the plant is the model: the prediction comes true
         assert np.all(np.isfinite(a))
     assert 0 < big < 30   # both branches were exercised
     if isinstance(backend, HPIPMBackend):
-        assert (tolerances["feedback"], tolerances["prepare"]) == ({1e-6}, {3e-4})
+        assert tolerances["feedback"] <= {1e-6} and tolerances["prepare"] == ({3e-4, 1e-6} if predict else {3e-4})
 
 
 @pytest.mark.parametrize("budget", [4, 0])
@@ -620,7 +625,7 @@ def test_the_preparation_budget_bounds_a_samples_interior_point_iterations(param
     # one only while the sample's iterations so far (its feedback's first) are under the budget. With
     # no budget (0), some sample makes a second QP past that count: the budget is what stops them.
     st = settings.replace(guidance="los", preparation_iterations=2, sqp_step_tol=0.1, cost_gap_every=0,
-                          preparation_budget_iterations=budget)
+                          preparation_budget_iterations=budget, rti_feedback="qp")
     mpc = PathMPC(params, st, load_course(PATHS / "uturn.yaml"))
     solves: list[int] = []
     inner = mpc.solver._embed_and_solve
@@ -653,7 +658,7 @@ def test_a_sample_prepared_for_another_waypoint_is_redone_as_one_qp(params, sett
     # iterations (only the first sample, prepared by none, makes them in its feedback). With
     # feedback_reprepare false it solves the QP prepared for the old waypoint instead.
     st = settings.replace(preparation_iterations=2, sqp_step_tol=0.0, cost_gap_every=0,
-                          feedback_reprepare=reprepare)
+                          feedback_reprepare=reprepare, rti_feedback="qp")
     course = Course.from_waypoints([(1.0, 0.0), (2.0, 0.6), (3.0, 0.0)], acceptance_radius_m=0.3)
     mpc = PathMPC(params, st, course)
     calls = {"n": 0}
@@ -812,16 +817,32 @@ def test_sensitivity_feedback_is_the_qp_s_solution_near_the_prediction(params, s
     assert 0 < taken < 40
 
 
-def test_sensitivity_feedback_steers_a_course_with_a_feedback_of_a_product(params, settings, runs):
-    st = settings.replace(rti_feedback="sensitivity")
-    res = run_mission(params, load_course(PATHS / "uturn.yaml"), st)
-    s, ref = res.summary(), runs("uturn").summary()
+def test_the_default_feedback_is_the_tangential_predictor_and_steers_a_course_as_the_qp_does(params, settings,
+                                                                                             runs):
+    # The shipped rti_feedback is auto: the sensitivity feedback, HPIPM's driver being there.
+    assert settings.rti_feedback == "auto"
+    s = runs("uturn").summary()
+    ref = run_mission(params, load_course(PATHS / "uturn.yaml"), settings.replace(rti_feedback="qp")).summary()
     assert s["finished"] and s["solver_failures"] == 0 and s["rti_feedback"] == "sensitivity"
     assert s["max_constraint_violation"] <= 1e-4 and s["applied_constraint_violation"] <= TOL
     # in still water the plant is the model: nearly every feedback is the predictor's, and the run the QP's
     assert s["sensitivity_feedbacks"] >= 0.95 * s["n_steps"]
     assert ref["sensitivity_feedbacks"] == 0 and ref["rti_feedback"] == "qp"
     assert s["time_s"] == pytest.approx(ref["time_s"], rel=0.01)
+    # a feedback that never re-prepares: only the first sample is unprepared (the QP re-prepares at
+    # each waypoint reached since its preparation)
+    assert s["unprepared_steps"] == 1 and ref["unprepared_steps"] > 1
+
+
+def test_auto_feedback_is_the_sensitivity_one_only_where_it_can_run(params, settings, monkeypatch):
+    assert settings.for_model(params).rti_feedback == "sensitivity"
+    for other in ({"qp_solver": "osqp"}, {"sqp_iterations": 2}, {"rti_feedback": "qp"}):
+        assert settings.replace(**other).for_model(params).rti_feedback == "qp"
+        assert load_mpc_settings(params=params, overrides=other).for_model(params).feedback() == "qp"
+    assert settings.replace(rti_feedback="sensitivity").feedback() == "sensitivity"
+    # without HPIPM's direct driver (no C compiler), auto gives way to the QP
+    monkeypatch.setattr("kbctrl.mpc.nmpc.hpipm_direct", lambda: False)
+    assert settings.for_model(params).rti_feedback == "qp"
 
 
 def test_sensitivity_feedback_needs_hpipm_and_one_iteration(params):

@@ -24,8 +24,9 @@ def add_setting_flags(ap) -> None:
                     help="the real-time iteration's QP solver (default: the MPC config's qp_solver, hpipm)")
     ap.add_argument("--rti-feedback", choices=FEEDBACKS,
                     help="qp: the feedback solves the prepared QP; sensitivity: the preparation solves it at the "
-                         "predicted state and the feedback applies its derivative (hpipm only; default: the MPC "
-                         "config's rti_feedback, qp)")
+                         "predicted state and the feedback moves its solution to the measured one along its KKT system "
+                         "(hpipm only); auto: sensitivity where it can run, else qp (default: the MPC config's "
+                         "rti_feedback, auto)")
     ap.add_argument("--budget-ms", type=float, metavar="MS",
                     help="hard time budget of the feedback phase in ms: on an overrun the shifted plan's input is "
                          "applied and counted (default: the MPC config's budget_ms, 0 = none)")

@@ -62,7 +62,16 @@ from kbctrl.model.integrators import rk4_step
 from kbctrl.model.params import VesselParams
 from kbctrl.mpc import guidance as G
 from kbctrl.mpc.progress import RULES, FollowsProgress, WaypointProgress
-from kbctrl.mpc.qp import HPIPM_MODES, QP_SOLVERS, HPIPMBackend, OCPStructure, QPBackend, hpipm_blasfeo, make_qp
+from kbctrl.mpc.qp import (
+    HPIPM_MODES,
+    QP_SOLVERS,
+    HPIPMBackend,
+    OCPStructure,
+    QPBackend,
+    hpipm_blasfeo,
+    hpipm_direct,
+    make_qp,
+)
 from kbctrl.mpc.tracking import PlanGuidance
 from kbctrl.plan.turning import astern_breaking_point, steers_astern, turn_limits
 from kbctrl.resources import shipped
@@ -172,7 +181,7 @@ class MPCSettings:
     sqp_step_tol: float = 0.1
     preparation_iterations: int = 2
     preparation_budget_iterations: int = 0
-    rti_feedback: str = "qp"
+    rti_feedback: str = "auto"
     feedback_reprepare: bool = True
     ipopt_tol: float = 1e-8
     ipopt_max_iter: int = 300
@@ -270,9 +279,23 @@ class MPCSettings:
 
     def for_model(self, params: VesselParams, fidelity: str = "paper",
                   terms: CoupledTerms | None = None) -> MPCSettings:
-        """These settings with ``horizon`` the model's (:meth:`stages`): what a controller of that model runs."""
+        """These settings as a controller of that model runs them: ``horizon`` the model's
+        (:meth:`stages`) and ``rti_feedback`` resolved (:meth:`feedback`)."""
+        changes: dict[str, Any] = {}
         n = self.stages(params, fidelity, terms)
-        return self if n == self.horizon else dataclasses.replace(self, horizon=n)
+        if n != self.horizon:
+            changes["horizon"] = n
+        if self.rti_feedback != self.feedback():
+            changes["rti_feedback"] = self.feedback()
+        return dataclasses.replace(self, **changes) if changes else self
+
+    def feedback(self) -> str:
+        """The feedback phase the real-time iteration makes: ``rti_feedback``, where ``auto`` is
+        ``sensitivity`` when its QP solver is HPIPM through the direct driver (a C compiler;
+        :func:`kbctrl.mpc.qp.hpipm_direct`) with one SQP iteration a sample, else ``qp``."""
+        if self.rti_feedback != "auto":
+            return self.rti_feedback
+        return "sensitivity" if self.qp_solver == "hpipm" and self.sqp_iterations == 1 and hpipm_direct() else "qp"
 
     def plan_margin(self, params: VesselParams, fidelity: str = "paper", terms: CoupledTerms | None = None) -> float:
         """The factor on the model's minimum radii in the plan: ``plan_turn_margin``, or more where
@@ -317,7 +340,7 @@ _BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current", "way
                 "feedback_reprepare"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations", "preparation_budget_iterations"}
-FEEDBACKS = ("qp", "sensitivity")
+FEEDBACKS = ("auto", "qp", "sensitivity")
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS,
             "rti_feedback": FEEDBACKS, "hpipm_mode": HPIPM_MODES}
 _SIGNED_FIELDS = {"f_min_hz", "current_prior_north_m_s", "current_prior_east_m_s"}

@@ -1294,6 +1294,13 @@ _BACKENDS: dict[str, type[QPBackend]] = {
     "piqp": PIQPBackend, "clarabel": ClarabelBackend, "proxqp": ProxQPBackend}
 
 
+def hpipm_direct() -> bool:
+    """Whether HPIPM runs through kbctrl's direct driver (``hpipm_ocp.c``, compiled once: a C compiler
+    and the casadi wheel's HPIPM headers), which hot-starts and gives sensitivities; else through
+    CasADi's conic interface."""
+    return _hpipm_library() is not None
+
+
 def make_qp(name: str, **settings: Any) -> QPBackend:
     """A QP backend by name (one of :data:`QP_SOLVERS`).
 
@@ -1305,7 +1312,7 @@ def make_qp(name: str, **settings: Any) -> QPBackend:
     if name not in _BACKENDS:
         raise UserError(f"unknown qp solver {name!r}: expected one of {', '.join(QP_SOLVERS)}")
     settings = {k: v for k, v in settings.items() if v is not None}
-    if name == "hpipm" and _hpipm_library() is None:
+    if name == "hpipm" and not hpipm_direct():
         # No C compiler (or no HPIPM headers): the same solver through CasADi's conic interface.
         return HPIPMConicBackend(**settings)
     return _BACKENDS[name](**settings)
