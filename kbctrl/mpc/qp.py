@@ -595,6 +595,10 @@ class HPIPMBackend(QPBackend):
         init = np.sort(np.asarray(st.init_rows, dtype=int))
         contiguous = len(init) > 0 and np.array_equal(init, np.arange(init[0], init[0] + len(init)))
         self._init_slice = slice(int(init[0]), int(init[-1]) + 1) if contiguous else None
+        self._x0_in_init = self._x0_l - (init[0] if contiguous else 0)
+        # the tangent's buffer (x_0's change, then the solution's) and its C arguments, made once
+        xu_t = self._xu_tangent
+        self._tangent_args = (xu_t, xu_t[:n0], self._h, xu_t[:n0].ctypes.data, xu_t[n0:].ctypes.data)
         if getattr(self, "_need_sens", False):
             self._lib.kb_enable_sensitivities(self._h)
         self._lib.kb_set_hot(self._h, int(self.hot_start), self.eps, self.hot_max_iter)
@@ -718,16 +722,15 @@ class HPIPMBackend(QPBackend):
             raise RuntimeError("hpipm backend: the tangent needs enable_sensitivities() and a solve")
         if isinstance(rows, slice) and rows == self._init_slice:
             # x_0's rows alone (the feedback's case): their values straight from the given ones
-            vals = np.asarray(value, dtype=float)[self._x0_l - rows.start]
+            vals = np.asarray(value, dtype=float)[self._x0_in_init]
         else:
             l = self.l.copy()  # noqa: E741
             l[rows] = value
             vals = l[self._x0_l]
-        xu = self._xu_tangent
-        d = xu[:len(self._x0)]
+        xu, d, h, d_ptr, dux_ptr = self._tangent_args
         np.divide(vals, self.A.data[self._x0_a], out=d)
         d -= self._x0
-        status = self._lib.kb_tangent(self._h, d.ctypes.data, float(tol), xu[len(self._x0):].ctypes.data)
+        status = self._lib.kb_tangent(h, d_ptr, tol, dux_ptr)
         if status < 0:
             raise RuntimeError("hpipm backend: the tangent needs a successful solve")
         if status == 0:
