@@ -274,18 +274,25 @@ def test_hpipm_rejects_a_qp_that_is_not_stagewise():
         Q.make_qp("hpipm").setup(sp.csc_matrix(H), q, A, lo, hi, st)
 
 
+def _solved_with_sensitivities(rng, active, **opts):
+    """A random OCP QP (5 stages) solved by HPIPM's driver with its sensitivities kept: the backend,
+    its first result and the QP."""
+    qp = random_ocp_qp(rng, N=5, active=active)
+    be = Q.make_qp("hpipm", max_iter=100, **opts)
+    be.enable_sensitivities()
+    be.setup(*qp)
+    r0 = be.solve()
+    assert r0.ok
+    return be, r0, qp
+
+
 @pytest.mark.skipif(Q._hpipm_library() is None, reason="no C compiler for HPIPM's direct driver")
 @pytest.mark.parametrize("active", [False, True])
 def test_hpipm_sensitivities_match_finite_differences(active):
     # d(solution)/d(x_0) from HPIPM's last KKT factorisation against re-solving with x_0 moved:
     # the QP's solution is affine in x_0 while its active set holds, so the two agree to the tolerance.
-    rng = np.random.default_rng(7 if active else 3)
-    P, q, A, lo, hi, st = random_ocp_qp(rng, N=5, active=active)
-    be = Q.make_qp("hpipm", eps=1e-10, mode="robust", max_iter=100)
-    be.enable_sensitivities()
-    be.setup(P, q, A, lo, hi, st)
-    r0 = be.solve()
-    assert r0.ok
+    be, r0, (P, q, A, lo, hi, st) = _solved_with_sensitivities(np.random.default_rng(7 if active else 3), active,
+                                                                eps=1e-10, mode="robust")
     S, lam0, dlam = be.sensitivities_with_multipliers()
     np.testing.assert_array_equal(S, be.sensitivities())
     assert S.shape == (len(q), len(st.init_rows)) and dlam.shape == (len(lam0), len(st.init_rows))
@@ -313,12 +320,7 @@ def test_hpipm_tangent_is_the_moved_qp_s_solution_while_its_active_set_holds():
     # while the active set holds (to 1e-4 of the step: the interior point's tangent is its barrier
     # problem's), refused (None) once the move changes it.
     rng = np.random.default_rng(7)
-    P, q, A, lo, hi, st = random_ocp_qp(rng, N=5, active=True)
-    be = Q.make_qp("hpipm", eps=1e-9, mode="speed", max_iter=100)
-    be.enable_sensitivities()
-    be.setup(P, q, A, lo, hi, st)
-    r0 = be.solve()
-    assert r0.ok
+    be, r0, (P, q, A, lo, hi, st) = _solved_with_sensitivities(rng, True, eps=1e-9, mode="speed")
     rows = np.asarray(st.init_rows)
     u = rng.normal(size=len(rows))
     u /= np.linalg.norm(u)
