@@ -285,8 +285,9 @@ class MPCSettings:
         n = self.stages(params, fidelity, terms)
         if n != self.horizon:
             changes["horizon"] = n
-        if self.rti_feedback != self.feedback():
-            changes["rti_feedback"] = self.feedback()
+        feedback = self.feedback()
+        if feedback != self.rti_feedback:
+            changes["rti_feedback"] = feedback
         return dataclasses.replace(self, **changes) if changes else self
 
     def feedback(self) -> str:
