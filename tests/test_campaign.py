@@ -30,7 +30,7 @@ SMALL = {
     "plant_scale": {"c_t": {"dist": "normal", "mean": 1.0, "std": 0.1, "low": 0.8, "high": 1.2}},
     "estimator": "ekf-current",
 }
-TIMING_KEYS = {"solve_ms", "feedback_ms", "preparation_ms", "wall_s"}
+TIMING_KEYS = {"solve_ms", "feedback_ms", "preparation_ms", "start_preparation_ms", "wall_s"}
 
 
 def write_spec(path, data):

@@ -404,6 +404,11 @@ def test_path_mpc_is_a_plain_simulator_controller(params, settings, runs):
     assert res.t_s[-1] < 400.0
     mission = runs("uturn")
     np.testing.assert_allclose(mpc.reached_at_s, mission.controller_reached_at_s, atol=1e-9)
+    # run_mission prepares the first sample before the start (as kbctrl.link does); here the first
+    # call prepared it itself, and the two runs are the same
+    assert not mpc.logs[0].prepared and mission.log_prepared[0] and mission.start_preparation_s > 0
+    np.testing.assert_allclose([lg.a_solver for lg in mpc.logs[:20]],
+                               [lg for lg in mission.log_inputs[:20]], atol=1e-9)
     # ... and what it believed holds on the true path: each waypoint's circle was entered
     for (x, y), r in zip(course.waypoints_m, course.radii_m):
         assert np.min(np.hypot(res.states[:, 0] - x, res.states[:, 1] - y)) <= r
@@ -699,8 +704,9 @@ def test_phases_are_timed_and_a_budget_overrun_applies_the_shifted_plan(params, 
     s = res.summary()
     np.testing.assert_allclose(res.log_solve_s[:-1], res.log_feedback_s[:-1] + res.log_preparation_s[:-1])
     assert s["budget_overruns"] == 0 and s["feedback_ms"]["median"] > 0 and s["preparation_ms"]["median"] > 0
-    # Only the first step and waypoint changes lack a prepared QP.
-    assert 1 <= s["unprepared_steps"] <= 1 + course.n
+    # The first sample's QP is prepared before the start (timed apart): only waypoint changes lack one.
+    assert s["start_preparation_ms"] > 0 and res.log_prepared[0]
+    assert 0 <= s["unprepared_steps"] <= course.n
     # A budget no solve can meet: every step overruns, the shifted plan's input is applied, nothing stalls.
     for iterations in (0, 2):
         tight = settings.replace(budget_ms=1e-6, preparation_iterations=iterations, sqp_step_tol=0.0)
@@ -829,9 +835,9 @@ def test_the_default_feedback_is_the_tangential_predictor_and_steers_a_course_as
     assert s["sensitivity_feedbacks"] >= 0.95 * s["n_steps"]
     assert ref["sensitivity_feedbacks"] == 0 and ref["rti_feedback"] == "qp"
     assert s["time_s"] == pytest.approx(ref["time_s"], rel=0.01)
-    # a feedback that never re-prepares: only the first sample is unprepared (the QP re-prepares at
-    # each waypoint reached since its preparation)
-    assert s["unprepared_steps"] == 1 and ref["unprepared_steps"] > 1
+    # a feedback that never re-prepares: no sample is unprepared, the first prepared before the start
+    # (the QP re-prepares at each waypoint reached since its preparation)
+    assert s["unprepared_steps"] == 0 and ref["unprepared_steps"] > 0
 
 
 def test_auto_feedback_is_the_sensitivity_one_only_where_it_can_run(params, settings, monkeypatch):

@@ -147,6 +147,8 @@ class LinkResult:
     """HPIPM's hot starts (:attr:`kbctrl.mpc.nmpc.PathMPC.qp_hot_start`)."""
     qp_blasfeo: str | None = None
     """The BLASFEO HPIPM ran on (:attr:`kbctrl.mpc.nmpc.PathMPC.qp_blasfeo`)."""
+    start_preparation_s: float | None = None
+    """The first sample's preparation, made while the robot held its stop at the start (s)."""
     bytes_up: int = 0
     bytes_down: int = 0
     duration_s: float = 0.0
@@ -195,6 +197,7 @@ class LinkResult:
             "solve_ms": time_stats_ms(timed("solve_ms")),
             "feedback_ms": time_stats_ms(timed("feedback_ms")),
             "preparation_ms": time_stats_ms(timed("preparation_ms")),
+            "start_preparation_ms": None if self.start_preparation_s is None else 1e3 * self.start_preparation_s,
             "solver_failures": sum(1 for st in self.steps if st["solver_ok"] is False),
             "qp_hot_start": self.qp_hot_start,
             "qp_blasfeo": self.qp_blasfeo,
@@ -672,5 +675,6 @@ class Topside:
             bytes_up=self.transport.bytes_received, bytes_down=self.transport.bytes_sent, duration_s=duration,
             state_ages_s=list(self.state_ages), robot_t0_s=t0, clock_rate=rate,
             qp_hot_start=self.mpc.qp_hot_start, qp_blasfeo=self.mpc.qp_blasfeo,
+            start_preparation_s=self.mpc.start_preparation_s,
             plan_events=list(self.mpc.plan_events),
             missed_approaches=getattr(self.mpc.guidance, "missed_approaches", 0))

@@ -121,18 +121,21 @@ class MissionResult:
     controller_reached_at_s: list[float] = field(default_factory=list)
     log_inaccurate: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     cost_gaps: list = field(default_factory=list)
+    """(t, cost of the RTI plan's inputs, converged NLP's cost) at sampled steps."""
     plan_events: list = field(default_factory=list)
     """Every (re)plan (:class:`kbctrl.mpc.tracking.PlanEvent`); empty for the waypoint LOS guidance."""
     missed_approaches: int = 0
     plans: list = field(default_factory=list)
     """The plans, first to last (:class:`kbctrl.plan.planner.CoursePlan`)."""
     reference_plan_time_s: float | None = None
+    """With the LOS guidance: the planner's time for the course (the MPC's limits and margin), for comparison."""
     log_feedback_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     log_preparation_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     log_prepared: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     log_overrun: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
-    """With the LOS guidance: the planner's time for the course (the MPC's limits and margin), for comparison."""
-    """(t, cost of the RTI plan's inputs, converged NLP's cost) at sampled steps."""
+    start_preparation_s: float | None = None
+    """The wall time of the first sample's preparation before the start (s; see
+    :attr:`kbctrl.mpc.nmpc.PathMPC.start_preparation_s`)."""
     observer: EKFObserver | None = None
     fidelity: str = "paper"
     """The MPC's model."""
@@ -175,6 +178,7 @@ class MissionResult:
             "feedback_ms": stats(1e3 * self.log_feedback_s),
             "preparation_ms": stats(1e3 * self.log_preparation_s),
             "unprepared_steps": int(np.sum(~self.log_prepared)),
+            "start_preparation_ms": None if self.start_preparation_s is None else 1e3 * self.start_preparation_s,
             "rti_feedback": self.settings.rti_feedback,
             "sensitivity_feedbacks": int(sum(st == "sensitivity" for st in self.log_status)),
             "budget_ms": self.settings.budget_ms or None,
@@ -294,22 +298,33 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
     states = [s[None, :]]
     inputs: list[np.ndarray] = []
     log: dict[str, list] = {"t": [], "s": [], "a": [], "cte": [], "active": [], "cost": []}
+
+    def measure(t: float, s: np.ndarray) -> np.ndarray:
+        """What the MPC sees of the state ``s`` at time ``t`` (its observer's estimate, and its current)."""
+        if sensor is None:
+            return s
+        s_hat, c_hat = sensor.estimate(t, s, plant.current_at(s[0], s[1]))
+        if sensor.estimate_current:
+            mpc.current = c_hat
+        if sensor.P is not None:
+            # A waypoint counts for the controller only waypoint_margin_sigma standard deviations
+            # of its position estimate inside the circle, so that the true path is inside too.
+            sigma = float(np.sqrt(max(sensor.P[0, 0], sensor.P[1, 1])))
+            mpc.progress.margin_m = settings.waypoint_margin_sigma * sigma
+        return s_hat
+
+    # The first sample's preparation (the QP solver's setup, the first plan and the first QP) while
+    # the vessel waits at its start, before the mission's clock starts, as kbctrl.link does with a
+    # robot: its time is the summary's start_preparation_ms, and the first step is a feedback like
+    # any other. The first sample's measurement is its own.
+    s_first = measure(0.0, s)
+    mpc.prepare_at(0.0, s_first)
     k = 0
     while k < n_max and not mpc.finished:
         t = k * settings.dt_s
         a_before = mpc.a_prev.copy()
-        if sensor is None:
-            a = mpc(t, s)
-        else:
-            s_hat, c_hat = sensor.estimate(t, s, plant.current_at(s[0], s[1]))
-            if sensor.estimate_current:
-                mpc.current = c_hat
-            if sensor.P is not None:
-                # A waypoint counts for the controller only waypoint_margin_sigma standard deviations
-                # of its position estimate inside the circle, so that the true path is inside too.
-                sigma = float(np.sqrt(max(sensor.P[0, 0], sensor.P[1, 1])))
-                mpc.progress.margin_m = settings.waypoint_margin_sigma * sigma
-            a = mpc(t, s_hat)
+        a = mpc(t, s_first if k == 0 else measure(t, s))
+        if sensor is not None:
             sensor.applied(a)
         if mpc.finished:
             break   # the controller's last waypoint was passed on the way to this sample
@@ -358,7 +373,7 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         log_feedback_s=np.array([lg.feedback_s for lg in steps]),
         log_preparation_s=np.array([lg.preparation_s for lg in steps]),
         log_prepared=np.array([lg.prepared for lg in steps], dtype=bool),
-        log_overrun=np.array([lg.overrun for lg in steps], dtype=bool),
+        log_overrun=np.array([lg.overrun for lg in steps], dtype=bool), start_preparation_s=mpc.start_preparation_s,
         log_ok=np.array([lg.ok for lg in steps]), log_stage_cost=np.array(log["cost"]), trajectory=trajectory,
         t_max_s=limit.s, violations=input_violations(a_solver, a_prev, settings, mpc.params),
         applied_violations=input_violations(log_inputs, applied_prev, settings, mpc.params),

@@ -1105,6 +1105,8 @@ class PathMPC(FollowsProgress):
         self.w: np.ndarray | None = None
         self.logs: list[StepLog] = []
         self.failures = 0
+        self.start_preparation_s: float | None = None
+        """The wall time of :meth:`prepare_at` (s; None before any)."""
         self.stage: np.ndarray | None = None
         self._cost_gaps: list[tuple[float, float, float]] = []
         self._gap_samples: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -1273,8 +1275,14 @@ class PathMPC(FollowsProgress):
 
     def prepare_at(self, t: float, s: np.ndarray) -> None:
         """Prepare the QP of the sample at time ``t`` for the state ``s`` now, ahead of its feedback:
-        the first sample's (the start plan included) while a robot waits at its start."""
+        the first sample's (the start plan included) while the vessel waits at its start.
+
+        Its wall time, the QP solver's setup and the first plan included, is kept in
+        :attr:`start_preparation_s` (the last call's): the time the controller needs before
+        the mission's clock starts."""
+        t0 = time.perf_counter()
         self._prepare(t, np.asarray(s, dtype=float))
+        self.start_preparation_s = time.perf_counter() - t0
 
     def _guidance_token(self) -> tuple[int, int]:
         """What a prepared QP depends on besides the state: the active waypoint and the plan."""
