@@ -17,6 +17,14 @@ reference the vessel can sail; the MPC's own planned time, replans, missed appro
 largest bound/rate violation before projection, inaccurate solves, the RTI's open-loop cost
 gap to the converged NLP (median, p95) and the MPC step time (median, p99).
 
+After the courses, per fidelity and guidance: the time ratios (median, max, count over 1.25),
+and a ``targets`` line with the issue's other targets, each PASS or FAIL: every course
+finished; the largest violation of a bound or rate limit by the solver's own first input at
+most 1e-4; and the step, per run (median at most 1 ms and p99 at most 5 ms: the runs that miss
+each) and pooled over all the runs' steps (median, p99). The step times are wall times: on a
+loaded machine (benchmarks side by side) they are loaded too. The first sample's preparation
+before the start (the summary's ``start_preparation_ms``) is not a step.
+
 ``--random N`` runs N tank courses drawn from ``--seed`` instead of the shipped ones, as a check on
 courses nobody tuned for: 3 to 5 waypoints, each 0.7 to 2.5 m on from the last at a heading that
 turns by up to 160 deg, acceptance circles of 0.25, 0.3 or 0.4 m, the start heading uniform.
@@ -46,6 +54,13 @@ from kbctrl.mpc.mission import run_mission  # noqa: E402
 from kbctrl.mpc.nmpc import load_mpc_settings, speed_per_hz  # noqa: E402
 from kbctrl.plan.planner import plan_course  # noqa: E402
 from kbctrl.plan.turning import steers_astern, turn_limits  # noqa: E402
+
+STEP_MEDIAN_MS, STEP_P99_MS, VIOLATION_MAX = 1.0, 5.0, 1e-4   # the issue's targets
+
+
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
 
 TANK = ["tank_uturn", "inside", "lawnmower", "slalom", "astern", "tank_square"]
 WIDE = ["square", "zigzag", "uturn", "behind", "close"]
@@ -119,6 +134,9 @@ print(head)
 print("-" * len(head))
 for fid in fids:
     ratios: dict[str, list[float]] = {g: [] for g in guid}
+    finished: dict[str, int] = {g: 0 for g in guid}
+    worst_viol: dict[str, float] = {g: 0.0 for g in guid}
+    step_ms: dict[str, list[np.ndarray]] = {g: [] for g in guid}
     own_ratios: dict[str, list[float]] = {g: [] for g in guid}
     steer_ratios: dict[str, list[float]] = {g: [] for g in guid}
     for course in courses:
@@ -130,6 +148,9 @@ for fid in fids:
             res = run_mission(params, course, base.replace(guidance=g), fidelity=fid)
             s = res.summary()
             ratio = s["time_s"] / ref
+            finished[g] += bool(s["finished"])
+            worst_viol[g] = max(worst_viol[g], s["max_constraint_violation"])
+            step_ms[g].append(1e3 * res.log_solve_s)
             if s["finished"]:
                 ratios[g].append(ratio)
                 own_ratios[g].append(s["time_s"] / own)
@@ -149,3 +170,13 @@ for fid in fids:
               f"{np.median(own_r) if r else float('nan'):.2f}, max {max(own_r) if r else float('nan'):.2f}; "
               f"time / steerable reference: median {np.median(steer_r) if r else float('nan'):.2f}, "
               f"max {max(steer_r) if r else float('nan'):.2f}, over 1.25: {sum(x > 1.25 for x in steer_r)}")
+        runs_ms = step_ms[g]
+        slow_med = sum(float(np.median(x)) > STEP_MEDIAN_MS for x in runs_ms)
+        slow_p99 = sum(float(np.percentile(x, 99)) > STEP_P99_MS for x in runs_ms)
+        pooled = np.concatenate(runs_ms)
+        print(f"{fid} {g} targets: finished {finished[g]}/{len(courses)} {verdict(finished[g] == len(courses))}; "
+              f"time over 1.25 of the reference: {over} {verdict(over == 0)}; solver's own violation max "
+              f"{worst_viol[g]:.1e} {verdict(worst_viol[g] <= VIOLATION_MAX)}; runs with a step median over "
+              f"{STEP_MEDIAN_MS:g} ms: {slow_med} {verdict(slow_med == 0)}, with a p99 over {STEP_P99_MS:g} ms: "
+              f"{slow_p99} {verdict(slow_p99 == 0)}; pooled over {len(pooled)} steps: median "
+              f"{np.median(pooled):.2f}, p99 {np.percentile(pooled, 99):.2f} ms", flush=True)
