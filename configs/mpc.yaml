@@ -144,6 +144,11 @@ plan_cusp_replan_deg: 0.0  # replan on reaching a cusp with the heading off the 
                         # 1.08, seed 1 0.84, 1.17 -> 0.85, 1.21, the 11 shipped median 0.74 -> 0.76), but the
                         # paper-model MPC on the coupled plant (plant_coupled) fell from 14 to 11 of 20 (19 finished),
                         # replanning at every cusp its model mispredicts; the tank campaign 100/100 either way
+plan_cusp_hold: true    # a cusp the last references turned at holds: the stage that followed the next leg then
+                        # follows it now (one stage earlier), while its prediction is within twice the cusp's
+                        # tolerance of the cusp. Without it the plans alternated from sample to sample near a cusp
+                        # (braking short of it, then sailing past), the first input crawled between the two, and the
+                        # preparation iterated at every such sample (measured below, 2026-12-24)
 plan_waypoint_focus: 2.0 # factor on the cross-track residual within 0.6 m (along the path) of the active waypoint
 plan_waypoint_lookahead_m: 0.0  # the line of sight's lookahead within those 0.6 m (0: plan_lookahead_m there too), so
                         # the vessel steers back onto the path harder where the circle is. At 1.2 (2026-12-24, time /

@@ -157,9 +157,10 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
     # the slalom: its backing legs after forward arcs fail, three stuck replans later it plans forwards
     # only at t = 119 s, a 173 s plan, past the first limit (282.8 s = 2 x 111.3 + 60). The replan's
     # limit lets it finish (297.7 s, measured); an explicit limit is kept as given. That is with the
-    # 10 s horizon of 25 stages alone (horizon_yaw_reversals 0) and the QP feedback: with the default horizon
-    # over 1.6 of its yaw reversal times (39 stages) it backs well enough to finish in 137.2 s after one replan,
-    # with the sensitivity feedback at 25 stages in 189.2 s, inside the first limit (measured).
+    # 10 s horizon of 25 stages alone (horizon_yaw_reversals 0), the QP feedback and no cusp hold: with the
+    # default horizon over 1.6 of its yaw reversal times (39 stages) it backs well enough to finish in 137.2 s
+    # after one replan, with the sensitivity feedback at 25 stages in 189.2 s, and with the cusp hold in
+    # 197.1 s, inside the first limit (measured).
     import yaml
 
     from kbctrl.model.params import load_params
@@ -169,7 +170,8 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
         data[key]["value"] = value
     (tmp_path / "large.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     large = load_params(tmp_path / "large.yaml")
-    settings = load_mpc_settings(params=large).replace(horizon_yaw_reversals=0.0, rti_feedback="qp")
+    settings = load_mpc_settings(params=large).replace(horizon_yaw_reversals=0.0, rti_feedback="qp",
+                                                       plan_cusp_hold=False)
     res = run_mission(large, load_course("slalom"), settings, fidelity="coupled")
     s = res.summary()
     assert s["horizon"] == 25

@@ -176,6 +176,48 @@ def test_stages_cross_a_cusp_only_when_they_reach_it():
     np.testing.assert_allclose(st[3:, G.TX], -1.0, atol=1e-9)
 
 
+def _forward_then_back(**kw):
+    """Guidance on a plan 1 m forwards to a cusp (no waypoint there), then 3 m back."""
+    g = _guidance([[-2.0, 0.0], [-4.0, 0.0]], **kw)
+    g.stage_params(np.zeros((2, 2)), np.zeros(2), 0.0)
+    from kbctrl.plan.path import Path, Segment
+    from kbctrl.plan.planner import CoursePlan
+    path = Path((0.0, 0.0, 0.0), (Segment("S", 1.0, 1), Segment("S", 3.0, -1)), LIMITS)
+    g.plan = CoursePlan(path, (0.0, 0.0, 0.0), np.array([[-2.0, 0.0]]), np.zeros(1), np.array([4.0]),
+                        np.array([path.time_s]), 0.0, 36, True)
+    sm = g.plan.path.sample(0.05)
+    g._take_samples(sm)
+    g._cusp_wp = np.full(len(g._leg_end), -1)
+    g._wp_j = np.array([len(sm.s_m) - 1])
+    g._j = 0
+    return g
+
+
+def test_a_cusp_the_stages_came_to_holds_at_the_next_sample():
+    tol = TrackingSettings().cusp_tolerance_m
+
+    def stages(g, xs):
+        xy = np.column_stack([xs, np.zeros(len(xs))])
+        return list(g.stage_params(xy, xy[0], 0.0)[:, G.DIR])
+    for hold in (True, False):
+        g = _forward_then_back(cusp_hold=hold)
+        # stage 2 comes within the tolerance of the cusp: stage 3 follows the leg back
+        assert stages(g, [0.0, 0.5, 1.0 - 0.5 * tol, 0.9]) == [1.0, 1.0, 1.0, -1.0]
+        # a sample on, the plan braked: the stage a sample earlier than the one that turned, now 1.5
+        # tolerances short of the cusp, is held there (the stages after it go back); without the
+        # hold the references sail on to the cusp
+        after = stages(g, [0.1, 0.6, 1.0 - 1.5 * tol, 1.0 - 1.4 * tol])
+        assert after == ([1.0, 1.0, 1.0, -1.0] if hold else [1.0, 1.0, 1.0, 1.0])
+    # held only within twice the tolerance, and only from the stage that turned on: a stage that
+    # is short by more, or an earlier one, does not turn
+    g = _forward_then_back()
+    stages(g, [0.0, 0.5, 1.0 - 0.5 * tol, 0.9])
+    assert stages(g, [0.1, 0.6, 1.0 - 2.5 * tol, 1.0 - 2.4 * tol]) == [1.0] * 4
+    g = _forward_then_back()
+    stages(g, [0.0, 0.5, 1.0 - 0.5 * tol, 0.9])
+    assert stages(g, [0.1, 1.0 - 1.5 * tol, 0.5, 0.5]) == [1.0] * 4
+
+
 def test_a_missed_waypoint_is_re_approached_by_a_new_plan():
     g = _guidance([[4.0, 0.0], [8.0, 0.0]], radius=0.3)
     g.stage_params(np.zeros((1, 2)), np.zeros(2), 0.0)

@@ -213,6 +213,7 @@ class MPCSettings:
     plan_lag_fraction: float = 0.25
     plan_lag_s: float = 8.0
     plan_cusp_replan_deg: float = 0.0
+    plan_cusp_hold: bool = True
     plan_waypoint_focus: float = 2.0
     plan_waypoint_lookahead_m: float = 0.0
     plan_replan_on_current: bool = True
@@ -320,7 +321,7 @@ class MPCSettings:
                                 pass_straight_m=self.plan_pass_straight_m, cusp_s=self.plan_cusp_s,
                                 current_replan_s=self.plan_current_replan_s,
                                 lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
-                                cusp_replan_deg=self.plan_cusp_replan_deg,
+                                cusp_replan_deg=self.plan_cusp_replan_deg, cusp_hold=self.plan_cusp_hold,
                                 waypoint_focus=self.plan_waypoint_focus,
                                 waypoint_lookahead_m=self.plan_waypoint_lookahead_m,
                                 approach_speed_m_s=self.plan_approach_speed_m_s,
@@ -337,8 +338,8 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"osqp_polish", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate", "hpipm_hot_start",
-                "feedback_reprepare"}
+_BOOL_FIELDS = {"osqp_polish", "plan_cusp_hold", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate",
+                "hpipm_hot_start", "feedback_reprepare"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations", "preparation_budget_iterations"}
 FEEDBACKS = ("auto", "qp", "sensitivity")

@@ -78,6 +78,15 @@ class TrackingSettings:
     current_replan_s: float = 10.0
     """... but not sooner than this after the last plan (s): an estimate converging moves every sample."""
     cusp_replan_deg: float = 0.0
+    cusp_hold: bool = True
+    """Hold a cusp the stages came to: the stage that first followed the next leg in the last
+    sample's references (one stage earlier now, the plan having moved a sample on) follows it again,
+    and so do the stages after it, while its prediction is within twice the cusp's tolerance short
+    of the cusp (``cusp_tolerance_m``; at a cusp on a waypoint not reached yet, ``WAYPOINT_CUSP_TOL_M``),
+    as the vessel itself counts as there when stopped within twice the tolerance. Without it, a plan
+    that brakes for the cusp stops its prediction short of it, the next references no longer turn
+    there, the next plan sails on past it, and the references turn again: the plans alternate from
+    sample to sample, and the first input, between the two, crawls."""
     """Replan on reaching a cusp when the vessel's heading is off the plan's there by more than this
     (deg; 0: never): stopped at the cusp, it starts the next leg from its own pose."""
     stall_s: float = 15.0
@@ -151,6 +160,8 @@ class PlanGuidance(FollowsProgress):
         self._j = 0
         self._last_xy: np.ndarray | None = None
         self._template: np.ndarray | None = None   # the stage parameters that no plan changes
+        self._held_cusp: tuple[int, int] | None = None
+        """The cusp the last references turned at (its sample) and the first stage after it (cusp_hold)."""
         self._progress_t: float | None = None
         self._stuck = (0, 0)
         """(waypoint, replans for being stuck on the way to it)."""
@@ -191,6 +202,7 @@ class PlanGuidance(FollowsProgress):
             if self.plan.time_s > ratio * backing.time_s:
                 self.plan = backing
         self.plans.append(self.plan)
+        self._held_cusp = None
         self._take_samples(self.plan.ground_samples(self.settings.sample_m))
         sm = self.samples
         self._first_wp = i
@@ -256,6 +268,18 @@ class PlanGuidance(FollowsProgress):
             if along < tol:
                 j, at_end = j_end, True
         return j, at_end
+
+    def _held(self, p: np.ndarray, j: int, cusp_j: int) -> tuple[int, bool]:
+        """Whether a stage at ``p`` (projected on sample ``j``) is at the held cusp ``cusp_j``: on the leg
+        that ends there and within twice the cusp's tolerance short of it (see ``cusp_hold``)."""
+        leg = int(self.samples.leg[j])
+        if int(self._leg_end[leg]) != cusp_j:
+            return j, False
+        tol = self.settings.cusp_tolerance_m
+        if self._cusp_wp[leg] >= self.active:
+            tol = min(tol, WAYPOINT_CUSP_TOL_M)
+        along = float((self._xy[cusp_j] - p) @ self._t[cusp_j])   # > 0: short of the cusp
+        return (cusp_j, True) if along < 2.0 * tol else (j, False)
 
     def _project_stages(self, d2: np.ndarray, end: int) -> np.ndarray | None:
         """The stages' projections at once, where they equal :meth:`_project`'s stage by stage; else None.
@@ -390,15 +414,22 @@ class PlanGuidance(FollowsProgress):
         d2 *= d2
         dy *= dy
         d2 += dy
-        fast = self._project_stages(d2, end) if self.fast_projection else None
+        hold = self._held_cusp if self.settings.cusp_hold else None
+        fast = self._project_stages(d2, end) if self.fast_projection and hold is None else None
+        crossed = None
         if fast is not None:
             js[1:] = fast
         else:
             for k in range(1, n):
                 j, at_end = self._project(xy_pred[k], j, d2=d2[k - 1], base=self._j)
+                if not at_end and hold is not None and k >= hold[1] - 1:
+                    j, at_end = self._held(xy_pred[k], j, hold[0])
                 js[k] = j
                 if at_end:
+                    if crossed is None:
+                        crossed = (j, k + 1)   # the cusp, and the first stage on the next leg
                     j += 1
+        self._held_cusp = crossed
         sm = self.samples
         if self._template is None or len(self._template) != n:
             self._template = np.zeros((n, G.N_STAGE_PARAMS))
