@@ -151,31 +151,6 @@ def test_the_default_settings_steer_a_slower_vessel(params):
         load_mpc_settings(params=slow, overrides={"plan_speed_m_s": 0.20}).plan_limits(slow)
 
 
-def test_stages_cross_a_cusp_only_when_they_reach_it():
-    g = _guidance([[-2.0, 0.0], [-4.0, 0.0]])
-    g.stage_params(np.zeros((2, 2)), np.zeros(2), 0.0)
-    # replace the plan by one with a cusp: 1 m forwards, then back
-    from kbctrl.plan.path import Path, Segment
-    from kbctrl.plan.planner import CoursePlan
-    path = Path((0.0, 0.0, 0.0), (Segment("S", 1.0, 1), Segment("S", 3.0, -1)), LIMITS)
-    g.plan = CoursePlan(path, (0.0, 0.0, 0.0), np.array([[-2.0, 0.0]]), np.zeros(1), np.array([4.0]),
-                        np.array([path.time_s]), 0.0, 36, True)
-    sm = g.plan.path.sample(0.05)
-    g._take_samples(sm)
-    g._cusp_wp = np.full(len(g._leg_end), -1)
-    g._wp_j = np.array([len(sm.s_m) - 1])
-    g._j = 0
-    tol = g.settings.cusp_tolerance_m
-    short = np.array([[0.0, 0.0], [0.5, 0.0], [1.0 - 2 * tol, 0.0]])
-    st = g.stage_params(short, short[0], 0.0)
-    assert np.all(st[:, G.DIR] == 1.0)
-    over = np.array([[0.0, 0.0], [0.5, 0.0], [1.0 - 0.5 * tol, 0.0], [0.9, 0.0], [0.5, 0.0]])
-    st = g.stage_params(over, over[0], 0.0)
-    assert list(st[:, G.DIR]) == [1.0, 1.0, 1.0, -1.0, -1.0]
-    # after the cusp the stages follow the backward leg: course south, vessel pointing north
-    np.testing.assert_allclose(st[3:, G.TX], -1.0, atol=1e-9)
-
-
 def _forward_then_back(**kw):
     """Guidance on a plan 1 m forwards to a cusp (no waypoint there), then 3 m back."""
     g = _guidance([[-2.0, 0.0], [-4.0, 0.0]], **kw)
@@ -191,6 +166,19 @@ def _forward_then_back(**kw):
     g._wp_j = np.array([len(sm.s_m) - 1])
     g._j = 0
     return g
+
+
+def test_stages_cross_a_cusp_only_when_they_reach_it():
+    g = _forward_then_back()
+    tol = g.settings.cusp_tolerance_m
+    short = np.array([[0.0, 0.0], [0.5, 0.0], [1.0 - 2 * tol, 0.0]])
+    st = g.stage_params(short, short[0], 0.0)
+    assert np.all(st[:, G.DIR] == 1.0)
+    over = np.array([[0.0, 0.0], [0.5, 0.0], [1.0 - 0.5 * tol, 0.0], [0.9, 0.0], [0.5, 0.0]])
+    st = g.stage_params(over, over[0], 0.0)
+    assert list(st[:, G.DIR]) == [1.0, 1.0, 1.0, -1.0, -1.0]
+    # after the cusp the stages follow the backward leg: course south, vessel pointing north
+    np.testing.assert_allclose(st[3:, G.TX], -1.0, atol=1e-9)
 
 
 def test_a_cusp_the_stages_came_to_holds_at_the_next_sample():
