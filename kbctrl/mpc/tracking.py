@@ -78,17 +78,17 @@ class TrackingSettings:
     current_replan_s: float = 10.0
     """... but not sooner than this after the last plan (s): an estimate converging moves every sample."""
     cusp_replan_deg: float = 0.0
+    """Replan on reaching a cusp when the vessel's heading is off the plan's there by more than this
+    (deg; 0: never): stopped at the cusp, it starts the next leg from its own pose."""
     cusp_hold: bool = True
     """Hold a cusp the stages came to: the stage that first followed the next leg in the last
     sample's references (one stage earlier now, the plan having moved a sample on) follows it again,
     and so do the stages after it, while its prediction is within twice the cusp's tolerance short
     of the cusp (``cusp_tolerance_m``; at a cusp on a waypoint not reached yet, ``WAYPOINT_CUSP_TOL_M``),
-    as the vessel itself counts as there when stopped within twice the tolerance. Without it, a plan
+    as the vessel itself counts as at an ordinary cusp when stopped within twice its tolerance. Without it, a plan
     that brakes for the cusp stops its prediction short of it, the next references no longer turn
     there, the next plan sails on past it, and the references turn again: the plans alternate from
     sample to sample, and the first input, between the two, crawls."""
-    """Replan on reaching a cusp when the vessel's heading is off the plan's there by more than this
-    (deg; 0: never): stopped at the cusp, it starts the next leg from its own pose."""
     stall_s: float = 15.0
     """Replan when the vessel has not moved along the path for this long (s)."""
     lag_s: float = 8.0
@@ -260,14 +260,20 @@ class PlanGuidance(FollowsProgress):
         else:
             j = j0 + int(d2[j0 - base:j1 + 1 - base].argmin())
         at_end = False
-        tol = self.settings.cusp_tolerance_m if tol is None else tol
-        if self._is_cusp_end[leg] and self._cusp_wp[leg] >= self.active:
-            tol = min(tol, WAYPOINT_CUSP_TOL_M)
+        tol = self._cusp_tolerance(leg, tol)
         if self._is_cusp_end[leg] and self.samples.s_m[j_end] - self.samples.s_m[j] <= tol + self.settings.sample_m:
             along = float((self._xy[j_end] - p) @ self._t[j_end])   # > 0: short of the cusp
             if along < tol:
                 j, at_end = j_end, True
         return j, at_end
+
+    def _cusp_tolerance(self, leg: int, tol: float | None = None) -> float:
+        """How far short of the cusp ending ``leg`` a position counts as there: ``tol`` (default
+        ``cusp_tolerance_m``), at most ``WAYPOINT_CUSP_TOL_M`` at a cusp on a waypoint not reached yet."""
+        tol = self.settings.cusp_tolerance_m if tol is None else tol
+        if self._is_cusp_end[leg] and self._cusp_wp[leg] >= self.active:
+            tol = min(tol, WAYPOINT_CUSP_TOL_M)
+        return tol
 
     def _held(self, p: np.ndarray, j: int, cusp_j: int) -> tuple[int, bool]:
         """Whether a stage at ``p`` (projected on sample ``j``) is at the held cusp ``cusp_j``: on the leg
@@ -275,9 +281,7 @@ class PlanGuidance(FollowsProgress):
         leg = int(self.samples.leg[j])
         if int(self._leg_end[leg]) != cusp_j:
             return j, False
-        tol = self.settings.cusp_tolerance_m
-        if self._cusp_wp[leg] >= self.active:
-            tol = min(tol, WAYPOINT_CUSP_TOL_M)
+        tol = self._cusp_tolerance(leg)
         along = float((self._xy[cusp_j] - p) @ self._t[cusp_j])   # > 0: short of the cusp
         return (cusp_j, True) if along < 2.0 * tol else (j, False)
 
