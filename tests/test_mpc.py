@@ -540,6 +540,52 @@ def test_the_cost_draws_the_breaking_point_astern_on_backing_stages(params, sett
         load_mpc_settings(params=params, overrides={"x_br_reverse_m": 0.9})
 
 
+@pytest.mark.parametrize("fidelity", ["paper", "coupled"])
+def test_the_qp_built_stage_by_stage_is_the_whole_nlps_gauss_newton_qp(params, settings, fidelity):
+    # qp_data maps one stage's Function over the horizon and gathers the nonzeros; here the
+    # same QP by differentiating the whole NLP at once (the IPOPT reference's symbols): the
+    # constraints' Jacobian, the cost's gradient (J = 0.5 |R|^2 + w_slack sum(sl), so
+    # Jr^T R + w_slack on the slacks) and Jr^T Jr plus the regularisation, at random points.
+    import casadi as ca
+
+    from kbctrl.mpc import guidance as G
+    from kbctrl.mpc.nmpc import NX, NZ, _csc, build_ocp
+    o = build_ocp(settings, params, fidelity)
+    w, P = o.nlp["x"], o.nlp["p"]
+    SP = ca.reshape(P[NZ:NZ + G.N_STAGE_PARAMS * (o.N + 1)], G.N_STAGE_PARAMS, o.N + 1)
+    c = P[P.numel() - 2:]
+    R = ca.vertcat(*[o.stage_residual(w[o.iz[k].tolist()], w[(o.ia[k] if k < o.N else o.iz[k][NX:]).tolist()],
+                                      SP[:, k], c) for k in range(o.N + 1)])
+    Jr = ca.jacobian(R, w)
+    whole = ca.Function("whole", [w, P], [ca.densify(ca.mtimes(Jr.T, Jr)), ca.gradient(o.nlp["f"], w),
+                                          ca.densify(ca.jacobian(ca.vertcat(o.nlp["g"], w[o.bound_idx.tolist()]), w)),
+                                          o.nlp["g"]])
+    rng = np.random.default_rng(7)
+    stage = np.zeros((o.N + 1, G.N_STAGE_PARAMS))
+    stage[:, [G.TX, G.M_LOS, G.U_SCALE, G.LOOK, G.DIR, G.W_CTE]] = [0.6, 1.0, 1.0, 2.5, 1.0, 1.0]
+    stage[:, G.TY] = 0.8
+    stage[o.N // 2:, G.DIR] = -1.0
+    for _ in range(3):
+        wv = rng.normal(0.0, 0.3, o.nw)
+        for ia in o.ia:
+            wv[ia] = [rng.uniform(-2, 3), rng.uniform(0, 0.3), rng.uniform(-1, 1)]
+        Pv = o.parameters(rng.normal(0.0, 0.3, NZ), stage, current=rng.normal(0.0, 0.05, 2))
+        Hx, q, Ax, g = (np.ravel(v) for v in o.qp_data(wv, Pv))
+        H_ref, q_ref, A_ref, g_ref = (np.asarray(v) for v in whole(wv, Pv))
+        H, A = _csc(o.H_sp, o.nw, o.nw), _csc(o.A_sp, A_ref.shape[0], o.nw)
+        H.data, A.data = Hx, Ax
+        H_ref = np.triu(H_ref) + np.diag(o._regularisation())
+        scale = np.abs(H_ref).max()
+        np.testing.assert_allclose(H.toarray(), H_ref, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(q, q_ref.ravel(), rtol=0, atol=1e-12 * np.abs(q_ref).max())
+        np.testing.assert_allclose(A.toarray(), A_ref, rtol=0, atol=1e-12 * np.abs(A_ref).max())
+        np.testing.assert_allclose(g, g_ref.ravel(), rtol=0, atol=1e-13)
+    # and the patterns hold every entry the whole NLP's derivatives can make nonzero
+    assert set(zip(*ca.triu(ca.mtimes(Jr.T, Jr)).sparsity().get_triplet())) <= set(zip(*o.H_sp.get_triplet()))
+    assert set(zip(*ca.jacobian(ca.vertcat(o.nlp["g"], w[o.bound_idx.tolist()]), w).sparsity().get_triplet())) \
+        <= set(zip(*o.A_sp.get_triplet()))
+
+
 def test_feedback_on_a_prepared_qp_equals_the_whole_iteration(params, settings):
     # The preparation linearises with a placeholder initial state; the feedback embeds the
     # measured one in the initial-value rows alone. Two fresh solvers, one prepared at the

@@ -567,20 +567,95 @@ class OCP:
         # ---- the QP of one Gauss-Newton SQP iteration, in OSQP's layout
         sel = np.flatnonzero(np.isfinite(self.lbx) | np.isfinite(self.ubx))
         self.bound_idx = sel
-        Jr = ca.jacobian(R, w)
-        H = ca.triu(ca.mtimes(Jr.T, Jr)) + ca.diag(ca.DM(self._regularisation()))
-        q = ca.mtimes(Jr.T, R) + s.w_slack * ca.jacobian(ca.sum1(slack), w).T
-        Acon = ca.jacobian(ca.vertcat(g, w[sel.tolist()]), w)
-        self.H_sp, self.A_sp = H.sparsity(), Acon.sparsity()
-        # casadi's stubs type SX.nonzeros() as SXElem, which vertcat's overloads omit; at run time it is fine.
-        qp = ca.Function("kb_mpc_qp", [w, P],
-                         [ca.vertcat(*H.nonzeros()), ca.densify(q),  # type: ignore[call-overload]
-                          ca.vertcat(*Acon.nonzeros()), ca.densify(g)],  # type: ignore[call-overload]
-                         ["w", "P"], ["Hx", "q", "Ax", "g"])
+        qp = self._qp_function(step, c_limit)
         self.qp_data = Native(qp)
         self.cost = ca.Function("kb_mpc_cost", [w, P], [J])
         self.p_vessel = param_vector(params)
         self.params = params
+
+    def _qp_function(self, step: ca.Function, c_limit: float) -> ca.Function:
+        """The Gauss-Newton QP's data at ``(w, P)``: ``Hx`` and ``Ax`` (the nonzeros of :attr:`H_sp`,
+        upper triangle, and :attr:`A_sp`), ``q`` and ``g``; sets those patterns.
+
+        Built stage by stage: one stage's constraints, their Jacobian, its residual's ``J^T J``
+        and ``J^T r`` are one Function, mapped over the horizon, and its outputs are gathered
+        into the whole QP's nonzeros. No two stages share a variable in the residuals, nor a
+        row in the constraints, so each nonzero comes from one stage (the Hessian's diagonal
+        adds the regularisation). The compiled code then holds one stage, not N of them: the
+        same numbers as differentiating the whole NLP (tested), from a library 1/8 (paper) to
+        1/22 (coupled) the size of the whole NLP's unrolled one (95 kB and 214 kB), which stays
+        in the processor's caches between the samples: the coupled QP's data in closed loop
+        took 0.47-0.68 ms that way, 0.17 ms this way."""
+        s, N, n = self.settings, self.N, self.nw
+        n_sp = G.N_STAGE_PARAMS
+        z, z1 = ca.SX.sym("z", NZ), ca.SX.sym("z1", NZ)
+        a, sl = ca.SX.sym("a", NU), ca.SX.sym("sl", NS)
+        sp_, p, c = ca.SX.sym("sp", n_sp), ca.SX.sym("p", NP), ca.SX.sym("c", NC)
+        starboard, port = coupling_terms(a[1], a[2], c_limit)
+        g = ca.vertcat(z1 - ca.vertcat(step(z[:NX], a, p, c), a), a - z[NX:], starboard - sl[0], port - sl[1])
+        Jg = ca.jacobian(g, ca.vertcat(z, a, sl, z1))
+        r = self.stage_residual(z, a, sp_, c)
+        Jr = ca.jacobian(r, ca.vertcat(z, a))
+        Hk = ca.triu(ca.mtimes(Jr.T, Jr))
+        r_N = self.stage_residual(z, z[NX:], sp_, c)
+        Jr_N = ca.jacobian(r_N, z)
+        H_N = ca.triu(ca.mtimes(Jr_N.T, Jr_N))
+        nz = ca.vertcat
+        stage = ca.Function("kb_mpc_qp_stage", [z, a, sl, z1, sp_, p, c],
+                            [ca.densify(g), nz(*Jg.nonzeros()), nz(*Hk.nonzeros()),  # type: ignore[call-overload]
+                             ca.densify(ca.mtimes(Jr.T, r))])
+        terminal = ca.Function("kb_mpc_qp_terminal", [z, sp_, c],
+                               [nz(*H_N.nonzeros()), ca.densify(ca.mtimes(Jr_N.T, r_N))])  # type: ignore[call-overload]
+        # ---- the patterns: where each stage's nonzeros go (rows and columns of the whole QP)
+        per = NZ + NU + NS
+        h_rows: list[np.ndarray] = []
+        h_cols: list[np.ndarray] = []
+        a_rows: list[np.ndarray] = []
+        a_cols: list[np.ndarray] = []
+
+        def place(sp_local: ca.Sparsity, rows: np.ndarray, cols: np.ndarray, out_r: list, out_c: list) -> None:
+            colind, row = sp_local.get_ccs()
+            col = np.repeat(np.arange(sp_local.size2()), np.diff(colind))
+            out_r.append(rows[np.asarray(row, dtype=int)])
+            out_c.append(cols[col])
+
+        for k in range(N):
+            v = np.r_[self.iz[k], self.ia[k]]
+            place(Hk.sparsity(), v, v, h_rows, h_cols)
+        place(H_N.sparsity(), self.iz[N], self.iz[N], h_rows, h_cols)
+        n_stage_h = int(sum(len(x) for x in h_rows))
+        h_rows.append(np.arange(n))          # the regularisation's diagonal
+        h_cols.append(np.arange(n))
+        a_rows.append(np.arange(NZ))         # the initial value: z_0 - z_init
+        a_cols.append(self.iz[0])
+        for k in range(N):
+            cols = np.r_[self.iz[k], self.ia[k], self.isl[k], self.iz[k + 1]]
+            place(Jg.sparsity(), NZ + k * per + np.arange(per), cols, a_rows, a_cols)
+        n_g = NZ + N * per
+        a_rows.append(n_g + np.arange(len(self.bound_idx)))   # the bounds' rows: w[sel]
+        a_cols.append(self.bound_idx)
+        self.H_sp, H_src = _pattern(n, n, h_rows, h_cols, n_stage_h)
+        self.A_sp, A_src = _pattern(n_g + len(self.bound_idx), n, a_rows, a_cols, N * Jg.nnz(), first=NZ)
+        # ---- the whole QP from the mapped stages
+        W, P = ca.MX.sym("w", n), ca.MX.sym("P", self.np_)
+        blocks = ca.reshape(W[:N * per], per, N)
+        Zk, Ak, SLk = blocks[:NZ, :], blocks[NZ:NZ + NU, :], blocks[NZ + NU:, :]
+        z_N = W[N * per:]
+        SP = ca.reshape(P[NZ:NZ + n_sp * (N + 1)], n_sp, N + 1)
+        pv, cur = P[NZ + n_sp * (N + 1):NZ + n_sp * (N + 1) + NP], P[-NC:]
+        g_k, Jg_k, H_k, q_k = stage.map(N)(Zk, Ak, SLk, ca.horzcat(Zk[:, 1:], z_N), SP[:, :N], pv, cur)
+        Hx_N, q_N = terminal(z_N, SP[:, N], cur)
+        # Every nonzero from its stage (index -1: none; the appended zero), then the constants.
+        H_vals = ca.vertcat(ca.vec(H_k), Hx_N, 0)
+        H_c = np.zeros(self.H_sp.nnz())
+        diag = _nz_index(self.H_sp, np.arange(n), np.arange(n))
+        H_c[diag] = self._regularisation()
+        Hx = H_vals[np.where(H_src < 0, H_vals.numel() - 1, H_src).tolist()] + H_c
+        A_vals = ca.vertcat(ca.vec(Jg_k), 0)
+        Ax = A_vals[np.where(A_src < 0, A_vals.numel() - 1, A_src).tolist()] + ca.DM((A_src == -2).astype(float))
+        q = ca.vertcat(ca.vec(ca.vertcat(q_k, s.w_slack * ca.DM.ones(NS, N))), q_N)
+        g_all = ca.vertcat(W[:NZ] - P[:NZ], ca.vec(g_k))
+        return ca.Function("kb_mpc_qp", [W, P], [Hx, q, Ax, g_all], ["w", "P"], ["Hx", "q", "Ax", "g"])
 
     def _regularisation(self) -> np.ndarray:
         """The diagonal added to the QP's Gauss-Newton Hessian, on the step from the linearisation point.
@@ -980,6 +1055,34 @@ class IpoptSolver:
 def _csc(sp_: ca.Sparsity, nrow: int, ncol: int) -> sp.csc_matrix:
     colind, row = sp_.get_ccs()
     return sp.csc_matrix((np.ones(len(row)), np.asarray(row), np.asarray(colind)), shape=(nrow, ncol))
+
+
+def _nz_index(sp_: ca.Sparsity, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """The positions of entries (rows, cols) among the pattern's nonzeros (column-major)."""
+    colind, row = sp_.get_ccs()
+    key = np.repeat(np.arange(sp_.size2()), np.diff(colind)) * sp_.size1() + np.asarray(row)
+    return np.searchsorted(key, np.asarray(cols) * sp_.size1() + np.asarray(rows))
+
+
+def _pattern(nrow: int, ncol: int, rows: list, cols: list, n_src: int,
+             first: int = 0) -> tuple[ca.Sparsity, np.ndarray]:
+    """The pattern of entries listed block by block, and for each of its nonzeros the source:
+    the position among the first ``n_src`` listed entries after the ``first`` (the stages'),
+    -2 for an entry listed otherwise only (a constant one), -1 for none (the regularisation's
+    diagonal alone). Entries listed twice meet on one nonzero: the regularisation's diagonal
+    on a stage's, never two stages' (checked)."""
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    sp_ = ca.Sparsity.triplet(nrow, ncol, r.tolist(), c.tolist())
+    pos = _nz_index(sp_, r, c)
+    src = np.full(sp_.nnz(), -1)
+    stage = np.zeros(len(r), dtype=bool)
+    stage[first:first + n_src] = True
+    if len(np.unique(pos[stage])) != n_src:
+        raise RuntimeError("the QP's stages share a nonzero")
+    src[pos[stage]] = np.arange(n_src)
+    others = pos[~stage]
+    src[others[src[others] < 0]] = -2
+    return sp_, src
 
 
 def make_solver(name: str, ocp: OCP):
