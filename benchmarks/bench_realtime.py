@@ -29,19 +29,22 @@ BLAS threads) so that readers can judge the noise:
    all its runs' per-step times (``log_feedback_s``, ``log_preparation_s``, ``log_solve_s``
    of the MissionResult, each run's first step left out), PASS/FAIL against each target.
 2. do-mpc (if importable; it is not a dependency of kbctrl) in the same process, interleaved
-   with kbctrl's runs: after every 10 x (number of QP solvers) kbctrl steps, outside their
-   timing, 10 steps of do-mpc's own closed loop, so that do-mpc runs about as many steps as
-   one kbctrl solver does and both sample this shared machine's speed over the same minutes
-   (run one after the other, a machine whose speed moved by half between them moved the
-   ratio by as much; runs too short for 100 such steps get the rest after them). ``--dompc-steps N``
-   runs N do-mpc steps after the kbctrl runs instead.
+   with kbctrl's runs course by course: after each course's runs (every solver's), outside
+   their timing, as many steps of do-mpc's own closed loop as the last of them took, so that
+   do-mpc runs about as many steps as one kbctrl solver does and both sample this shared
+   machine's speed over the same minutes (run one after the other, a machine whose speed moved
+   by half between them moved the ratio by as much; runs too short for 100 such steps get the
+   rest after them). ``--dompc-steps N`` runs N do-mpc steps after the kbctrl runs instead.
+   (Until 2026-12-24 the chunks were 10 do-mpc steps after every 10 x solvers kbctrl steps:
+   one kbctrl step in 10 x solvers then ran with the caches IPOPT had evicted, which set its
+   p99: hpipm's whole step 1.83 ms that way against 1.29 with do-mpc after the runs, the same
+   minute.)
    Printed: the median / p95 / p99 / max of ``MPC.make_step(x0)`` (ms), the first step left
    out; IPOPT's own wall time (``t_wall_total``, with CasADi's record_time) and iterations,
    median; steps without ``Solve_Succeeded`` / ``Solved_To_Acceptable_Level``; the largest
    hard-constraint violation of its inputs; then per QP solver the ratio kbctrl pooled
-   whole-step median / do-mpc median, PASS/FAIL against 0.02. The steps of kbctrl right
-   after a do-mpc chunk (one in 10 x solvers) run with caches that IPOPT evicted: they
-   count as they are.
+   whole-step median / do-mpc median, PASS/FAIL against 0.02. Each kbctrl run's first step,
+   left out, is the one after a do-mpc chunk.
 
 The do-mpc problem: a ``do_mpc.model.Model('discrete')`` whose state is (s, a_prev), the
 vessel's six states and the input applied before (as kbctrl's augmented state), with the
@@ -129,7 +132,7 @@ ap.add_argument("--qp", nargs="+", choices=QP_SOLVERS + tuple(VARIANTS),
                      "preparation_budget_iterations 8)")
 ap.add_argument("--fidelity", choices=("paper", "coupled"), default="paper")
 ap.add_argument("--dompc-steps", type=int, default=0,
-                help="run this many do-mpc steps after the kbctrl runs (default: interleaved with them, about "
+                help="run this many do-mpc steps after the kbctrl runs (default: between the courses, about "
                      "as many as one solver's)")
 ap.add_argument("courses", nargs="*", default=["square", "uturn", "slalom", "tank_square"])
 args = ap.parse_args()
@@ -273,19 +276,6 @@ class DompcLoop:
 dompc = DompcLoop() if do_mpc is not None else None
 
 
-CHUNK = 10   # do-mpc steps run after every CHUNK x len(solvers) kbctrl steps (about one kbctrl run's worth in all)
-n_kbctrl = 0
-
-
-def interleave(t, mpc) -> None:
-    """After kbctrl's steps (outside their timing), do-mpc's, a chunk at a time: the two sample the
-    machine over the same minutes, so the ratio does not hang on how fast the box was when."""
-    global n_kbctrl
-    n_kbctrl += 1
-    if dompc is not None and not args.dompc_steps and n_kbctrl % (CHUNK * len(solvers)) == 0:
-        dompc.run(CHUNK)
-
-
 head = (f"{'qp':10s} {'course':11s} | {'fb med':>6s} {'p95':>6s} {'p99':>6s} {'max':>6s} | {'prep med':>8s} "
         f"{'p99':>6s} | {'step med':>8s} {'p99':>6s} {'max':>6s} | {'steps':>5s} {'done':>5s} {'time s':>6s} "
         f"{'viol':>8s} {'fail':>4s} {'unprep':>6s} {'sens':>5s}")
@@ -299,7 +289,7 @@ for qp in solvers:
 # Course by course, every solver in turn: the solvers, too, sample the machine over the same minutes.
 for name in args.courses:
     for qp in solvers:
-        res = run_mission(params, load_course(name), run_settings[qp], solver="rti", fidelity=fid, on_step=interleave)
+        res = run_mission(params, load_course(name), run_settings[qp], solver="rti", fidelity=fid)
         s = res.summary()
         fb, prep, step = (1e3 * res.log_feedback_s[1:], 1e3 * res.log_preparation_s[1:], 1e3 * res.log_solve_s[1:])
         logs[qp]["fb"].append(fb)
@@ -310,6 +300,9 @@ for name in args.courses:
               f"{np.percentile(step, 99):6.3f} {step.max():6.3f} | {s['n_steps']:5d} {str(s['finished']):>5s} "
               f"{s['time_s']:6.1f} {s['max_constraint_violation']:8.1e} {s['solver_failures']:4d} "
               f"{s['unprepared_steps']:6d} {s['sensitivity_feedbacks']:5d}", flush=True)
+    if dompc is not None and not args.dompc_steps:
+        # do-mpc between the courses, about one kbctrl run's worth: both sample the machine over the same minutes
+        dompc.run(s["n_steps"])
     print(flush=True)
 pooled: dict[str, dict[str, np.ndarray]] = {}
 for qp in solvers:

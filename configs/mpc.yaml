@@ -221,13 +221,21 @@ rti_step_damping: 0.1  # Levenberg-Marquardt term on the RTI's step in the input
                     # runs 4 % longer in all; on the shipped courses the closed-loop cost is 3-8 % higher on square,
                     # uturn, zigzag and 2-3 % lower on behind, close. It damps the step only: a converged SQP solves
                     # the same NLP (tested)
-preparation_iterations: 2  # advanced-step RTI: after a feedback whose QP moved the plan's inputs by sqp_step_tol rate
-                    # limits or more, up to this many more Gauss-Newton iterations in the preparation phase, on the
-                    # problem of the state the plan predicts for the next sample (0: plain RTI). The feedback stays one
-                    # QP. With one iteration a sample the RTI stalled where a turn's yaw ran on into the pumps' current:
-                    # it cut the wave to hold the cross-track error and lost the yaw authority it needed (f^2) to turn
-                    # back. Tank campaign (100 runs): 87 clean with 0, 98 with 2 (99 when every sample iterates twice,
-                    # 98 at sqp_step_tol 0.05); the misses left count a waypoint on the estimate that the true path missed
+preparation_iterations: auto  # advanced-step RTI: after a feedback whose QP moved the plan's inputs by sqp_step_tol
+                    # rate limits or more, up to this many more Gauss-Newton iterations in the preparation phase, on
+                    # the problem of the state the plan predicts for the next sample (0: plain RTI). The feedback
+                    # stays one QP. With none the RTI stalled where a turn's yaw ran on into the pumps' current: it
+                    # cut the wave to hold the cross-track error and lost the yaw authority it needed (f^2) to turn
+                    # back. Tank campaign (100 runs, then): 87 clean with 0, 98 with 2. auto (since 2026-12-24): 1
+                    # with the planned guidance, 2 with los. With the sensitivity feedback the preparation solves
+                    # every QP of a sample, and a second iteration (9 % of the samples) set the whole step's p99:
+                    # bench_realtime, 1.49-1.75 ms in 4 runs with 2, 1.11-1.31 in 5 with 1 (and 1.91 in a slow minute);
+                    # on the planned path the tank does not tell them apart (seeds 42 and 4343, 6 courses, 750 noisy
+                    # runs in a current: 744 clean with 1, 744 with 2), random paper courses (bench_manoeuvre --random
+                    # 40, seeds 0-2) take 1.6-2.4 % longer in all, 1, 1, 1 over 1.25 of the reference against 1, 2, 1,
+                    # coupled (seed 0) the same total, 4 over either way. The LOS guidance's references jump at each
+                    # waypoint, and there the second iteration counts: the coupled behind 104.0 s with 2 against 176.8
+                    # with 1, close 98.4 against 120.5
 preparation_budget_iterations: 0  # the interior-point iterations a sample's QPs may take (its feedback's counted
                     # first) before the advanced-step preparation stops: its first QP is always made, a further one
                     # only while the sample is under this (0: no budget). Counted in iterations, not seconds, so that a

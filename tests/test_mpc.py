@@ -345,6 +345,7 @@ def test_the_shipped_mpc_yaml_sets_every_setting_at_its_default(tmp_path):
     ("solver: magic\n", "'solver'"),
     ("preparation_iterations: -1\n", "'preparation_iterations'"),
     ("preparation_iterations: 1.5\n", "'preparation_iterations'"),
+    ("preparation_iterations: many\n", "'preparation_iterations': expected a number of iterations or auto"),
     ("hpipm_mode: fastest\n", "'hpipm_mode': expected one of speed_abs, speed, balance, robust"),
     ("hpipm_eps: 0\n", "'hpipm_eps'"),
     ("hpipm_preparation_eps: -1e-4\n", "'hpipm_preparation_eps'"),
@@ -629,13 +630,18 @@ def test_preparation_iterations_converge_on_the_predicted_state(params, settings
     np.testing.assert_allclose(w_fb[o.ia[0]], w_adv[o.ia[0]], atol=1e-4)
 
 
-@pytest.mark.parametrize("feedback", ["qp", "sensitivity"])
-def test_preparation_iterations_run_in_the_preparation_phase_alone(params, settings, feedback):
+@pytest.mark.parametrize("feedback, guidance, iterations, most", [
+    ("qp", "los", 2, 2), ("sensitivity", "los", 2, 2),
+    ("sensitivity", "los", "auto", 2), ("sensitivity", "plan", "auto", 1)])
+def test_preparation_iterations_run_in_the_preparation_phase_alone(params, settings, feedback, guidance, iterations,
+                                                                   most):
     # The feedback phase is one QP whatever preparation_iterations says; the preparation
     # iterates only after a feedback step of at least sqp_step_tol rate limits, its QPs solved to
-    # HPIPM's hpipm_preparation_eps, the feedback's to hpipm_eps.
-    st = settings.replace(guidance="los", preparation_iterations=2, sqp_step_tol=0.1, cost_gap_every=0,
+    # HPIPM's hpipm_preparation_eps, the feedback's to hpipm_eps; up to the setting's number of
+    # them (auto: 2 with the LOS guidance, 1 with the planned path), and some sample makes them all.
+    st = settings.replace(guidance=guidance, preparation_iterations=iterations, sqp_step_tol=0.1, cost_gap_every=0,
                           hpipm_preparation_eps=3e-4, rti_feedback=feedback)
+    assert st.advance_iterations == most
     mpc = PathMPC(params, st, load_course(PATHS / "uturn.yaml"))
     # the sensitivity feedback's preparation ends with the QP solved at the predicted state (to hpipm_eps)
     predict = int(feedback == "sensitivity")
@@ -651,7 +657,7 @@ def test_preparation_iterations_run_in_the_preparation_phase_alone(params, setti
         return inner(*a, **k)
     mpc.solver._embed_and_solve = counted
     s = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    big = 0
+    big = deepest = 0
     for k in range(30):
         phase["now"] = "feedback" if k else "start"
         before = calls["feedback"]
@@ -664,10 +670,12 @@ def test_preparation_iterations_run_in_the_preparation_phase_alone(params, setti
         before = calls["prepare"]
         mpc.prepare()
         n = calls["prepare"] - before - predict
-        assert n <= 2 and (n == 0) == (mpc.last_step < st.sqp_step_tol)
+        assert n <= most and (n == 0) == (mpc.last_step < st.sqp_step_tol)
+        deepest = max(deepest, n)
         s = np.asarray(mpc.w[mpc.ocp.iz[0]][:6])   # the plant is the model: the prediction comes true
         assert np.all(np.isfinite(a))
     assert 0 < big < 30   # both branches were exercised
+    assert deepest == most
     if isinstance(backend, HPIPMBackend):
         assert tolerances["feedback"] <= {1e-6} and tolerances["prepare"] == ({3e-4, 1e-6} if predict else {3e-4})
 

@@ -179,7 +179,7 @@ class MPCSettings:
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
-    preparation_iterations: int = 2
+    preparation_iterations: int | str = "auto"
     preparation_budget_iterations: int = 0
     rti_feedback: str = "auto"
     feedback_reprepare: bool = True
@@ -332,6 +332,15 @@ class MPCSettings:
         """Largest input change per sample: (Hz, m, rad)."""
         return np.array([self.rate_f_hz_s, self.rate_x_br_m_s, math.radians(self.rate_alpha_deg_s)]) * self.dt_s
 
+    @property
+    def advance_iterations(self) -> int:
+        """The advanced-step preparation's iterations (``preparation_iterations``): ``auto`` is one
+        with the planned guidance, whose references move smoothly along the plan, and two with the
+        waypoint LOS guidance, whose references jump at each waypoint."""
+        if self.preparation_iterations == "auto":
+            return 2 if self.guidance == "los" else 1
+        return int(self.preparation_iterations)
+
     def replace(self, **changes) -> MPCSettings:
         import dataclasses
         return dataclasses.replace(self, **changes)
@@ -341,7 +350,7 @@ _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sq
 _BOOL_FIELDS = {"osqp_polish", "plan_cusp_hold", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate",
                 "hpipm_hot_start", "feedback_reprepare"}
 GUIDANCES = ("plan", "los")
-_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_iterations", "preparation_budget_iterations"}
+_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_budget_iterations"}
 FEEDBACKS = ("auto", "qp", "sensitivity")
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS,
             "rti_feedback": FEEDBACKS, "hpipm_mode": HPIPM_MODES}
@@ -400,6 +409,10 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
             if isinstance(raw, str) and raw != "auto":
                 raise ConfigError(f"{at}: expected a breaking point in m or auto, got {raw!r}")
             values[name] = raw if raw == "auto" else number(raw, at, nonneg=True)
+        elif name == "preparation_iterations":
+            if isinstance(raw, str) and raw != "auto":
+                raise ConfigError(f"{at}: expected a number of iterations or auto, got {raw!r}")
+            values[name] = raw if raw == "auto" else int(number(raw, at, integer=True, nonneg=True))
         elif name == "plan_reverse":
             if not (isinstance(raw, bool) or raw == "auto"):
                 raise ConfigError(f"{at}: expected true or false or auto, got {raw!r}")
@@ -1412,7 +1425,7 @@ class PathMPC(FollowsProgress):
         planning_s = sum(e.plan_s for e in plans[n_plans:])
         P = o.parameters(np.concatenate((s, self.a_prev)), stage, current=self.current)
         self.solver.prepare(w_bar, P)
-        n_iter = self.settings.preparation_iterations
+        n_iter = self.settings.advance_iterations
         if advance and n_iter and self.last_step >= self.settings.sqp_step_tol:
             # The sample's interior-point iterations so far (its feedback's) count against the budget.
             cap = self.settings.preparation_budget_iterations
