@@ -540,23 +540,12 @@ class OCP:
         current = ca.SX.sym("c", NC)
         P = ca.vertcat(z_init, ca.vec(SP), p, current)
         self.np_ = P.numel()
-        # ---- constraints: initial value, dynamics, rates, coupling
-        gs, lbg, ubg = [Z[0] - z_init], [np.zeros(NZ)], [np.zeros(NZ)]
+        # ---- constraints: initial value, then each stage's dynamics, rates and coupling
+        self.stage_constraints = self._stage_constraints_function(step, c_limit)
         rates = s.rates
-        for k in range(N):
-            s_next = step(Z[k][:NX], A[k], p, current)
-            gs.append(Z[k + 1] - ca.vertcat(s_next, A[k]))
-            lbg.append(np.zeros(NZ))
-            ubg.append(np.zeros(NZ))
-            gs.append(A[k] - Z[k][NX:])
-            lbg.append(-rates)
-            ubg.append(rates)
-            x_br, alpha = A[k][1], A[k][2]
-            # Divided by C, so the slack and its multiplier are O(1) like the rest of the problem.
-            starboard, port = coupling_terms(x_br, alpha, c_limit)
-            gs.append(ca.vertcat(starboard - SL[k][0], port - SL[k][1]))
-            lbg.append(np.full(NS, -np.inf))
-            ubg.append(np.zeros(NS))
+        gs = [Z[0] - z_init] + [self.stage_constraints(Z[k], A[k], SL[k], Z[k + 1], p, current) for k in range(N)]
+        lbg = [np.zeros(NZ)] + [np.concatenate([np.zeros(NZ), -rates, np.full(NS, -np.inf)])] * N
+        ubg = [np.zeros(NZ)] + [np.concatenate([np.zeros(NZ), rates, np.zeros(NS)])] * N
         g = ca.vertcat(*gs)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         # ---- bounds on the inputs and slacks (states are free)
@@ -580,13 +569,26 @@ class OCP:
         # ---- the QP of one Gauss-Newton SQP iteration, in OSQP's layout
         sel = np.flatnonzero(np.isfinite(self.lbx) | np.isfinite(self.ubx))
         self.bound_idx = sel
-        qp = self._qp_function(step, c_limit)
+        qp = self._qp_function()
         self.qp_data = Native(qp)
         self.cost = ca.Function("kb_mpc_cost", [w, P], [J])
         self.p_vessel = param_vector(params)
         self.params = params
 
-    def _qp_function(self, step: ca.Function, c_limit: float) -> ca.Function:
+    @staticmethod
+    def _stage_constraints_function(step: ca.Function, c_limit: float) -> ca.Function:
+        """One stage's constraint rows ``(z_k, a_k, sl_k, z_{k+1}, p, c)``: the dynamics
+        ``z_{k+1} - (RK4(s_k, a_k), a_k) = 0``, the rates ``a_k - a_{k-1}`` (within +-rates) and the
+        softened coupling's two terms minus their slacks (<= 0); the NLP and the QP both use it."""
+        z, z1 = ca.SX.sym("z", NZ), ca.SX.sym("z1", NZ)
+        a, sl = ca.SX.sym("a", NU), ca.SX.sym("sl", NS)
+        p, c = ca.SX.sym("p", NP), ca.SX.sym("c", NC)
+        # Divided by C, so the slack and its multiplier are O(1) like the rest of the problem.
+        starboard, port = coupling_terms(a[1], a[2], c_limit)
+        g = ca.vertcat(z1 - ca.vertcat(step(z[:NX], a, p, c), a), a - z[NX:], starboard - sl[0], port - sl[1])
+        return ca.Function("kb_mpc_stage_constraints", [z, a, sl, z1, p, c], [g])
+
+    def _qp_function(self) -> ca.Function:
         """The Gauss-Newton QP's data at ``(w, P)``: ``Hx`` and ``Ax`` (the nonzeros of :attr:`H_sp`,
         upper triangle, and :attr:`A_sp`), ``q`` and ``g``; sets those patterns.
 
@@ -604,8 +606,7 @@ class OCP:
         z, z1 = ca.SX.sym("z", NZ), ca.SX.sym("z1", NZ)
         a, sl = ca.SX.sym("a", NU), ca.SX.sym("sl", NS)
         sp_, p, c = ca.SX.sym("sp", n_sp), ca.SX.sym("p", NP), ca.SX.sym("c", NC)
-        starboard, port = coupling_terms(a[1], a[2], c_limit)
-        g = ca.vertcat(z1 - ca.vertcat(step(z[:NX], a, p, c), a), a - z[NX:], starboard - sl[0], port - sl[1])
+        g = self.stage_constraints(z, a, sl, z1, p, c)
         Jg = ca.jacobian(g, ca.vertcat(z, a, sl, z1))
         r = self.stage_residual(z, a, sp_, c)
         Jr = ca.jacobian(r, ca.vertcat(z, a))
