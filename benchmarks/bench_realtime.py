@@ -43,8 +43,9 @@ BLAS threads) so that readers can judge the noise:
    out; IPOPT's own wall time (``t_wall_total``, with CasADi's record_time) and iterations,
    median; steps without ``Solve_Succeeded`` / ``Solved_To_Acceptable_Level``; the largest
    hard-constraint violation of its inputs; then per QP solver the ratio kbctrl pooled
-   whole-step median / do-mpc median, PASS/FAIL against 0.02. Each kbctrl run's first step,
-   left out, is the one after a do-mpc chunk.
+   whole-step median / do-mpc median, PASS/FAIL against 0.02. On each course the first
+   solver's run follows a do-mpc chunk; its first step, left out as every run's is, takes
+   the caches IPOPT left, and its next steps may still find some of them cold.
 
 The do-mpc problem: a ``do_mpc.model.Model('discrete')`` whose state is (s, a_prev), the
 vessel's six states and the input applied before (as kbctrl's augmented state), with the
