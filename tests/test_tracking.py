@@ -436,25 +436,29 @@ def test_a_finished_course_is_not_replanned():
 
 
 
-@pytest.mark.parametrize("name", ["astern", "tank_uturn", "slalom"])
+@pytest.mark.parametrize("name", ["astern", "tank_uturn", "slalom", "inside"])
 def test_the_stages_projected_at_once_are_the_stage_by_stage_projection(params, name, monkeypatch):
-    """Both ways at every sample of a course sailed with cusps: the same references, bit for bit;
-    the projection at once taken on most samples, and stage by stage near the cusps."""
+    """Both ways at every sample of a course sailed with cusps: the same references and the same
+    held cusp, bit for bit; most stages projected at once, cusps crossed included."""
     import kbctrl.mpc.tracking as T
 
     refs, fast = T.PlanGuidance._stage_refs, T.PlanGuidance._project_stages
-    taken, compared = [], [0]
+    taken, crossing, compared = [], [], [0]
 
-    def counted(self, d2, end):
-        out = fast(self, d2, end)
-        taken.append(out is not None)
+    def counted(self, xy_pred, d2, end, hold):
+        out = fast(self, xy_pred, d2, end, hold)
+        taken.append(len(out[0]) / max(1, len(d2)))
+        crossing.append(out[1] is not None)
         return out
 
     def both(self, xy_pred):
+        held = self._held_cusp
         out = refs(self, xy_pred)
+        crossed, self._held_cusp = self._held_cusp, held
         self.fast_projection = False
         try:
             np.testing.assert_array_equal(out, refs(self, xy_pred))
+            assert self._held_cusp == crossed
         finally:
             self.fast_projection = True
         compared[0] += 1
@@ -465,6 +469,6 @@ def test_the_stages_projected_at_once_are_the_stage_by_stage_projection(params, 
     s = load_mpc_settings(params=params).replace(cost_gap_every=0)
     assert run_mission(params, load_course(name), s).summary()["finished"]
     assert compared[0] > 50
-    assert np.mean(taken) > 0.5
-    if name == "tank_uturn":   # its plan has cusps: near them the stages are projected one by one
-        assert not all(taken)
+    assert np.mean(taken) > 0.9
+    if name in ("tank_uturn", "inside"):   # plans with cusps: stages that come to one are projected at once too
+        assert sum(crossing) > 5

@@ -31,8 +31,10 @@ benchmarks/bench_mpc.py); the horizon's projections make it see the curve ahead.
 """
 from __future__ import annotations
 
+import bisect
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -208,7 +210,7 @@ class PlanGuidance(FollowsProgress):
         self._first_wp = i
         self._j = 0
         self._progress_t = t_s
-        self._history: list[tuple[float, float, int]] = []
+        self._history: deque[tuple[float, float, int]] = deque()
         # Each remaining waypoint's place on the path, and under the gate rule its gate's facing.
         self._wp_j = np.searchsorted(sm.s_m, self.plan.waypoint_s_m - 1e-9)
         self._wp_j = np.minimum(self._wp_j, len(sm.s_m) - 1)
@@ -233,7 +235,20 @@ class PlanGuidance(FollowsProgress):
         legs = sm.leg
         self._leg_end = np.array([np.flatnonzero(legs == g)[-1] for g in range(int(legs[-1]) + 1)])
         self._is_cusp_end = np.arange(len(self._leg_end)) < len(self._leg_end) - 1
-        self._cusp_js = self._leg_end[self._is_cusp_end]
+        self._cusp_js = self._leg_end[self._is_cusp_end].tolist()
+        # Per sample, the rest of what a stage's parameters take from it: the direction, the arc
+        # length, and the plan's own speed as a multiple of the OCP's u_ref (signed), cruising and
+        # at the approach speed, tapered over cusp_brake_m before a cusp so the plan stops there.
+        st, lim = self.settings, self.limits
+        d = sm.direction.astype(float)
+        taper = np.ones(len(d))
+        if st.cusp_brake_m > 0:
+            to_end = sm.s_m[self._leg_end[legs]] - sm.s_m
+            taper = np.where(self._is_cusp_end[legs], np.clip(to_end / st.cusp_brake_m, 0.5, 1.0), 1.0)
+        approach = st.approach_speed_m_s if st.approach_speed_m_s > 0.0 else lim.v_forward_m_s
+        self._per_sample = np.column_stack(
+            [d, sm.s_m] + [d * (np.where(d > 0, v, lim.v_reverse_m_s) / self.u_ref_m_s * taper)
+                           for v in (lim.v_forward_m_s, approach)])
 
     def _project(self, p: np.ndarray, j0: int, tol: float | None = None,
                  d2: np.ndarray | None = None, base: int = 0) -> tuple[int, bool]:
@@ -285,39 +300,70 @@ class PlanGuidance(FollowsProgress):
         along = float((self._xy[cusp_j] - p) @ self._t[cusp_j])   # > 0: short of the cusp
         return (cusp_j, True) if along < 2.0 * tol else (j, False)
 
-    def _project_stages(self, d2: np.ndarray, end: int) -> np.ndarray | None:
-        """The stages' projections at once, where they equal :meth:`_project`'s stage by stage; else None.
+    def _project_stages(self, xy_pred: np.ndarray, d2: np.ndarray,
+                        end: int, hold: tuple[int, int] | None) -> tuple[np.ndarray, tuple[int, int] | None, int]:
+        """The first stages' projections at once, as far as they equal the stage-by-stage ones.
+
+        Returns the projections of stages 1.. that it resolves, the cusp crossed with the first
+        stage after it (as :meth:`_stage_refs` keeps it, or None), and the sample the next
+        stage's projection starts from; the caller projects the rest one by one.
 
         ``d2`` holds the stages' squared distances to the samples from the vessel's projection
-        ``self._j`` up to ``end``. Each stage's nearest sample over the whole band (on the
-        vessel's leg) is the stage-by-stage projection whenever it lies in that stage's own
-        window, from the previous stage's projection up to ``window_m`` on: the minimum of a
-        set is the minimum of any subset holding it (the first of equal ones, both ways). It
-        does not hold near a cusp (the projection then turns onto the next leg), nor where a
-        stage's window would reach past the band, nor when a stage projects behind the one
-        before it; there the caller projects stage by stage.
+        ``self._j`` up to ``end``. Leg by leg: each stage's nearest sample over the band on
+        that leg is the stage-by-stage projection whenever it lies in the stage's own window,
+        from the previous stage's projection up to ``window_m`` on (the minimum of a set is the
+        minimum of any subset holding it, the first of equal ones both ways). On a leg that
+        ends at a cusp the tests of :meth:`_project` (and of :meth:`_held`, for the held cusp)
+        are made on all those projections at once; the first stage that comes to the cusp is
+        projected on it, and the stages after it go on from the next leg's first sample. It
+        stops before the first stage that projects behind the one before it or past its
+        window, or whose window reaches past the band.
         """
-        j0 = self._j
-        if len(d2) == 0:
-            return np.zeros(0, dtype=int)
-        leg = int(self.samples.leg[j0])
-        j_end = int(self._leg_end[leg])
-        last = min(j_end, end - 1)
-        g = d2[:, :last + 1 - j0].argmin(axis=1)
-        g += j0
-        # each stage at or after the one before, and within its window (numpy's per-call cost is
-        # most of the time here: the checks are on scalars where they can be)
-        if len(g) > 1:
-            steps = g[1:] - g[:-1]
-            if steps.min() < 0 or steps.max() > self._span:
-                return None
-        if g[0] - j0 > self._span or min(int(g[-2] if len(g) > 1 else j0) + self._span, j_end) > end - 1:
-            return None
-        if self._is_cusp_end[leg]:
-            sm = self.samples.s_m
-            if sm[j_end] - sm[g[-1]] <= self.settings.cusp_tolerance_m + self.settings.sample_m:
-                return None
-        return g
+        n1 = len(d2)
+        out = np.empty(n1, dtype=int)
+        base, span = self._j, self._span
+        legs, s_m = self.samples.leg, self.samples.s_m
+        j, k, crossed = base, 0, None   # where the next stage's window starts; its row in d2
+        while k < n1:
+            leg = int(legs[j])
+            j_end = int(self._leg_end[leg])
+            last = min(j_end, end - 1)
+            if last < j:
+                break
+            g = d2[k:, j - base:last + 1 - base].argmin(axis=1)
+            g += j
+            m = n1 - k   # the stages on this leg, up to the one that comes to its cusp
+            hit = False
+            if self._is_cusp_end[leg]:
+                tol = self._cusp_tolerance(leg)
+                along = (self._xy[j_end] - xy_pred[1 + k:]) @ self._t[j_end]   # > 0: short of the cusp
+                cross = (s_m[j_end] - s_m[g] <= tol + self.settings.sample_m) & (along < tol)
+                if hold is not None and j_end == hold[0]:
+                    cross |= (np.arange(k + 1, n1 + 1) >= hold[1] - 1) & (along < 2.0 * tol)
+                first = int(cross.argmax())
+                if cross[first]:
+                    m, hit = first + 1, True
+            gm = g[:m]
+            prev = np.empty_like(gm)   # where each stage's window starts
+            prev[0] = j
+            prev[1:] = gm[:-1]
+            bad = gm - prev
+            bad = (bad < 0) | (bad > span)
+            if j_end > end - 1:
+                bad |= prev > end - 1 - span
+            r = int(bad.argmax())
+            if bad[r]:
+                out[k:k + r] = gm[:r]
+                return out[:k + r], crossed, int(gm[r - 1]) if r else j
+            out[k:k + m] = gm
+            k += m
+            j = int(gm[-1])
+            if hit:
+                out[k - 1] = j = j_end
+                if crossed is None:
+                    crossed = (j_end, k + 1)   # the cusp, and the first stage on the next leg
+                j += 1
+        return out[:k], crossed, j
 
     def _step_vessel(self, t_s: float, xy0: np.ndarray, psi0: float) -> None:
         """Move the vessel's projection; replan when it is off the path or has missed its waypoint."""
@@ -385,12 +431,13 @@ class PlanGuidance(FollowsProgress):
         h = self._history
         h.append((t_s, s_j, j))
         while len(h) > 1 and h[1][0] <= t_s - st.lag_s:
-            h.pop(0)
+            h.popleft()
         t0, s0, j0 = h[0]
         if t_s - t0 < st.lag_s - 1e-9:
             return False
         cusps = self._cusp_js
-        if cusps.size and np.any((cusps >= j0) & (cusps < j)):
+        i = bisect.bisect_left(cusps, j0)
+        if i < len(cusps) and cusps[i] < j:   # a cusp in [j0, j)
             return False
         v = self.limits.v_forward_m_s if self.samples.direction[j] > 0 else self.limits.v_reverse_m_s
         return s_j - s0 < st.lag_fraction * v * (t_s - t0)
@@ -419,54 +466,47 @@ class PlanGuidance(FollowsProgress):
         dy *= dy
         d2 += dy
         hold = self._held_cusp if self.settings.cusp_hold else None
-        fast = self._project_stages(d2, end) if self.fast_projection and hold is None else None
-        crossed = None
-        if fast is not None:
-            js[1:] = fast
-        else:
-            for k in range(1, n):
-                j, at_end = self._project(xy_pred[k], j, d2=d2[k - 1], base=self._j)
-                if not at_end and hold is not None and k >= hold[1] - 1:
-                    j, at_end = self._held(xy_pred[k], j, hold[0])
-                js[k] = j
-                if at_end:
-                    if crossed is None:
-                        crossed = (j, k + 1)   # the cusp, and the first stage on the next leg
-                    j += 1
+        crossed, k0 = None, 1
+        if self.fast_projection:
+            done, crossed, j = self._project_stages(xy_pred, d2, end, hold)
+            k0 += len(done)
+            js[1:k0] = done
+        for k in range(k0, n):
+            j, at_end = self._project(xy_pred[k], j, d2=d2[k - 1], base=self._j)
+            if not at_end and hold is not None and k >= hold[1] - 1:
+                j, at_end = self._held(xy_pred[k], j, hold[0])
+            js[k] = j
+            if at_end:
+                if crossed is None:
+                    crossed = (j, k + 1)   # the cusp, and the first stage on the next leg
+                j += 1
         self._held_cusp = crossed
-        sm = self.samples
+        st = self.settings
         if self._template is None or len(self._template) != n:
             self._template = np.zeros((n, G.N_STAGE_PARAMS))
             self._template[:, G.M_LOS] = 1.0
-            self._template[:, G.LOOK] = self.settings.lookahead_m
-            self._template[:, G.W_CTE] = self.settings.cross_track_scale
+            self._template[:, G.LOOK] = st.lookahead_m
+            self._template[:, G.W_CTE] = st.cross_track_scale
         out = self._template.copy()
         out[:, G.P0X:G.TY + 1] = self._xy_t[js]   # the sample's point and tangent (P0X, P0Y, TX, TY)
         out[:, G.WX:G.WY + 1] = self.course.waypoints_m[min(self.active, self.course.n - 1)]
+        ps = self._per_sample[js]   # direction, arc length, speed scale cruising and approaching
+        out[:, G.DIR] = ps[:, 0]
+        u_scale = ps[:, 2]
         k_wp = self.active - self._first_wp
-        forward = np.full(n, self.limits.v_forward_m_s)
         if 0 <= k_wp < len(self._wp_j):
-            to_wp = np.abs(sm.s_m[js] - sm.s_m[self._wp_j[k_wp]])   # each stage's distance along the path
-            if self.settings.waypoint_focus > 1.0:
+            to_wp = np.abs(ps[:, 1] - self.samples.s_m[self._wp_j[k_wp]])   # each stage's distance along the path
+            near = to_wp < st.waypoint_focus_m
+            if st.waypoint_focus > 1.0:
                 # Around the active waypoint's place on the path the cross-track error weighs more:
                 # the acceptance circle is small and the path passes through its centre.
-                out[to_wp < self.settings.waypoint_focus_m, G.W_CTE] *= self.settings.waypoint_focus
-            if self.settings.waypoint_lookahead_m > 0.0:
-                out[to_wp < self.settings.waypoint_focus_m, G.LOOK] = self.settings.waypoint_lookahead_m
-            if self.settings.approach_speed_m_s > 0.0:
+                out[near, G.W_CTE] *= st.waypoint_focus
+            if st.waypoint_lookahead_m > 0.0:
+                out[near, G.LOOK] = st.waypoint_lookahead_m
+            if st.approach_speed_m_s > 0.0:
                 # Forwards at the approach speed from the acceptance circle's edge on (at least
                 # waypoint_focus_m out), along the path.
-                zone = max(self.settings.waypoint_focus_m, float(self.course.radii_m[self.active]) + 0.35)
-                forward[to_wp < zone] = self.settings.approach_speed_m_s
-        direction = sm.direction[js].astype(float)
-        out[:, G.DIR] = direction
-        # The plan's own speeds, forwards and backwards, as multiples of the OCP's u_ref.
-        speed = np.where(direction > 0, forward, self.limits.v_reverse_m_s) / self.u_ref_m_s
-        brake = self.settings.cusp_brake_m
-        if brake > 0:
-            # Taper the speed before a cusp so the plan stops there.
-            legs = sm.leg[js]
-            to_end = sm.s_m[self._leg_end[legs]] - sm.s_m[js]
-            speed *= np.where(self._is_cusp_end[legs], np.clip(to_end / brake, 0.5, 1.0), 1.0)
-        out[:, G.U_SCALE] = direction * speed
+                zone = max(st.waypoint_focus_m, float(self.course.radii_m[self.active]) + 0.35)
+                u_scale = np.where(to_wp < zone, ps[:, 3], u_scale)
+        out[:, G.U_SCALE] = u_scale
         return out
