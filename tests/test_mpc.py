@@ -159,8 +159,9 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
     # limit lets it finish (297.7 s, measured); an explicit limit is kept as given. That is with the
     # 10 s horizon of 25 stages alone (horizon_yaw_reversals 0), the QP feedback and no cusp hold: with the
     # default horizon over 1.6 of its yaw reversal times (39 stages) it backs well enough to finish in 137.2 s
-    # after one replan, with the sensitivity feedback at 25 stages in 189.2 s, and with the cusp hold in
-    # 197.1 s, inside the first limit (measured).
+    # after one replan, with the sensitivity feedback at 25 stages in 189.2 s, with the cusp hold in
+    # 197.1 s, and aborting the approaches its prediction misses (plan_abort_stages) in 220.1 s, inside
+    # the first limit (measured).
     import yaml
 
     from kbctrl.model.params import load_params
@@ -171,7 +172,7 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
     (tmp_path / "large.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     large = load_params(tmp_path / "large.yaml")
     settings = load_mpc_settings(params=large).replace(horizon_yaw_reversals=0.0, rti_feedback="qp",
-                                                       plan_cusp_hold=False)
+                                                       plan_cusp_hold=False, plan_abort_stages=0)
     res = run_mission(large, load_course("slalom"), settings, fidelity="coupled")
     s = res.summary()
     assert s["horizon"] == 25
@@ -229,6 +230,7 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
     # and the planner's own time (the planned guidance is the default)
     assert 0.0 <= data["max_constraint_violation"] <= 1e-4 and data["applied_constraint_violation"] == 0.0
     assert data["solver_inaccurate"] == 0 and data["guidance"] == "plan" and data["replans"] == 0
+    assert data["missed_approaches"] == data["aborted_approaches"] == 0
     assert data["waypoint_rule"] == "circle" and data["waypoint_final_gate"] is True
     gap = data["rti_cost_gap"]
     assert set(gap) >= {"median", "p95", "max", "samples", "abs_median", "abs_p95", "nlp_cost_median"}
@@ -346,6 +348,8 @@ def test_the_shipped_mpc_yaml_sets_every_setting_at_its_default(tmp_path):
     ("preparation_iterations: -1\n", "'preparation_iterations'"),
     ("preparation_iterations: 1.5\n", "'preparation_iterations'"),
     ("preparation_iterations: many\n", "'preparation_iterations': expected a number of iterations or auto"),
+    ("plan_abort_stages: -2\n", "'plan_abort_stages': expected a value >= 0"),
+    ("plan_abort_stages: 2.5\n", "'plan_abort_stages': expected a whole number"),
     ("hpipm_mode: fastest\n", "'hpipm_mode': expected one of speed_abs, speed, balance, robust"),
     ("hpipm_eps: 0\n", "'hpipm_eps'"),
     ("hpipm_preparation_eps: -1e-4\n", "'hpipm_preparation_eps'"),

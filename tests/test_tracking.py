@@ -472,3 +472,48 @@ def test_the_stages_projected_at_once_are_the_stage_by_stage_projection(params, 
     assert np.mean(taken) > 0.9
     if name in ("tank_uturn", "inside"):   # plans with cusps: stages that come to one are projected at once too
         assert sum(crossing) > 5
+
+
+def _predicted_pass(offset_m, at_stage, n=25, wp=(3.0, 0.0), x0=1.0):
+    """Predicted positions north along y = offset_m from x0 to past ``wp``, closest to it at stage ``at_stage``."""
+    step = (wp[0] - x0) / at_stage
+    return np.column_stack([x0 + step * np.arange(n), np.r_[0.0, np.full(n - 1, offset_m)]])
+
+
+@pytest.mark.parametrize("offset_m, at_stage, stages, aborts", [
+    (0.35, 4, 10, True),     # passes outside the 0.3 m circle, 4 stages ahead: aborted
+    (0.20, 4, 10, False),    # passes inside it
+    (0.35, 15, 10, False),   # outside, but further ahead than abort_stages
+    (0.35, 4, 0, False),     # outside, the abort off
+])
+def test_an_approach_the_prediction_misses_is_aborted_and_replanned(offset_m, at_stage, stages, aborts):
+    # By hand: a straight plan north to a waypoint at 3 m; the prediction's closest approach is
+    # `offset_m` to the side, `at_stage` stages ahead. With abort_stages, once the last plan is
+    # abort_settle_s old, abort_samples samples in a row of a pass outside the counted circle
+    # replan from the pose (counted as aborted, not missed); a pass inside it, or further ahead
+    # than abort_stages, or with the abort off, keeps the plan.
+    g = _guidance([[3.0, 0.0], [6.0, 0.0]], radius=0.3, abort_stages=stages, abort_samples=2, abort_settle_s=3.0)
+    xy = _predicted_pass(offset_m, at_stage)
+    for t in (0.0, 0.4, 0.8):   # within the settle time after the start plan: never
+        g.stage_params(xy, xy[0], 0.0, t_s=t)
+    assert len(g.events) == 1
+    g.stage_params(xy, xy[0], 0.0, t_s=3.2)
+    assert len(g.events) == 1   # one sample is not yet a row of abort_samples
+    g.stage_params(xy, xy[0], 0.0, t_s=3.6)
+    assert (len(g.events) == 2) == aborts
+    assert g.aborted_approaches == int(aborts) and g.missed_approaches == 0
+    if aborts:
+        assert g.events[1].reason.startswith("the prediction passes waypoint 0 0.35 m off")
+        assert g.events[1].from_waypoint == 0   # the replan still goes to the waypoint it aborted
+
+
+def test_the_abort_counts_the_estimate_s_margin():
+    # The counted circle is the acceptance radius less the estimate's margin (as the progress
+    # counts it): a pass 0.25 m off a 0.3 m circle aborts with a 0.1 m margin, not without.
+    for margin, aborts in ((0.0, False), (0.1, True)):
+        g = _guidance([[3.0, 0.0], [6.0, 0.0]], radius=0.3, abort_stages=10, abort_samples=1, abort_settle_s=0.0)
+        g.progress.margin_m = margin
+        xy = _predicted_pass(0.25, 4)
+        g.stage_params(xy, xy[0], 0.0, t_s=0.0)
+        g.stage_params(xy, xy[0], 0.0, t_s=0.4)
+        assert g.aborted_approaches == int(aborts)

@@ -76,7 +76,7 @@ PERCENTILES = (5, 50, 95)
 
 CAMPAIGN_KEYS = ("kind", "name", "description", "runs", "seed", "success")
 SCENARIO_KEYS = tuple(f.name for f in fields(Scenario) if f.name not in ("seed", "run_id"))
-SUCCESS_KEYS = ("cte_max_m", "cte_rms_m", "solver_failures", "missed_approaches", "replans")
+SUCCESS_KEYS = ("cte_max_m", "cte_rms_m", "solver_failures", "missed_approaches", "aborted_approaches", "replans")
 BREAKPOINT_KEYS = ("kind", "name", "description", "objective", "theta_end_deg", "f_hz", "speed_m_s",
                    "fidelity", "vessel_config", "n_per_ray")
 

@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{s['solver_failures']} solver failures; horizon {s['horizon']} x {s['dt_s']:g} s")
     if s["planned_time_s"] is not None:
         print(f"  planned {s['planned_time_s']:.1f} s; {s['replans']} replans, {s['missed_approaches']} missed "
-              f"approaches")
+              f"approaches, {s['aborted_approaches']} aborted")
     print(f"  solver's own input: largest bound/rate violation {s['max_constraint_violation']:.2e}, "
           f"{s['solver_inaccurate']} inaccurate solves; wrote {out}")
     return 0

@@ -197,6 +197,7 @@ class MPCSettings:
     plan_cusp_tolerance_m: float = 0.2
     plan_cusp_brake_m: float = 0.0
     plan_replan_distance_m: float = 0.6
+    plan_abort_stages: int = 5
     plan_turn_margin: float = 1.5
     plan_turn_in: float = 2.55
     plan_reverse_speed: float = 1.0
@@ -325,6 +326,7 @@ class MPCSettings:
                                 waypoint_focus=self.plan_waypoint_focus,
                                 waypoint_lookahead_m=self.plan_waypoint_lookahead_m,
                                 approach_speed_m_s=self.plan_approach_speed_m_s,
+                                abort_stages=self.plan_abort_stages,
                                 current_change_m_s=0.02 if self.plan_replan_on_current else math.inf)
 
     @property
@@ -350,7 +352,7 @@ _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sq
 _BOOL_FIELDS = {"osqp_polish", "plan_cusp_hold", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate",
                 "hpipm_hot_start", "feedback_reprepare"}
 GUIDANCES = ("plan", "los")
-_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_budget_iterations"}
+_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_budget_iterations", "plan_abort_stages"}
 FEEDBACKS = ("auto", "qp", "sensitivity")
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS,
             "rti_feedback": FEEDBACKS, "hpipm_mode": HPIPM_MODES}

@@ -108,6 +108,15 @@ class TrackingSettings:
     (0: always forwards only): waypoints inside the turning circle cost loops of several circles
     forwards, which no failed backing makes up for."""
     window_m: float = 3.0
+    abort_stages: int = 0
+    """Abort an approach the prediction misses (0: never): when the MPC's predicted path comes closest
+    to the active waypoint within this many stages ahead (not now) but outside the circle the
+    controller counts (the acceptance radius less the estimate's margin), on ``abort_samples``
+    samples in a row and at least ``abort_settle_s`` after the last plan, replan from the pose:
+    the planner's manoeuvre to the waypoint (backing where that is faster) instead of a pass
+    outside it, followed by a re-approach found after the miss. Counted in ``aborted_approaches``."""
+    abort_samples: int = 2
+    abort_settle_s: float = 3.0
     """How far ahead of the last projection a position may project (m): more than a stage's travel."""
 
 
@@ -149,6 +158,8 @@ class PlanGuidance(FollowsProgress):
     plan: CoursePlan | None = field(init=False, default=None)
     events: list[PlanEvent] = field(init=False, default_factory=list)
     missed_approaches: int = field(init=False, default=0)
+    aborted_approaches: int = field(init=False, default=0)
+    """Approaches abandoned before the waypoint because the prediction missed it (``abort_stages``)."""
     plans: list[CoursePlan] = field(init=False, default_factory=list)
     current_ne: tuple[float, float] = (0.0, 0.0)
     """The current (north, east, m/s) the next plan is made for: an estimator's estimate, or none."""
@@ -168,6 +179,7 @@ class PlanGuidance(FollowsProgress):
         self._stuck = (0, 0)
         """(waypoint, replans for being stuck on the way to it)."""
         self._forwards_only = False
+        self._abort_count = 0
         self.limits = self.base_limits
         self._span = int(math.ceil(self.settings.window_m / self.settings.sample_m))
         """Samples in the projection's window."""
@@ -445,8 +457,33 @@ class PlanGuidance(FollowsProgress):
     def stage_params(self, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float,
                      psi_pred: np.ndarray | None = None, t_s: float = 0.0) -> np.ndarray:
         """Parameters of each stage (len(xy_pred), 14) from the predicted positions of the previous plan."""
-        self._step_vessel(t_s, np.asarray(xy0, dtype=float), float(psi0))
-        return self._stage_refs(np.asarray(xy_pred, dtype=float))
+        n_events = len(self.events)
+        xy0, xy_pred = np.asarray(xy0, dtype=float), np.asarray(xy_pred, dtype=float)
+        self._step_vessel(t_s, xy0, float(psi0))
+        if self.settings.abort_stages > 0 and len(self.events) == n_events:
+            self._abort_if_missed(t_s, xy_pred, xy0, float(psi0))
+        return self._stage_refs(xy_pred)
+
+    def _abort_if_missed(self, t_s: float, xy_pred: np.ndarray, xy0: np.ndarray, psi0: float) -> None:
+        """Replan when the prediction passes the active waypoint outside its counted circle (``abort_stages``)."""
+        st, i = self.settings, self.active
+        if self.progress.finished or i >= self.course.n or t_s - self.events[-1].t_s < st.abort_settle_s:
+            self._abort_count = 0
+            return
+        wx, wy = self.course.waypoints_m[i]
+        d = np.hypot(xy_pred[:, 0] - wx, xy_pred[:, 1] - wy)
+        k = int(d.argmin())
+        radius = float(self.course.radii_m[i])
+        counted = radius - min(self.progress.margin_m, 0.5 * radius)
+        if 0 < k <= st.abort_stages and k < len(d) - 1 and d[k] > counted:
+            self._abort_count += 1
+            if self._abort_count >= st.abort_samples:
+                self._abort_count = 0
+                self.aborted_approaches += 1
+                self.replan(t_s, np.r_[xy0, psi0], f"the prediction passes waypoint {i} {d[k]:.2f} m off "
+                                                   f"(the counted circle {counted:.2f} m)")
+        else:
+            self._abort_count = 0
 
     def _stage_refs(self, xy_pred: np.ndarray) -> np.ndarray:
         """The stage parameters from the vessel's projection on: the projections and references alone
