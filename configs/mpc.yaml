@@ -105,13 +105,15 @@ plan_cusp_brake_m: 0.0  # taper the speed reference over this distance before a 
 plan_replan_distance_m: 0.6  # replan when the vessel is this far off the path, or this far plus the acceptance
                              # radius past a waypoint it missed (a planned re-approach)
 plan_abort_stages: 5    # abort an approach the prediction misses (0: never): when the MPC's predicted path comes
-                        # closest to the active waypoint within this many stages ahead (2 s) but outside the circle
-                        # the controller counts (radius less the estimate's margin), two samples in a row and 3 s or
-                        # more after the last plan, replan from the pose (the planner's manoeuvre, backing where
-                        # faster) rather than pass outside and re-approach after the miss. Counted in the summary's
-                        # aborted_approaches, apart from missed_approaches. Noisy tank campaign (inside, 0.05 m/s
-                        # cross-current, seed 4343, 100 runs): 97/100 -> 100/100 without a missed approach, 16 runs
-                        # with an abort (10 stages: 26); p95 time 56.7 -> 44.7 s, median 27.0 -> 27.1 s
+                        # closest to the active waypoint within this many stages ahead (2 s), outside the circle the
+                        # controller counts (radius less the estimate's margin) by at most plan_replan_distance_m (a
+                        # near miss: further off, the vessel is not on its plan yet, as when it starts from rest),
+                        # two samples in a row and 3 s or more after the last plan, replan from the pose (the
+                        # planner's manoeuvre, backing where faster) rather than pass outside and re-approach after
+                        # the miss. Counted in the summary's aborted_approaches, apart from missed_approaches.
+                        # Noisy tank campaign (inside, 0.05 m/s cross-current, seed 4343, 100 runs): 97/100 ->
+                        # 100/100 without a missed approach, 16 runs with an abort (10 stages: 26); p95 time 56.7 ->
+                        # 44.7 s, median 27.0 -> 27.1 s
 plan_in_current: false  # plan in the water's frame with the estimator's current (waypoints drifting by -c t, the
                         # path over ground the trochoid the vessel sails), replanning when the estimate moves by
                         # 0.02 m/s. With the current known it finishes the tank courses in 0.05 m/s cross-current

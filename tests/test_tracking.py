@@ -484,14 +484,16 @@ def _predicted_pass(offset_m, at_stage, n=25, wp=(3.0, 0.0), x0=1.0):
     (0.35, 4, 10, True),     # passes outside the 0.3 m circle, 4 stages ahead: aborted
     (0.20, 4, 10, False),    # passes inside it
     (0.35, 15, 10, False),   # outside, but further ahead than abort_stages
+    (1.00, 4, 10, False),    # further off than replan_distance_m past the circle: no near miss
     (0.35, 4, 0, False),     # outside, the abort off
 ])
 def test_an_approach_the_prediction_misses_is_aborted_and_replanned(offset_m, at_stage, stages, aborts):
     # By hand: a straight plan north to a waypoint at 3 m; the prediction's closest approach is
     # `offset_m` to the side, `at_stage` stages ahead. With abort_stages, once the last plan is
-    # abort_settle_s old, abort_samples samples in a row of a pass outside the counted circle
-    # replan from the pose (counted as aborted, not missed); a pass inside it, or further ahead
-    # than abort_stages, or with the abort off, keeps the plan.
+    # abort_settle_s old, abort_samples samples in a row of a pass outside the counted circle, by
+    # no more than replan_distance_m (0.6 m), replan from the pose (counted as aborted, not
+    # missed); a pass inside it, or further off, or further ahead than abort_stages, or with the
+    # abort off, keeps the plan.
     g = _guidance([[3.0, 0.0], [6.0, 0.0]], radius=0.3, abort_stages=stages, abort_samples=2, abort_settle_s=3.0)
     xy = _predicted_pass(offset_m, at_stage)
     for t in (0.0, 0.4, 0.8):   # within the settle time after the start plan: never

@@ -110,11 +110,13 @@ class TrackingSettings:
     window_m: float = 3.0
     abort_stages: int = 0
     """Abort an approach the prediction misses (0: never): when the MPC's predicted path comes closest
-    to the active waypoint within this many stages ahead (not now) but outside the circle the
-    controller counts (the acceptance radius less the estimate's margin), on ``abort_samples``
-    samples in a row and at least ``abort_settle_s`` after the last plan, replan from the pose:
-    the planner's manoeuvre to the waypoint (backing where that is faster) instead of a pass
-    outside it, followed by a re-approach found after the miss. Counted in ``aborted_approaches``."""
+    to the active waypoint within this many stages ahead (not now) outside the circle the
+    controller counts (the acceptance radius less the estimate's margin) but within
+    ``replan_distance_m`` of the circle's edge (a near miss; further off, the vessel is not yet on
+    its plan, as when it starts from rest), on ``abort_samples`` samples in a row and at least
+    ``abort_settle_s`` after the last plan, replan from the pose: the planner's manoeuvre to the
+    waypoint (backing where that is faster) instead of a pass outside it, followed by a
+    re-approach found after the miss. Counted in ``aborted_approaches``."""
     abort_samples: int = 2
     abort_settle_s: float = 3.0
     """How far ahead of the last projection a position may project (m): more than a stage's travel."""
@@ -475,7 +477,7 @@ class PlanGuidance(FollowsProgress):
         k = int(d.argmin())
         radius = float(self.course.radii_m[i])
         counted = radius - min(self.progress.margin_m, 0.5 * radius)
-        if 0 < k <= st.abort_stages and k < len(d) - 1 and d[k] > counted:
+        if 0 < k <= st.abort_stages and k < len(d) - 1 and counted < d[k] <= radius + st.replan_distance_m:
             self._abort_count += 1
             if self._abort_count >= st.abort_samples:
                 self._abort_count = 0
