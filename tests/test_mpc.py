@@ -669,10 +669,10 @@ def test_preparation_iterations_run_in_the_preparation_phase_alone(params, setti
         if mpc.logs[-1].prepared:   # (the first sample, with nothing prepared, prepares in its feedback)
             # one QP, or none where the predictor holds
             assert calls["feedback"] - before == (1 if mpc.logs[-1].status != "sensitivity" else 0)
-        big += mpc.last_step >= st.sqp_step_tol
         phase["now"] = "prepare"
         before = calls["prepare"]
-        mpc.prepare()
+        mpc.prepare()   # which first takes how far the feedback's QP moved the plan (last_step)
+        big += mpc.last_step >= st.sqp_step_tol
         n = calls["prepare"] - before - predict
         assert n <= most and (n == 0) == (mpc.last_step < st.sqp_step_tol)
         deepest = max(deepest, n)

@@ -1242,6 +1242,8 @@ class PathMPC(FollowsProgress):
         self._shift_dst, self._shift_src = np.concatenate(dst), np.concatenate(src)
         self._prepared: tuple[np.ndarray, tuple[int, int], np.ndarray] | None = None
         self._t_next: float | None = None
+        self._pending: tuple | None = None
+        """The last feedback's bookkeeping, left for after its input is out (:meth:`_settle`)."""
         self.last_step = math.inf
         """How far the last feedback's QP moved the plan's inputs, in rate limits (inf before the first)."""
         self.budget_overruns = 0
@@ -1324,6 +1326,7 @@ class PathMPC(FollowsProgress):
         """
         s = np.asarray(s, dtype=float)
         t0 = time.perf_counter()
+        self._settle()   # the last feedback's, where no preparation came between
         # The progress first: over the stretch swum since the last call (at the first, the start itself).
         t_last, xy_last = self._last if self._last is not None else (t, s[:2])
         self.progress.update(t_last, xy_last, t, s[:2])
@@ -1355,26 +1358,36 @@ class PathMPC(FollowsProgress):
             self.failures += 1
         a_plan = w_new[o.ia[0]].copy()
         a = self.project(a_plan)
-        feedback_s = time.perf_counter() - t0 - planning_s
-        # How far this sample's QP moved the plan (after the input is out): the advanced-step
-        # preparation iterates further only after a large step.
-        self.last_step = input_step(o, w_new, w_bar)
-        self.logs.append(StepLog(feedback_s, info.status, info.ok, info.iterations, a_plan, self.a_prev.copy(),
-                                 info.inaccurate, feedback_s=feedback_s, overrun=overrun, prepared=prepared))
+        lg = StepLog(0.0, info.status, info.ok, info.iterations, a_plan, self.a_prev.copy(), info.inaccurate,
+                     overrun=overrun, prepared=prepared)
+        self.logs.append(lg)
         if overrun:
             self.budget_overruns += 1
+        self.a_prev = a
+        # The rest waits until the input is out: the preparation starts with it (_settle).
+        self._pending = (t, z_init, w_new, w_bar, P, info.ok and not overrun)
+        self._prepared = None
+        self._t_next = t + self.dt_s
+        lg.feedback_s = lg.solve_s = time.perf_counter() - t0 - planning_s
+        return a
+
+    def _settle(self) -> None:
+        """The last feedback's bookkeeping, after its input is out (the preparation's first part, or
+        the next feedback's where no preparation came between): how far its QP moved the plan (the
+        advanced-step preparation iterates further only after a large step), its cost-gap sample,
+        and the plan shifted one sample on, HPIPM's multipliers with it (the next warm start)."""
+        if self._pending is None:
+            return
+        t, z_init, w_new, w_bar, P, solved = self._pending
+        self._pending = None
+        self.last_step = input_step(self.ocp, w_new, w_bar)
         gap_every = self.settings.cost_gap_every
-        if gap_every and info.ok and not overrun and self.solver.name == "rti" \
-                and (len(self.logs) - 1) % gap_every == 0:
+        if gap_every and solved and self.solver.name == "rti" and (len(self.logs) - 1) % gap_every == 0:
             P = P.copy()   # the measured initial state in place of the preparation's
             P[:NZ] = z_init
             self._sample_cost_gap(t, z_init, w_new, P)
-        self.a_prev = a
         self.w = self._shift(w_new)
         self.solver.shift()
-        self._prepared = None
-        self._t_next = t + self.dt_s
-        return a
 
     def prepare(self) -> None:
         """The preparation phase, after the input is sent: the QP of the next sample, linearised at the shifted plan.
@@ -1382,9 +1395,10 @@ class PathMPC(FollowsProgress):
         The guidance is evaluated on the state the plan predicts for the next sample;
         the measured state then enters the QP only through its initial-value rows.
         """
+        t0 = time.perf_counter()
+        self._settle()
         if self.w is None or self._t_next is None:
             return
-        t0 = time.perf_counter()
         o = self.ocp
         s_pred = self.w[o.iz[0]][:NX]
         planning_s = self._prepare(self._t_next, s_pred)
@@ -1401,6 +1415,7 @@ class PathMPC(FollowsProgress):
         :attr:`start_preparation_s` (the last call's): the time the controller needs before
         the mission's clock starts."""
         t0 = time.perf_counter()
+        self._settle()
         self._prepare(t, np.asarray(s, dtype=float))
         self.start_preparation_s = time.perf_counter() - t0
 
