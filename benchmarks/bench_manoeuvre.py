@@ -130,8 +130,8 @@ def reference_time(course, fid, speed_m_s: float = REFERENCE_SPEED_M_S,
 
 
 head = (f"{'fidelity':8s} {'guidance':8s} {'course':11s} {'done':>5s} {'time s':>7s} {'ref s':>6s} {'ratio':>6s} "
-        f"{'own s':>6s} {'steer s':>7s} {'plan s':>7s} {'replan':>6s} {'missed':>6s} {'abort':>5s} {'viol':>8s} {'inacc':>5s} "
-        f"{'gap med':>8s} {'gap p95':>8s} {'ms med':>6s} {'ms p99':>6s}")
+        f"{'own s':>6s} {'steer s':>7s} {'plan s':>7s} {'replan':>6s} {'missed':>6s} {'abort':>5s} {'viol':>8s} "
+        f"{'inacc':>5s} {'gap med':>8s} {'gap p95':>8s} {'ms med':>6s} {'ms p99':>6s}")
 print(head)
 print("-" * len(head))
 for fid in fids:
@@ -161,7 +161,8 @@ for fid in fids:
             plan = f"{s['planned_time_s']:7.1f}" if s["planned_time_s"] is not None else f"{'-':>7s}"
             print(f"{fid:8s} {g:8s} {name:11s} {'yes' if s['finished'] else 'NO':>5s} {s['time_s']:7.1f} {ref:6.1f} "
                   f"{ratio:6.2f} {own:6.1f} {steer:7.1f} {plan} {s['replans']:6d} {s['missed_approaches']:6d} "
-                  f"{s['aborted_approaches']:5d} {s['max_constraint_violation']:8.1e} {s['solver_inaccurate']:5d} {100 * gap['median']:7.1f}% "
+                  f"{s['aborted_approaches']:5d} {s['max_constraint_violation']:8.1e} {s['solver_inaccurate']:5d} "
+                  f"{100 * gap['median']:7.1f}% "
                   f"{100 * gap['p95']:7.1f}% {s['solve_ms']['median']:6.2f} {s['solve_ms']['p99']:6.2f}", flush=True)
     for g in guid:
         r, own_r, steer_r = ratios[g], own_ratios[g], steer_ratios[g]
