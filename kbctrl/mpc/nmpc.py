@@ -535,6 +535,8 @@ class OCP:
         w = ca.vertcat(*parts)
         self.nw = offset
         self.ia_all = np.concatenate(self.ia)
+        self.rates_all = np.tile(s.rates, N)
+        """Each planned input's rate limit (one sample's), in ``ia_all``'s order."""
         # ---- parameters: measured z, stage parameters, vessel parameters, the current's estimate
         z_init = ca.SX.sym("z_init", NZ)
         SP = ca.SX.sym("stage", G.N_STAGE_PARAMS, N + 1)
@@ -754,7 +756,11 @@ def build_ocp(settings: MPCSettings, params: VesselParams, fidelity: str = "pape
 def input_step(ocp: OCP, w: np.ndarray, w_bar: np.ndarray) -> float:
     """The largest change of any planned input from ``w_bar`` to ``w``, in one sample's rate limits."""
     ia = ocp.ia_all
-    return float(np.max(np.abs(w[ia] - w_bar[ia]).reshape(-1, NU) / ocp.settings.rates))
+    d = w[ia]
+    d -= w_bar[ia]
+    np.abs(d, out=d)
+    d /= ocp.rates_all
+    return float(d.max())
 
 
 @dataclass
