@@ -1251,7 +1251,8 @@ class PathMPC(FollowsProgress):
         self._pending: tuple | None = None
         """The last feedback's bookkeeping, left for after its input is out (:meth:`_settle`)."""
         self.last_step = math.inf
-        """How far the last feedback's QP moved the plan's inputs, in rate limits (inf before the first)."""
+        """How far the last feedback's QP moved the plan's inputs, in rate limits (inf before the first);
+        taken after its input is out, when the preparation starts (:meth:`_settle`)."""
         self.budget_overruns = 0
         """Feedback phases that overran ``budget_ms`` (the shifted plan's input was applied)."""
 

@@ -113,6 +113,11 @@ class WaypointProgress:
     def finished(self) -> bool:
         return self.active >= self.n
 
+    def counted_radius(self, i: int) -> float:
+        """The circle waypoint i counts in: its acceptance radius less the estimate's margin (at most half)."""
+        r = float(self.radii_m[i])
+        return r - min(self.margin_m, 0.5 * r)
+
     def set_gate_direction(self, i: int, course_rad: float) -> None:
         """Pass waypoint i in this direction over ground (e.g. the planned path's there)."""
         assert self.gate_directions is not None
@@ -127,7 +132,7 @@ class WaypointProgress:
             i = self.active
             c = (float(self.waypoints_m[i, 0]), float(self.waypoints_m[i, 1]))
             start = (p[0] + lam0 * (q[0] - p[0]), p[1] + lam0 * (q[1] - p[1]))
-            radius = float(self.radii_m[i]) - min(self.margin_m, 0.5 * float(self.radii_m[i]))
+            radius = self.counted_radius(i)
             at_gate = self.final_gate and self.margin_m > 0.0 and i == self.n - 1
             if self.rule == "circle" and not at_gate:
                 lam = _circle_entry(start, q, c, radius)

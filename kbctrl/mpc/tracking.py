@@ -108,6 +108,7 @@ class TrackingSettings:
     (0: always forwards only): waypoints inside the turning circle cost loops of several circles
     forwards, which no failed backing makes up for."""
     window_m: float = 3.0
+    """How far ahead of the last projection a position may project (m): more than a stage's travel."""
     abort_stages: int = 0
     """Abort an approach the prediction misses (0: never): when the MPC's predicted path comes closest
     to the active waypoint within this many stages ahead (not now) outside the circle the
@@ -118,8 +119,9 @@ class TrackingSettings:
     waypoint (backing where that is faster) instead of a pass outside it, followed by a
     re-approach found after the miss. Counted in ``aborted_approaches``."""
     abort_samples: int = 2
+    """Samples in a row the prediction must miss before an approach is aborted (``abort_stages``)."""
     abort_settle_s: float = 3.0
-    """How far ahead of the last projection a position may project (m): more than a stage's travel."""
+    """No abort within this long after the last plan (s): the MPC's prediction takes that to follow a new plan."""
 
 
 @dataclass
@@ -476,7 +478,7 @@ class PlanGuidance(FollowsProgress):
         d = np.hypot(xy_pred[:, 0] - wx, xy_pred[:, 1] - wy)
         k = int(d.argmin())
         radius = float(self.course.radii_m[i])
-        counted = radius - min(self.progress.margin_m, 0.5 * radius)
+        counted = self.progress.counted_radius(i)
         if 0 < k <= st.abort_stages and k < len(d) - 1 and counted < d[k] <= radius + st.replan_distance_m:
             self._abort_count += 1
             if self._abort_count >= st.abort_samples:
