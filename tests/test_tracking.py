@@ -437,41 +437,46 @@ def test_a_finished_course_is_not_replanned():
 
 
 @pytest.mark.parametrize("name", ["astern", "tank_uturn", "slalom", "inside"])
-def test_the_stages_projected_at_once_are_the_stage_by_stage_projection(params, name, monkeypatch):
-    """Both ways at every sample of a course sailed with cusps: the same references and the same
-    held cusp, bit for bit; most stages projected at once, cusps crossed included."""
+def test_the_compiled_projection_is_the_python_one(params, name, monkeypatch):
+    """Both ways at every sample of a course sailed with cusps: the C projection and stage table
+    (projection.c) give Python's references and held cusp bit for bit, and the vessel's own
+    projection the same sample; cusps are crossed and held on the way."""
     import kbctrl.mpc.tracking as T
 
-    refs, fast = T.PlanGuidance._stage_refs, T.PlanGuidance._project_stages
-    taken, crossing, compared = [], [], [0]
+    assert T._projection_library() is not None   # gcc is there (else the Python one runs alone)
+    refs, vessel = T.PlanGuidance._stage_refs, T.PlanGuidance._project_vessel
+    compared, crossing, held = [0], [], []
 
-    def counted(self, xy_pred, d2, end, hold):
-        out = fast(self, xy_pred, d2, end, hold)
-        taken.append(len(out[0]) / max(1, len(d2)))
-        crossing.append(out[1] is not None)
-        return out
+    def python(self, fn, *a):
+        self.native_projection = False
+        try:
+            return fn(self, *a)
+        finally:
+            self.native_projection = True
 
     def both(self, xy_pred):
-        held = self._held_cusp
+        hold = self._held_cusp
         out = refs(self, xy_pred)
-        crossed, self._held_cusp = self._held_cusp, held
-        self.fast_projection = False
-        try:
-            np.testing.assert_array_equal(out, refs(self, xy_pred))
-            assert self._held_cusp == crossed
-        finally:
-            self.fast_projection = True
+        crossed, self._held_cusp = self._held_cusp, hold
+        np.testing.assert_array_equal(out, python(self, refs, xy_pred))
+        assert self._held_cusp == crossed
         compared[0] += 1
+        crossing.append(crossed is not None)
+        held.append(hold is not None)
+        return out
+
+    def both_vessel(self, p, j0, tol=None):
+        out = vessel(self, p, j0, tol)
+        assert python(self, vessel, p, j0, tol) == out
         return out
 
     monkeypatch.setattr(T.PlanGuidance, "_stage_refs", both)
-    monkeypatch.setattr(T.PlanGuidance, "_project_stages", counted)
+    monkeypatch.setattr(T.PlanGuidance, "_project_vessel", both_vessel)
     s = load_mpc_settings(params=params).replace(cost_gap_every=0)
     assert run_mission(params, load_course(name), s).summary()["finished"]
     assert compared[0] > 50
-    assert np.mean(taken) > 0.9
-    if name in ("tank_uturn", "inside"):   # plans with cusps: stages that come to one are projected at once too
-        assert sum(crossing) > 5
+    if name in ("tank_uturn", "inside"):   # plans with cusps: stages come to one, and it is held
+        assert sum(crossing) > 5 and sum(held) > 5
 
 
 def _predicted_pass(offset_m, at_stage, n=25, wp=(3.0, 0.0), x0=1.0):

@@ -32,10 +32,14 @@ benchmarks/bench_mpc.py); the horizon's projections make it see the curve ahead.
 from __future__ import annotations
 
 import bisect
+import ctypes
+import functools
 import math
+import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -49,6 +53,79 @@ from kbctrl.plan.turning import TurnLimits
 
 WAYPOINT_CUSP_TOL_M = 0.02
 """How far short of a cusp on an unreached waypoint a position counts as at the cusp (m)."""
+
+
+class _PathStruct(ctypes.Structure):
+    """``kb_path`` of ``projection.c``: a plan's samples as the C projection reads them."""
+
+    _fields_ = [("xyt", ctypes.c_void_p), ("s", ctypes.c_void_p), ("leg", ctypes.c_void_p),
+                ("leg_end", ctypes.c_void_p), ("cusp_end", ctypes.c_void_p), ("cusp_wp", ctypes.c_void_p),
+                ("span", ctypes.c_longlong), ("sample_m", ctypes.c_double), ("cusp_tol", ctypes.c_double),
+                ("wp_cusp_tol", ctypes.c_double)]
+
+
+@functools.lru_cache(maxsize=1)
+def _projection_library():
+    """The projection compiled from ``projection.c`` (once, into the cache), or None: no C compiler,
+    or ``KBCTRL_NO_COMPILE`` set (the Python projection then, the same numbers)."""
+    if os.environ.get("KBCTRL_NO_COMPILE"):
+        return None
+    from kbctrl.model.codegen import shared_library
+    path = shared_library("kb_projection", (Path(__file__).parent / "projection.c").read_bytes(),
+                          ["-ffp-contract=off"])
+    if path is None:
+        return None
+    lib = ctypes.CDLL(str(path))
+    vp, ll, dbl = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
+    lib.kb_project.restype = None
+    lib.kb_project.argtypes = [vp, dbl, dbl, ll, dbl, ll, vp]
+    lib.kb_stage_refs.restype = None
+    lib.kb_stage_refs.argtypes = [vp, vp, ll, ll, ll, ll, ll, vp, vp, vp, vp, vp, ll]
+    return lib
+
+
+class _NativePath:
+    """The C projection and stage table on one plan's samples (``PlanGuidance._native_path``); it
+    keeps alive the arrays the C reads."""
+
+    COLS = np.array([G.P0X, G.WX, G.WY, G.DIR, G.U_SCALE, G.W_CTE, G.LOOK], dtype=np.int64)
+    """The stage table's columns ``kb_stage_refs`` writes (its ``C_*``)."""
+
+    def __init__(self, lib, g: PlanGuidance):
+        st = g.settings
+        assert G.TX == G.P0X + 2 and G.TY == G.P0X + 3 and G.P0Y == G.P0X + 1   # the four from P0X on
+        self.cusp_wp = g._cusp_wp
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (g._xy_t, g.samples.s_m, g._per_sample)] + [
+            np.ascontiguousarray(a, dtype=np.int64) for a in (g.samples.leg, g._leg_end, g._is_cusp_end, g._cusp_wp)]
+        self._arrays = arrays
+        xyt, s, per_sample, leg, leg_end, cusp_end, cusp_wp = (a.ctypes.data for a in arrays)
+        self._struct = _PathStruct(xyt, s, leg, leg_end, cusp_end, cusp_wp, g._span, st.sample_m,
+                                   st.cusp_tolerance_m, WAYPOINT_CUSP_TOL_M)
+        self._p = ctypes.addressof(self._struct)
+        self._one, self._refs = lib.kb_project, lib.kb_stage_refs
+        self._out = np.zeros(2, dtype=np.int64)
+        self.vals = np.zeros(7)
+        """``kb_stage_refs``' values (its ``V_*``): the waypoint (x, y), its arc length on the path (NaN:
+        none), waypoint_focus_m, waypoint_focus, waypoint_lookahead_m and the approach zone (< 0: none)."""
+        self._fixed = (per_sample, self.COLS.ctypes.data, self.vals.ctypes.data)
+        self._out_p = self._out.ctypes.data
+
+    def one(self, p: np.ndarray, j0: int, tol: float, active: int) -> tuple[int, bool]:
+        """:meth:`PlanGuidance._project` of one point, with its tolerance given."""
+        self._one(self._p, float(p[0]), float(p[1]), j0, tol, active, self._out_p)
+        return int(self._out[0]), bool(self._out[1])
+
+    def refs(self, xy: np.ndarray, j: int, active: int, hold: tuple[int, int] | None,
+             out: np.ndarray) -> tuple[int, int] | None:
+        """The stages' projections from the vessel's sample ``j`` into ``out`` (the template's copy,
+        row-major, with :attr:`vals` set) as :meth:`PlanGuidance._stage_refs` makes them in Python;
+        returns the cusp crossed (its sample and the first stage after it) or None."""
+        xy = np.ascontiguousarray(xy, dtype=float)
+        hj, hk = hold if hold is not None else (-1, -1)
+        self._refs(self._p, xy.ctypes.data, len(xy), j, active, hj, hk, self._out_p, *self._fixed,
+                   out.ctypes.data, out.shape[1])
+        c = self._out
+        return (int(c[0]), int(c[1])) if c[0] >= 0 else None
 
 
 @dataclass(frozen=True)
@@ -167,8 +244,9 @@ class PlanGuidance(FollowsProgress):
     plans: list[CoursePlan] = field(init=False, default_factory=list)
     current_ne: tuple[float, float] = (0.0, 0.0)
     """The current (north, east, m/s) the next plan is made for: an estimator's estimate, or none."""
-    fast_projection: bool = True
-    """Project the stages at once where that gives the stage-by-stage result (off: always stage by stage)."""
+    native_projection: bool = True
+    """Project on the plan in C (``projection.c``, compiled once) where a C compiler built it; off,
+    or without one, the same projection in Python (:meth:`_project`, the reference of the tests)."""
 
     def __post_init__(self) -> None:
         self.progress = WaypointProgress(self.course.waypoints_m, self.course.radii_m, self.rule,
@@ -187,6 +265,7 @@ class PlanGuidance(FollowsProgress):
         self.limits = self.base_limits
         self._span = int(math.ceil(self.settings.window_m / self.settings.sample_m))
         """Samples in the projection's window."""
+        self._native: _NativePath | None = None
 
     @property
     def planned_time_s(self) -> float | None:
@@ -245,6 +324,7 @@ class PlanGuidance(FollowsProgress):
     def _take_samples(self, sm: PathSamples) -> None:
         """Follow the sampled path ``sm``: its points and tangents, and where its legs end."""
         self.samples: PathSamples = sm
+        self._native = None   # built for these samples at its first use (_native_path)
         # One table of point and tangent per sample (the stage parameters P0X..TY); _xy and _t are views.
         self._xy_t = np.column_stack([sm.x_m, sm.y_m, np.cos(sm.course_rad), np.sin(sm.course_rad)])
         self._xy, self._t = self._xy_t[:, :2], self._xy_t[:, 2:]
@@ -266,8 +346,27 @@ class PlanGuidance(FollowsProgress):
             [d, sm.s_m] + [d * (np.where(d > 0, v, lim.v_reverse_m_s) / self.u_ref_m_s * taper)
                            for v in (lim.v_forward_m_s, approach)])
 
-    def _project(self, p: np.ndarray, j0: int, tol: float | None = None,
-                 d2: np.ndarray | None = None, base: int = 0) -> tuple[int, bool]:
+    def _native_path(self) -> _NativePath | None:
+        """The C projection on the present plan's samples (built at its first use), or None:
+        ``native_projection`` off, or no compiled projection."""
+        if not self.native_projection:
+            return None
+        nat = self._native
+        if nat is None or nat.cusp_wp is not self._cusp_wp:
+            lib = _projection_library()
+            if lib is None:
+                return None
+            nat = self._native = _NativePath(lib, self)
+        return nat
+
+    def _project_vessel(self, p: np.ndarray, j0: int, tol: float | None = None) -> tuple[int, bool]:
+        """:meth:`_project`, in C where it is built."""
+        native = self._native_path()
+        if native is None:
+            return self._project(p, j0, tol)
+        return native.one(p, j0, self.settings.cusp_tolerance_m if tol is None else tol, self.active)
+
+    def _project(self, p: np.ndarray, j0: int, tol: float | None = None) -> tuple[int, bool]:
         """Nearest sample to p from j0 on, within its leg and the window; and whether p has come to the leg's end.
 
         p has come to a cusp when it is less than ``tol`` (default ``cusp_tolerance_m``) short of it
@@ -278,18 +377,17 @@ class PlanGuidance(FollowsProgress):
         reference stays on the arriving leg until it has the waypoint. (With the stages turning
         at ``cusp_tolerance_m``, 0.2 m, the plan braked 0.2 m short, and a vessel steering on an
         estimate counted the waypoint at the edge of its circle, where the true position was
-        outside it in 3 of 50 tank slaloms.) ``d2``: p's squared distances to the samples
-        from ``base`` on, where the caller has them.
+        outside it in 3 of 50 tank slaloms.)
+
+        This is the projection's reference in Python; :meth:`_project_vessel` and
+        :meth:`_stage_refs` call its C (``projection.c``) where it is built.
         """
         leg = int(self.samples.leg[j0])
         j_end = int(self._leg_end[leg])
         j1 = min(j_end, j0 + self._span)
-        if d2 is None or j1 + 1 - base > len(d2):
-            d = self._xy[j0:j1 + 1] - p
-            d *= d
-            j = j0 + int((d[:, 0] + d[:, 1]).argmin())
-        else:
-            j = j0 + int(d2[j0 - base:j1 + 1 - base].argmin())
+        d = self._xy[j0:j1 + 1] - p
+        d *= d
+        j = j0 + int((d[:, 0] + d[:, 1]).argmin())
         at_end = False
         tol = self._cusp_tolerance(leg, tol)
         if self._is_cusp_end[leg] and self.samples.s_m[j_end] - self.samples.s_m[j] <= tol + self.settings.sample_m:
@@ -316,71 +414,6 @@ class PlanGuidance(FollowsProgress):
         along = float((self._xy[cusp_j] - p) @ self._t[cusp_j])   # > 0: short of the cusp
         return (cusp_j, True) if along < 2.0 * tol else (j, False)
 
-    def _project_stages(self, xy_pred: np.ndarray, d2: np.ndarray,
-                        end: int, hold: tuple[int, int] | None) -> tuple[np.ndarray, tuple[int, int] | None, int]:
-        """The first stages' projections at once, as far as they equal the stage-by-stage ones.
-
-        Returns the projections of stages 1.. that it resolves, the cusp crossed with the first
-        stage after it (as :meth:`_stage_refs` keeps it, or None), and the sample the next
-        stage's projection starts from; the caller projects the rest one by one.
-
-        ``d2`` holds the stages' squared distances to the samples from the vessel's projection
-        ``self._j`` up to ``end``. Leg by leg: each stage's nearest sample over the band on
-        that leg is the stage-by-stage projection whenever it lies in the stage's own window,
-        from the previous stage's projection up to ``window_m`` on (the minimum of a set is the
-        minimum of any subset holding it, the first of equal ones both ways). On a leg that
-        ends at a cusp the tests of :meth:`_project` (and of :meth:`_held`, for the held cusp)
-        are made on all those projections at once; the first stage that comes to the cusp is
-        projected on it, and the stages after it go on from the next leg's first sample. It
-        stops before the first stage that projects behind the one before it or past its
-        window, or whose window reaches past the band.
-        """
-        n1 = len(d2)
-        out = np.empty(n1, dtype=int)
-        base, span = self._j, self._span
-        legs, s_m = self.samples.leg, self.samples.s_m
-        j, k, crossed = base, 0, None   # where the next stage's window starts; its row in d2
-        while k < n1:
-            leg = int(legs[j])
-            j_end = int(self._leg_end[leg])
-            last = min(j_end, end - 1)
-            if last < j:
-                break
-            g = d2[k:, j - base:last + 1 - base].argmin(axis=1)
-            g += j
-            m = n1 - k   # the stages on this leg, up to the one that comes to its cusp
-            hit = False
-            if self._is_cusp_end[leg]:
-                tol = self._cusp_tolerance(leg)
-                along = (self._xy[j_end] - xy_pred[1 + k:]) @ self._t[j_end]   # > 0: short of the cusp
-                cross = (s_m[j_end] - s_m[g] <= tol + self.settings.sample_m) & (along < tol)
-                if hold is not None and j_end == hold[0]:
-                    cross |= (np.arange(k + 1, n1 + 1) >= hold[1] - 1) & (along < 2.0 * tol)
-                first = int(cross.argmax())
-                if cross[first]:
-                    m, hit = first + 1, True
-            gm = g[:m]
-            prev = np.empty_like(gm)   # where each stage's window starts
-            prev[0] = j
-            prev[1:] = gm[:-1]
-            bad = gm - prev
-            bad = (bad < 0) | (bad > span)
-            if j_end > end - 1:
-                bad |= prev > end - 1 - span
-            r = int(bad.argmax())
-            if bad[r]:
-                out[k:k + r] = gm[:r]
-                return out[:k + r], crossed, int(gm[r - 1]) if r else j
-            out[k:k + m] = gm
-            k += m
-            j = int(gm[-1])
-            if hit:
-                out[k - 1] = j = j_end
-                if crossed is None:
-                    crossed = (j_end, k + 1)   # the cusp, and the first stage on the next leg
-                j += 1
-        return out[:k], crossed, j
-
     def _step_vessel(self, t_s: float, xy0: np.ndarray, psi0: float) -> None:
         """Move the vessel's projection; replan when it is off the path or has missed its waypoint."""
         if self.plan is None:
@@ -389,13 +422,13 @@ class PlanGuidance(FollowsProgress):
               > self.settings.current_change_m_s
               and t_s - self.events[-1].t_s >= self.settings.current_replan_s):
             self.replan(t_s, np.r_[xy0, psi0], "the current's estimate changed")
-        j, at_end = self._project(xy0, self._j)
+        j, at_end = self._project_vessel(xy0, self._j)
         if not at_end and self._last_xy is not None:
             # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there.
             leg = int(self.samples.leg[j])
             moved = float((xy0 - self._last_xy) @ self._t[self._leg_end[leg]])
             if moved <= 0.0:
-                j, at_end = self._project(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
+                j, at_end = self._project_vessel(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
         self._last_xy = xy0.copy()
         if at_end:
             j += 1   # over the cusp: the next leg starts with the same point, the other way
@@ -491,29 +524,40 @@ class PlanGuidance(FollowsProgress):
 
     def _stage_refs(self, xy_pred: np.ndarray) -> np.ndarray:
         """The stage parameters from the vessel's projection on: the projections and references alone
-        (no state changes)."""
+        (no state changes). In C where it is built (``projection.c``), else in Python (the reference)."""
         n = len(xy_pred)
+        st = self.settings
+        hold = self._held_cusp if st.cusp_hold else None
+        if self._template is None or len(self._template) != n:
+            self._template = np.zeros((n, G.N_STAGE_PARAMS))
+            self._template[:, G.M_LOS] = 1.0
+            self._template[:, G.LOOK] = st.lookahead_m
+            self._template[:, G.W_CTE] = st.cross_track_scale
+        out = self._template.copy()
+        wp = self.course.waypoints_m[min(self.active, self.course.n - 1)]
+        # Around the active waypoint's place on the path (s_wp), where it has one: the cross-track
+        # error weighs more (the acceptance circle is small and the path passes through its centre),
+        # the lookahead is waypoint_lookahead_m, and from the acceptance circle's edge on (at least
+        # waypoint_focus_m out) the plan is sailed forwards at the approach speed.
+        k_wp = self.active - self._first_wp
+        s_wp, zone = math.nan, -1.0
+        if 0 <= k_wp < len(self._wp_j):
+            s_wp = float(self.samples.s_m[self._wp_j[k_wp]])
+            if st.approach_speed_m_s > 0.0:
+                zone = max(st.waypoint_focus_m, float(self.course.radii_m[self.active]) + 0.35)
+        native = self._native_path()
+        if native is not None:
+            v = native.vals
+            v[0], v[1], v[2], v[6] = wp[0], wp[1], s_wp, zone
+            v[3], v[4], v[5] = st.waypoint_focus_m, st.waypoint_focus, st.waypoint_lookahead_m
+            self._held_cusp = native.refs(xy_pred, self._j, self.active, hold, out)
+            return out
+        # Stage by stage, each from the last one's projection on (one past a cusp it came to).
         js = np.empty(n, dtype=int)
-        j = self._j
-        js[0] = j
-        # The stages' squared distances to the samples at once, over one window plus 0.2 m a stage
-        # (a stage moves ~0.06 m at cruise), then the stage-by-stage projection on rows of them; a
-        # window beyond that band is computed on its own.
-        end = min(len(self._xy), j + self._span + (n - 1) * int(math.ceil(0.2 / self.settings.sample_m)) + 1)
-        band = self._xy[j:end]
-        d2 = xy_pred[1:, 0:1] - band[:, 0]
-        dy = xy_pred[1:, 1:2] - band[:, 1]
-        d2 *= d2
-        dy *= dy
-        d2 += dy
-        hold = self._held_cusp if self.settings.cusp_hold else None
-        crossed, k0 = None, 1
-        if self.fast_projection:
-            done, crossed, j = self._project_stages(xy_pred, d2, end, hold)
-            k0 += len(done)
-            js[1:k0] = done
-        for k in range(k0, n):
-            j, at_end = self._project(xy_pred[k], j, d2=d2[k - 1], base=self._j)
+        j = js[0] = self._j
+        crossed = None
+        for k in range(1, n):
+            j, at_end = self._project(xy_pred[k], j)
             if not at_end and hold is not None and k >= hold[1] - 1:
                 j, at_end = self._held(xy_pred[k], j, hold[0])
             js[k] = j
@@ -522,32 +566,19 @@ class PlanGuidance(FollowsProgress):
                     crossed = (j, k + 1)   # the cusp, and the first stage on the next leg
                 j += 1
         self._held_cusp = crossed
-        st = self.settings
-        if self._template is None or len(self._template) != n:
-            self._template = np.zeros((n, G.N_STAGE_PARAMS))
-            self._template[:, G.M_LOS] = 1.0
-            self._template[:, G.LOOK] = st.lookahead_m
-            self._template[:, G.W_CTE] = st.cross_track_scale
-        out = self._template.copy()
         out[:, G.P0X:G.TY + 1] = self._xy_t[js]   # the sample's point and tangent (P0X, P0Y, TX, TY)
-        out[:, G.WX:G.WY + 1] = self.course.waypoints_m[min(self.active, self.course.n - 1)]
+        out[:, G.WX:G.WY + 1] = wp
         ps = self._per_sample[js]   # direction, arc length, speed scale cruising and approaching
         out[:, G.DIR] = ps[:, 0]
         u_scale = ps[:, 2]
-        k_wp = self.active - self._first_wp
-        if 0 <= k_wp < len(self._wp_j):
-            to_wp = np.abs(ps[:, 1] - self.samples.s_m[self._wp_j[k_wp]])   # each stage's distance along the path
+        if not math.isnan(s_wp):
+            to_wp = np.abs(ps[:, 1] - s_wp)   # each stage's distance along the path
             near = to_wp < st.waypoint_focus_m
             if st.waypoint_focus > 1.0:
-                # Around the active waypoint's place on the path the cross-track error weighs more:
-                # the acceptance circle is small and the path passes through its centre.
                 out[near, G.W_CTE] *= st.waypoint_focus
             if st.waypoint_lookahead_m > 0.0:
                 out[near, G.LOOK] = st.waypoint_lookahead_m
-            if st.approach_speed_m_s > 0.0:
-                # Forwards at the approach speed from the acceptance circle's edge on (at least
-                # waypoint_focus_m out), along the path.
-                zone = max(st.waypoint_focus_m, float(self.course.radii_m[self.active]) + 0.35)
+            if zone >= 0.0:
                 u_scale = np.where(to_wp < zone, ps[:, 3], u_scale)
         out[:, G.U_SCALE] = u_scale
         return out
