@@ -1022,7 +1022,7 @@ class RTISolver:
     def _solve(self, w_bar: np.ndarray) -> tuple[np.ndarray, SolveInfo]:
         assert self.solver is not None
         res = self.solver.solve()
-        ok = res.ok and bool(np.all(np.isfinite(res.x)))
+        ok = res.ok and bool(np.isfinite(res.x).all())
         if not ok:
             return w_bar, SolveInfo(False, res.status, res.iterations)
         return w_bar + res.x, SolveInfo(True, res.status, res.iterations, inaccurate=res.inaccurate)
@@ -1513,10 +1513,11 @@ class PathMPC(FollowsProgress):
         """
         s, p = self.settings, self.params
         # Plain floats: three numbers, where numpy's per-call overhead would be most of the time.
-        f_prev, x_prev, alpha_prev = (float(v) for v in self.a_prev)
+        f_prev, x_prev, alpha_prev = self.a_prev.tolist()
+        f_a, x_a, alpha_a = (a.tolist() if isinstance(a, np.ndarray) else [float(v) for v in a])
         r_f, r_x, r_alpha = self._rates
         f_lo, f_hi = max(s.f_min_hz, f_prev - r_f), min(s.f_max_hz, f_prev + r_f)
-        f = min(max(float(a[0]), f_lo), f_hi)
+        f = min(max(f_a, f_lo), f_hi)
         if s.f_step_hz > 0:
             # The firmware's steps: the nearest step the bounds and the rate limit allow (the previous
             # input is on a step, so one always is).
@@ -1532,11 +1533,11 @@ class PathMPC(FollowsProgress):
         if least > 0:
             x_hi = min(x_hi, p.coupling_limit_m / math.tan(least))
         x_lo = max(0.0, x_prev - r_x)
-        x_br = min(max(float(a[1]), x_lo), x_hi)
+        x_br = min(max(x_a, x_lo), x_hi)
         if self.rays is not None:
             reachable = self.rays[(self.rays >= x_lo - 1e-12) & (self.rays <= x_hi + 1e-12)]
             if reachable.size:
                 x_br = float(reachable[np.argmin(np.abs(reachable - x_br))])
         bound = math.atan2(p.coupling_limit_m, x_br)
-        alpha = min(max(float(a[2]), max(alpha_lo, -bound)), min(alpha_hi, bound))
+        alpha = min(max(alpha_a, max(alpha_lo, -bound)), min(alpha_hi, bound))
         return np.array([f, x_br, alpha])

@@ -645,7 +645,7 @@ class HPIPMBackend(QPBackend):
             self.hot_fallbacks += 1
         x = self._xu[self._gather]
         res = self._res.value
-        finite = bool(np.all(np.isfinite(x)))
+        finite = bool(np.isfinite(x).all())
         # Stopped short of the tolerance (max iterations, minimum step): kept as inaccurate near the
         # backend's own eps, whatever looser tolerance set_tolerance asked for.
         ok = finite and (status == 0 or (status in (1, 2) and res < 1e3 * self.eps))

@@ -253,7 +253,7 @@ class PlanGuidance(FollowsProgress):
                                          start_m=np.asarray(self.course.start_xy_m))
         self._first_wp = 0
         self._j = 0
-        self._last_xy: np.ndarray | None = None
+        self._last_xy: tuple[float, float] | None = None
         self._template: np.ndarray | None = None   # the stage parameters that no plan changes
         self._held_cusp: tuple[int, int] | None = None
         """The cusp the last references turned at (its sample) and the first stage after it (cusp_hold)."""
@@ -416,6 +416,7 @@ class PlanGuidance(FollowsProgress):
 
     def _step_vessel(self, t_s: float, xy0: np.ndarray, psi0: float) -> None:
         """Move the vessel's projection; replan when it is off the path or has missed its waypoint."""
+        x0, y0 = xy0.tolist()
         if self.plan is None:
             self.replan(t_s, np.r_[xy0, psi0], "start")
         elif (math.hypot(self.current_ne[0] - self.plan.current_ne[0], self.current_ne[1] - self.plan.current_ne[1])
@@ -426,10 +427,11 @@ class PlanGuidance(FollowsProgress):
         if not at_end and self._last_xy is not None:
             # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there.
             leg = int(self.samples.leg[j])
-            moved = float((xy0 - self._last_xy) @ self._t[self._leg_end[leg]])
+            tx, ty = self._t[self._leg_end[leg]].tolist()
+            moved = (x0 - self._last_xy[0]) * tx + (y0 - self._last_xy[1]) * ty
             if moved <= 0.0:
                 j, at_end = self._project_vessel(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
-        self._last_xy = xy0.copy()
+        self._last_xy = (x0, y0)
         if at_end:
             j += 1   # over the cusp: the next leg starts with the same point, the other way
             tol = self.settings.cusp_replan_deg
@@ -450,7 +452,8 @@ class PlanGuidance(FollowsProgress):
             self.replan(t_s, np.r_[xy0, psi0], f"behind the plan: under {self.settings.lag_fraction:.0%} of its "
                                                f"speed for {self.settings.lag_s:g} s")
             return
-        off = float(np.hypot(*(self._xy[j] - xy0)))
+        px, py = self._xy[j].tolist()
+        off = math.hypot(px - x0, py - y0)
         if off > self.settings.replan_distance_m:
             self.replan(t_s, np.r_[xy0, psi0], f"off the path by {off:.2f} m")
             return
