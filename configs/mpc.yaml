@@ -284,6 +284,10 @@ sqp_iterations: 1   # Gauss-Newton SQP iterations in the feedback phase, each af
                     # the advanced-step preparation's, after the input is out)
 sqp_step_tol: 0.1   # the step (largest change of a planned input, in one sample's rate limits) below which no further
                     # iteration is made: in steady tracking the median step is 0.04-0.13, so most samples prepare once
+sqp_step_stages: 5  # ... measured over the plan's first 5 stages (2 s; 0: the whole horizon). On tight courses most
+                    # large steps were changes 6-24 stages ahead (median 17: the plan's end re-routed), which move
+                    # the next inputs little; measured over the whole horizon they set off the advanced-step
+                    # preparation in 39 % of the samples (README, "Manoeuvring": the random courses)
 qp_solver: hpipm    # the real-time iteration's QP solver (kbctrl/mpc/qp.py; --qp): hpipm, osqp, daqp, qpoases, piqp,
                     # clarabel, proxqp. Measured in closed loop (README, "The QP solver"; 4 courses, ~1110 steps
                     # a solver, interleaved in one run): HPIPM (Riccati interior point, called directly,

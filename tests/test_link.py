@@ -206,9 +206,12 @@ def test_robot_holds_the_command_and_stops_itself(params):
 # ---------------------------------------------------------------- the link against the robot
 
 def test_course_over_udp_ends_as_in_process(course_file, in_process, robots, tmp_path, params):
-    robot = robots(tmp_path, scale=20)
-    s = _link(course_file, robot.url, tmp_path / "run", 20)
-    time.sleep(0.1)                              # 2 s simulated after the link's last word
+    # At time scale 10, not the benchmark's 20 (bench_link.py): a sample is 40 ms of wall time, so
+    # a shared machine's scheduling delays of a few ms (three busy processes on two cores put this
+    # run 7 % late at 20) stay well inside the 5 % the two runs may differ by.
+    robot = robots(tmp_path, scale=10)
+    s = _link(course_file, robot.url, tmp_path / "run", 10)
+    time.sleep(0.2)                              # 2 s simulated after the link's last word
     r = robot.stop()
     assert s["finished"] and s["waypoints_reached"] == in_process["waypoints_reached"] == 2
     assert abs(s["time_s"] / in_process["time_s"] - 1) < 0.05, (s["time_s"], in_process["time_s"])

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from kbctrl.errors import ConfigError
+from kbctrl.errors import ConfigError, UserError
 from kbctrl.model.fin import ray_positions
 from kbctrl.mpc.course import Course, load_course
 from kbctrl.mpc.mission import run_mission
-from kbctrl.mpc.nmpc import IpoptSolver, PathMPC, RTISolver, load_mpc_settings
+from kbctrl.mpc.nmpc import IpoptSolver, PathMPC, RTISolver, build_ocp, load_mpc_settings
 from kbctrl.mpc.qp import HPIPMBackend
 
 from conftest import REPO, assert_user_error, run_module
@@ -682,6 +682,23 @@ def test_preparation_iterations_run_in_the_preparation_phase_alone(params, setti
     assert deepest == most
     if isinstance(backend, HPIPMBackend):
         assert tolerances["feedback"] <= {1e-6} and tolerances["prepare"] == ({3e-4, 1e-6} if predict else {3e-4})
+
+
+def test_the_step_is_measured_over_the_first_sqp_step_stages(params, settings):
+    # By hand: a plan that moves one input by 3 rate limits at stage 7 alone. Over the whole horizon
+    # (0) or 8 stages the step is 3; over the first 7 stages (0..6) it is 0; one rate limit of x_br
+    # at stage 0 is then the step, over any number of stages.
+    from kbctrl.mpc.nmpc import input_step
+    for stages, expected in ((0, 3.0), (8, 3.0), (7, 0.0), (1, 0.0)):
+        ocp = build_ocp(settings.replace(sqp_step_stages=stages), params)
+        w_bar = np.zeros(ocp.nw)
+        w = w_bar.copy()
+        w[ocp.ia[7][2]] = 3.0 * settings.rates[2]
+        assert input_step(ocp, w, w_bar) == pytest.approx(expected)
+        w[ocp.ia[0][1]] = -settings.rates[1]
+        assert input_step(ocp, w, w_bar) == pytest.approx(max(expected, 1.0))
+    with pytest.raises(UserError, match="sqp_step_stages"):
+        load_mpc_settings(params=params, overrides={"sqp_step_stages": -1})
 
 
 @pytest.mark.parametrize("budget", [4, 0])

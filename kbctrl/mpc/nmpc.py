@@ -179,6 +179,7 @@ class MPCSettings:
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
+    sqp_step_stages: int = 0
     preparation_iterations: int | str = "auto"
     preparation_budget_iterations: int = 0
     rti_feedback: str = "auto"
@@ -352,7 +353,7 @@ _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sq
 _BOOL_FIELDS = {"osqp_polish", "plan_cusp_hold", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate",
                 "hpipm_hot_start", "feedback_reprepare"}
 GUIDANCES = ("plan", "los")
-_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_budget_iterations", "plan_abort_stages"}
+_NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_budget_iterations", "plan_abort_stages", "sqp_step_stages"}
 FEEDBACKS = ("auto", "qp", "sensitivity")
 _CHOICES = {"solver": SOLVERS, "waypoint_rule": RULES, "guidance": GUIDANCES, "qp_solver": QP_SOLVERS,
             "rti_feedback": FEEDBACKS, "hpipm_mode": HPIPM_MODES}
@@ -537,6 +538,10 @@ class OCP:
         self.ia_all = np.concatenate(self.ia)
         self.rates_all = np.tile(s.rates, N)
         """Each planned input's rate limit (one sample's), in ``ia_all``'s order."""
+        k_step = min(N, s.sqp_step_stages) if s.sqp_step_stages > 0 else N
+        self.ia_step, self.rates_step = self.ia_all[:NU * k_step], self.rates_all[:NU * k_step]
+        """The planned inputs :func:`input_step` measures (the first ``sqp_step_stages`` stages'; 0: all)
+        and their rate limits."""
         # ---- parameters: measured z, stage parameters, vessel parameters, the current's estimate
         z_init = ca.SX.sym("z_init", NZ)
         SP = ca.SX.sym("stage", G.N_STAGE_PARAMS, N + 1)
@@ -754,12 +759,13 @@ def build_ocp(settings: MPCSettings, params: VesselParams, fidelity: str = "pape
 # --------------------------------------------------------------------------- solvers
 
 def input_step(ocp: OCP, w: np.ndarray, w_bar: np.ndarray) -> float:
-    """The largest change of any planned input from ``w_bar`` to ``w``, in one sample's rate limits."""
-    ia = ocp.ia_all
+    """The largest change of a planned input from ``w_bar`` to ``w``, in one sample's rate limits, over
+    the first ``sqp_step_stages`` stages (0: the whole horizon)."""
+    ia = ocp.ia_step
     d = w[ia]
     d -= w_bar[ia]
     np.abs(d, out=d)
-    d /= ocp.rates_all
+    d /= ocp.rates_step
     return float(d.max())
 
 
