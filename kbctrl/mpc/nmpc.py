@@ -179,7 +179,7 @@ class MPCSettings:
     qp_backoff: float = 0.01
     sqp_iterations: int = 1
     sqp_step_tol: float = 0.1
-    sqp_step_stages: int = 0
+    sqp_step_stages: int = 5
     preparation_iterations: int | str = "auto"
     preparation_budget_iterations: int = 0
     rti_feedback: str = "auto"
