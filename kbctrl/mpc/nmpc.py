@@ -1520,7 +1520,7 @@ class PathMPC(FollowsProgress):
         s, p = self.settings, self.params
         # Plain floats: three numbers, where numpy's per-call overhead would be most of the time.
         f_prev, x_prev, alpha_prev = self.a_prev.tolist()
-        f_a, x_a, alpha_a = (a.tolist() if isinstance(a, np.ndarray) else [float(v) for v in a])
+        f_a, x_a, alpha_a = np.asarray(a, dtype=float).tolist()
         r_f, r_x, r_alpha = self._rates
         f_lo, f_hi = max(s.f_min_hz, f_prev - r_f), min(s.f_max_hz, f_prev + r_f)
         f = min(max(f_a, f_lo), f_hi)

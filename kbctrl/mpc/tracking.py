@@ -104,9 +104,11 @@ class _NativePath:
         self._p = ctypes.addressof(self._struct)
         self._one, self._refs = lib.kb_project, lib.kb_stage_refs
         self._out = np.zeros(2, dtype=np.int64)
-        self.vals = np.zeros(7)
+        self.vals = np.array([0.0, 0.0, math.nan, st.waypoint_focus_m, st.waypoint_focus, st.waypoint_lookahead_m,
+                              -1.0])
         """``kb_stage_refs``' values (its ``V_*``): the waypoint (x, y), its arc length on the path (NaN:
-        none), waypoint_focus_m, waypoint_focus, waypoint_lookahead_m and the approach zone (< 0: none)."""
+        none), waypoint_focus_m, waypoint_focus, waypoint_lookahead_m (the settings', fixed here) and
+        the approach zone (< 0: none); :meth:`PlanGuidance._stage_refs` sets the others each call."""
         self._fixed = (per_sample, self.COLS.ctypes.data, self.vals.ctypes.data)
         self._out_p = self._out.ctypes.data
 
@@ -552,7 +554,6 @@ class PlanGuidance(FollowsProgress):
         if native is not None:
             v = native.vals
             v[0], v[1], v[2], v[6] = wp[0], wp[1], s_wp, zone
-            v[3], v[4], v[5] = st.waypoint_focus_m, st.waypoint_focus, st.waypoint_lookahead_m
             self._held_cusp = native.refs(xy_pred, self._j, self.active, hold, out)
             return out
         # Stage by stage, each from the last one's projection on (one past a cusp it came to).
