@@ -701,3 +701,83 @@ def test_a_bad_straight_is_refused():
     for d in (-0.1, math.inf, math.nan):
         with pytest.raises(UserError):
             plan_course(ORIGIN, [(1.0, 1.0)], KNIFEBOT, pass_straight_m=d)
+
+
+# ---- passing off centre (pass_within_m, offset_sets_m)
+
+def _at_waypoints(plan, ds=0.005):
+    """The path's point where it passes each waypoint (at waypoint_s_m), over ground."""
+    g = plan.ground_samples(ds)
+    j = np.minimum(np.searchsorted(g.s_m, plan.waypoint_s_m - 1e-9), len(g.s_m) - 1)
+    return np.c_[g.x_m[j], g.y_m[j]]
+
+
+def test_a_waypoint_to_one_side_is_passed_on_the_straight_ahead():
+    # Straight ahead (north) 3 m and 0.2 m to starboard (east), heading held north: through the
+    # centre the path must jink (an S of two arcs); 0.2 m off centre it is the straight, 3 m at 0.14 m/s.
+    wp = [(3.0, 0.2)]
+    centre = plan_course(ORIGIN, wp, KNIFEBOT, heading_sets_rad=[[0.0]])
+    off = plan_course(ORIGIN, wp, KNIFEBOT, heading_sets_rad=[[0.0]], pass_within_m=0.2)
+    assert off.path.word == "S+"                                     # one straight, forwards
+    assert off.time_s == pytest.approx(3.0 / 0.14, rel=1e-9)
+    assert centre.path.word != "S+" and centre.time_s > off.time_s + 0.04   # an R then an L, 0.05 s longer
+    assert off.pass_offsets_m.tolist() == [-0.2]                       # to port of the heading
+    assert np.allclose(off.pass_points_m, [(3.0, 0.0)])
+    assert np.allclose(_at_waypoints(off), off.pass_points_m, atol=1e-9)
+    assert np.allclose(off.pass_within_m, [0.2])
+    assert centre.pass_offsets_m is None and np.allclose(centre.pass_points_m, wp)
+
+
+def test_offsets_searched_with_headings_are_the_brute_force_minimum():
+    # Every (heading, offset) pair at every waypoint, summed leg by leg over every combination.
+    import itertools
+    start, wps = (0.0, 0.0, 0.4), [(1.2, 0.4), (1.0, 1.6), (-0.2, 1.1)]
+    offs = [[-0.3, 0.0, 0.3], [-0.1, 0.2], [0.0, 0.25]]
+    for reverse in (False, True):
+        plan = plan_course(start, wps, KNIFEBOT, headings=4, reverse=reverse, offset_sets_m=offs)
+        sets = heading_sets(start[:2], wps, 4, reverse)
+        cands = []
+        for w, hs, os_ in zip(wps, sets, offs):
+            cands.append(np.array([(w[0] - o * math.sin(h), w[1] + o * math.cos(h), h) for h in hs for o in os_]))
+        legs, prev = [], np.array([start])
+        for c in cands:
+            S, G = np.repeat(prev, len(c), axis=0), np.tile(c, (len(prev), 1))
+            legs.append(fastest_legs(S, G, KNIFEBOT, reverse).time_s.reshape(len(prev), len(c)))
+            prev = c
+        best = min(legs[0][0, a] + legs[1][a, b] + legs[2][b, c]
+                   for a, b, c in itertools.product(*(range(len(c)) for c in cands)))
+        assert plan.time_s == pytest.approx(best, rel=1e-9), reverse
+        for o, allowed in zip(plan.pass_offsets_m, offs):
+            assert o in allowed
+
+
+@pytest.mark.parametrize("name", ["square", "close", "zig"])
+def test_passing_within_a_radius_is_never_worse_and_stays_within_it(name):
+    start, wps, lim = COURSES[name]
+    r = np.array([0.1, 0.2, 0.15, 0.05][:len(wps)])
+    centre = plan_course(start, wps, lim, cusp_s=1.5)
+    off = plan_course(start, wps, lim, cusp_s=1.5, pass_within_m=r)
+    assert off.cost_s <= centre.cost_s + 1e-9                      # the centre plan is among its candidates
+    assert np.all(np.abs(off.pass_offsets_m) <= r + 1e-12)
+    assert np.all(np.hypot(*(off.pass_points_m - np.asarray(wps)).T) <= r + 1e-12)
+    assert np.allclose(_at_waypoints(off), off.pass_points_m, atol=1e-9)
+    again = off.replan(start, 1)                                   # the same settings, the waypoints left
+    assert np.allclose(again.pass_within_m, r[1:])
+
+
+def test_a_plan_in_a_current_meets_its_off_centre_passes_over_ground():
+    from kbctrl.plan.planner import plan_course_in_current
+    start, wps, _ = COURSES["close"]
+    for c in [(0.0, 0.05), (-0.05, 0.0)]:
+        plan = plan_course_in_current(start, wps, KNIFEBOT, c, cusp_s=1.5, pass_within_m=0.12)
+        assert np.all(np.abs(plan.pass_offsets_m) <= 0.12 + 1e-12)
+        assert np.allclose(plan.waypoints_m, wps)                  # the ground waypoints, not the moved ones
+        assert np.max(np.hypot(*(_at_waypoints(plan) - plan.pass_points_m).T)) < 0.01, c
+
+
+def test_bad_pass_within_is_refused():
+    for bad in (-0.1, math.inf, [0.1, 0.2]):
+        with pytest.raises(UserError, match="pass_within_m must be one finite distance"):
+            plan_course(ORIGIN, [(3.0, 0.0), (3.0, 3.0), (0.0, 3.0)], KNIFEBOT, pass_within_m=bad)
+    with pytest.raises(UserError, match="one non-empty set of finite offsets per waypoint"):
+        plan_course(ORIGIN, [(3.0, 0.0), (3.0, 3.0)], KNIFEBOT, offset_sets_m=[[0.0], []])

@@ -30,6 +30,16 @@ time to build up has settled on the line before the waypoint; the last waypoint'
 is the half before it. The direction of passing then moves the legs' ends, so it is part of
 the state of the dynamic programme, and with reversing the legs' batch is four times larger.
 
+Passing off centre. A waypoint counts once the vessel is inside its circle, not at its
+centre; with ``pass_within_m = r > 0`` the path may pass each waypoint up to r to either side
+of it. After the search at the centres, a second search takes, at each waypoint, the headings
+within 20 deg of the one chosen there (every 10 deg) and the lateral offsets -r, 0 and r
+(towards starboard positive): the pose pairs of those alone, 5-45 % more planning time on
+random tank courses.
+The centre and the first heading are among the candidates, so the second plan's objective is
+never worse. The plan's ``waypoint_s_m`` and ``waypoint_t_s`` are then where it passes, and
+its ``pass_offsets_m`` how far off the centres.
+
 Replanning is planning again from the vessel's pose through the waypoints that remain
 (:meth:`CoursePlan.replan`). With 36 headings a 6-waypoint course plans in about 0.1 s
 with reversing and 10-20 ms forwards only (2 shared cores); with straights through the
@@ -56,6 +66,10 @@ from kbctrl.plan.turning import TurnLimits
 
 DEFAULT_HEADINGS = 36
 SAME_HEADING_RAD = 1e-9
+# The second search of a plan that may pass off centre (pass_within_m): the headings near each
+# chosen one, and the offsets as fractions of the waypoint's pass_within_m.
+NEAR_HEADINGS_RAD = np.radians([-20.0, -10.0, 0.0, 10.0, 20.0])
+OFFSET_FRACTIONS = np.array([-1.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -93,6 +107,11 @@ class CoursePlan:
     pass_straight_m : float
         The length of the straight the path passes each waypoint on (m; 0 for none, see
         :func:`plan_course`).
+    pass_within_m : (n,) ndarray or None
+        How far off its centre the path could pass each waypoint (m; None: through the centres).
+    pass_offsets_m : (n,) ndarray or None
+        How far off it passes (m, towards starboard of the heading at the waypoint positive;
+        None: through the centres).
     """
 
     path: Path
@@ -107,6 +126,17 @@ class CoursePlan:
     cusp_s: float = 0.0
     current_ne: tuple[float, float] = (0.0, 0.0)
     pass_straight_m: float = 0.0
+    pass_within_m: np.ndarray | None = None
+    pass_offsets_m: np.ndarray | None = None
+
+    @property
+    def pass_points_m(self) -> np.ndarray:
+        """Where the path passes each waypoint ((n, 2), north, east in m): the centres moved by
+        ``pass_offsets_m`` to starboard of ``headings_rad``."""
+        if self.pass_offsets_m is None:
+            return self.waypoints_m.copy()
+        o, h = self.pass_offsets_m, self.headings_rad
+        return self.waypoints_m + o[:, None] * np.c_[-np.sin(h), np.cos(h)]
 
     def ground_samples(self, ds_m: float) -> PathSamples:
         """The path over ground, sampled every ``ds_m`` of the water-frame path.
@@ -162,8 +192,10 @@ class CoursePlan:
         if not 0 <= from_waypoint < len(self.waypoints_m):
             raise UserError(f"replan: waypoint {from_waypoint} is not one of the course's "
                             f"{len(self.waypoints_m)}")
+        within = None if self.pass_within_m is None else self.pass_within_m[from_waypoint:]
         return plan_course(pose, self.waypoints_m[from_waypoint:], self.limits, headings=self.n_headings,
-                           reverse=self.reverse, cusp_s=self.cusp_s, pass_straight_m=self.pass_straight_m)
+                           reverse=self.reverse, cusp_s=self.cusp_s, pass_straight_m=self.pass_straight_m,
+                           pass_within_m=0.0 if within is None else within)
 
     def to_json(self, path: str | FilePath | None = None) -> dict:
         """The plan's numbers as a small dict; with a path, also written there as JSON."""
@@ -171,6 +203,7 @@ class CoursePlan:
                 "reverse_length_m": self.reverse_length_m, "n_cusps": self.path.n_cusps,
                 "word": self.path.word, "plan_s": self.plan_s, "n_headings": self.n_headings,
                 "reverse": self.reverse, "cusp_s": self.cusp_s, "pass_straight_m": self.pass_straight_m,
+                "pass_offsets_m": None if self.pass_offsets_m is None else self.pass_offsets_m.tolist(),
                 "cost_s": self.cost_s, "start": list(self.start),
                 "waypoints_m": self.waypoints_m.tolist(),
                 "headings_deg": np.degrees(self.headings_rad).tolist(),
@@ -225,7 +258,8 @@ def heading_sets(start_xy: ArrayLike, waypoints_m: ArrayLike, n_headings: int,
 
 def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, *,
                 headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
-                pass_straight_m: float = 0.0, heading_sets_rad: Sequence[ArrayLike] | None = None) -> CoursePlan:
+                pass_straight_m: float = 0.0, heading_sets_rad: Sequence[ArrayLike] | None = None,
+                pass_within_m: float | ArrayLike = 0.0, offset_sets_m: Sequence[ArrayLike] | None = None) -> CoursePlan:
     """The fastest path from a pose through every waypoint in turn.
 
     Parameters
@@ -271,8 +305,9 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     ------
     UserError
         For a malformed start pose or waypoints, fewer than 4 headings, a negative cusp charge,
-        a negative or infinite straight, or heading sets that are not one non-empty set of
-        finite headings per waypoint.
+        a negative or infinite straight, heading or offset sets that are not one non-empty set of
+        finite values per waypoint, or a pass_within_m that is negative, not finite or not one per
+        waypoint.
     """
     t0 = time.perf_counter()
     start = np.asarray(start_pose, dtype=float).ravel()
@@ -290,6 +325,22 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         raise UserError(f"plan: the straight through each waypoint must be finite and not negative, "
                         f"got {pass_straight_m!r} m")
     d = float(pass_straight_m)
+    within = np.asarray(pass_within_m, dtype=float)
+    if within.ndim > 1 or (within.ndim == 1 and len(within) != len(wps)) or not np.all(np.isfinite(within)) \
+            or np.any(within < 0.0):
+        raise UserError(f"plan: pass_within_m must be one finite distance >= 0 (m), or one per waypoint "
+                        f"({len(wps)}), got {pass_within_m!r}")
+    within = np.broadcast_to(within, (len(wps),)).copy()
+    if offset_sets_m is None and np.any(within > 0.0):
+        # The second search (the module's notes): near the first plan's headings, or over the given ones.
+        if heading_sets_rad is None:
+            first = plan_course(start, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
+                                pass_straight_m=d)
+            heading_sets_rad = [h + NEAR_HEADINGS_RAD for h in first.headings_rad]
+        plan = plan_course(start, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
+                           pass_straight_m=d, heading_sets_rad=heading_sets_rad,
+                           offset_sets_m=[w * OFFSET_FRACTIONS for w in within])
+        return dataclasses.replace(plan, plan_s=time.perf_counter() - t0, pass_within_m=within)
     if heading_sets_rad is None:
         sets = heading_sets(start[:2], wps, int(headings), reverse)
     else:
@@ -297,6 +348,15 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         if len(sets) != len(wps) or any(len(h) == 0 or not np.all(np.isfinite(h)) for h in sets):
             raise UserError(f"plan: one non-empty set of finite headings per waypoint ({len(wps)}), "
                             f"got {len(sets)} sets")
+    lateral = None
+    if offset_sets_m is not None:
+        o_sets = [np.unique(np.atleast_1d(np.asarray(o, dtype=float)).ravel()) for o in offset_sets_m]
+        if len(o_sets) != len(wps) or any(len(o) == 0 or not np.all(np.isfinite(o)) for o in o_sets):
+            raise UserError(f"plan: one non-empty set of finite offsets per waypoint ({len(wps)}), "
+                            f"got {len(o_sets)} sets")
+        # Every heading with every offset: the candidates' headings and offsets, side by side.
+        lateral = [np.tile(o, len(h)) for h, o in zip(sets, o_sets)]
+        sets = [np.repeat(h, len(o)) for h, o in zip(sets, o_sets)]
     n_wp = len(wps)
     # The directions the vessel can pass a waypoint in, as the state of the dynamic programme
     # (0 forwards, 1 backing). Without a straight the state is the direction of arrival and the
@@ -307,6 +367,8 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     entry, leave_pose = [], []   # [i]: (n_geo, n_i, 3) poses where the leg into / out of waypoint i ends / starts
     for i, h in enumerate(sets):
         pose = np.c_[np.tile(wps[i], (len(h), 1)), h]
+        if lateral is not None:
+            pose[:, :2] += lateral[i][:, None] * np.c_[-np.sin(h), np.cos(h)]
         if d == 0.0:
             entry.append(pose[None])
             leave_pose.append(pose[None])
@@ -389,7 +451,9 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
                       headings_rad=np.array([sets[i][p[-1]] for i, p in enumerate(picks)]),
                       waypoint_s_m=np.array(s_wp), waypoint_t_s=np.array(t_wp),
                       plan_s=time.perf_counter() - t0, n_headings=int(headings), reverse=reverse,
-                      cusp_s=float(cusp_s), pass_straight_m=d)
+                      cusp_s=float(cusp_s), pass_straight_m=d,
+                      pass_within_m=None if lateral is None else np.array([np.abs(o).max() for o in lateral]),
+                      pass_offsets_m=None if lateral is None else np.array([lateral[i][p[-1]] for i, p in enumerate(picks)]))
 
 
 def _viterbi_step(value: np.ndarray, leave_charge: np.ndarray, leg: np.ndarray, match: np.ndarray,
@@ -441,7 +505,8 @@ SETTLE_ITERATIONS = 30
 
 def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, current_ne: ArrayLike,
                            *, headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
-                           pass_straight_m: float = 0.0, iterations: int = 6, tol_s: float = 0.05) -> CoursePlan:
+                           pass_straight_m: float = 0.0, iterations: int = 6, tol_s: float = 0.05,
+                           pass_within_m: float | ArrayLike = 0.0) -> CoursePlan:
     """The fastest path through the waypoints in a uniform current, planned in the frame of the water.
 
     In the frame that drifts with a uniform current c the vessel is the plain car-like body
@@ -455,7 +520,7 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
 
     Parameters
     ----------
-    start_pose, waypoints, limits, headings, reverse, cusp_s, pass_straight_m :
+    start_pose, waypoints, limits, headings, reverse, cusp_s, pass_straight_m, pass_within_m :
         As in :func:`plan_course`; ``limits`` in still water. The straights are straight in
         the water and so over ground too (the current only adds a constant velocity), each
         passing its waypoint at the time planned for the waypoint's centre.
@@ -481,7 +546,7 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
     t0 = time.perf_counter()
     t_i = np.zeros(len(wps))
     plan = plan_course(start_pose, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
-                       pass_straight_m=pass_straight_m)
+                       pass_straight_m=pass_straight_m, pass_within_m=pass_within_m)
     if np.hypot(*c) > 0.0:
         # The search's choices are discrete: from one iteration to the next it may swap a waypoint's
         # heading or a leg's word, and the arrival times jump. Such a plan meets a waypoint where it
@@ -492,7 +557,7 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
         # closest to that, measured over ground (|c| times the largest time error). On 100 random
         # tank courses in currents up to 0.06 m/s that is within 4 cm (1 of them over 2 cm), against
         # 34 cm (14 of 60 over 2 cm) before the headings were held.
-        fixed = None
+        fixed = held_offsets = None
         best, best_err = plan, math.inf
         for k in range(iterations + SETTLE_ITERATIONS + 1):
             err = float(np.max(np.abs(plan.waypoint_t_s - t_i)))
@@ -502,12 +567,14 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
                 break
             if k >= iterations and fixed is None:
                 fixed = [[h] for h in plan.headings_rad]
+                if plan.pass_offsets_m is not None:
+                    held_offsets = [[o] for o in plan.pass_offsets_m]   # and the passes with them
             # Ten held iterations later still cycling (a leg's word or direction flipping): half steps.
             relax = 0.5 if k >= iterations + 10 else 1.0
             t_i = t_i + relax * (plan.waypoint_t_s - t_i)
             plan = plan_course(start_pose, wps - c[None, :] * t_i[:, None], limits, headings=headings,
                                reverse=reverse, cusp_s=cusp_s, pass_straight_m=pass_straight_m,
-                               heading_sets_rad=fixed)
+                               heading_sets_rad=fixed, pass_within_m=pass_within_m, offset_sets_m=held_offsets)
         plan = best
     return dataclasses.replace(plan, waypoints_m=wps.copy(), current_ne=(float(c[0]), float(c[1])),
                                plan_s=time.perf_counter() - t0)
