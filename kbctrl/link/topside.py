@@ -524,9 +524,7 @@ class Topside:
                 if self.observer is not None:
                     self._sensor.y = y
                     s_hat, _ = self.observer.estimate(t_state, np.r_[y[:3], 0.0, 0.0, y[3]], np.zeros(2))
-                    if self.observer.P is not None:
-                        sigma = float(np.sqrt(max(self.observer.P[0, 0], self.observer.P[1, 1])))
-                        mpc.progress.margin_m = st.waypoint_margin_sigma * sigma
+                    mpc.progress.margin_m = st.waypoint_margin_sigma * self.observer.position_sigma_m
                     s_used = s_hat
                 else:
                     s_used = s_meas

@@ -95,6 +95,14 @@ class EKFObserver:
     def applied(self, a: np.ndarray) -> None:
         self.a = np.asarray(a, dtype=float)
 
+    @property
+    def position_sigma_m(self) -> float:
+        """The standard deviation of its position estimate (m, the larger of north and east): from
+        its covariance, or before the first fix that fix's own, which the filter starts from."""
+        if self.P is None:
+            return float(max(self.sensor.sigma[0], self.sensor.sigma[1], 1e-6))
+        return float(np.sqrt(max(self.P[0, 0], self.P[1, 1])))
+
     def estimate(self, t: float, s_true: np.ndarray, c_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         y = self.sensor.measure(s_true)
         if self.x is None:

@@ -291,7 +291,10 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
     plant = plant or Simulator(params, fidelity)
     s = np.array([course.start_xy_m[0], course.start_xy_m[1], course.start_psi_rad, 0.0, 0.0, 0.0])
     # (the first plan, for the default limit, is made here only without an explicit limit: with one
-    # it is made at the first sample, for the current the estimator then gives)
+    # it is made at the first sample, for the current the estimator then gives). Steering on an
+    # estimate, its waypoints count with the margin of the first fix's spread from the first plan on.
+    if sensor is not None:
+        mpc.progress.margin_m = settings.waypoint_margin_sigma * sensor.position_sigma_m
     limit = TimeLimit(t_max_s, course, settings, mpc.planned_time_s(s) if t_max_s is None else None,
                       mpc.plan_events)
     n_sub = int(round(settings.dt_s / plant.dt_s))
@@ -310,11 +313,9 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         s_hat, c_hat = sensor.estimate(t, s, plant.current_at(s[0], s[1]))
         if sensor.estimate_current:
             mpc.current = c_hat
-        if sensor.P is not None:
-            # A waypoint counts for the controller only waypoint_margin_sigma standard deviations
-            # of its position estimate inside the circle, so that the true path is inside too.
-            sigma = float(np.sqrt(max(sensor.P[0, 0], sensor.P[1, 1])))
-            mpc.progress.margin_m = settings.waypoint_margin_sigma * sigma
+        # A waypoint counts for the controller only waypoint_margin_sigma standard deviations
+        # of its position estimate inside the circle, so that the true path is inside too.
+        mpc.progress.margin_m = settings.waypoint_margin_sigma * sensor.position_sigma_m
         return s_hat
 
     # The first sample's preparation (the QP solver's setup, the first plan and the first QP) while

@@ -453,7 +453,8 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
                       plan_s=time.perf_counter() - t0, n_headings=int(headings), reverse=reverse,
                       cusp_s=float(cusp_s), pass_straight_m=d,
                       pass_within_m=None if lateral is None else np.array([np.abs(o).max() for o in lateral]),
-                      pass_offsets_m=None if lateral is None else np.array([lateral[i][p[-1]] for i, p in enumerate(picks)]))
+                      pass_offsets_m=None if lateral is None else np.array([lateral[i][p[-1]]
+                                                                            for i, p in enumerate(picks)]))
 
 
 def _viterbi_step(value: np.ndarray, leave_charge: np.ndarray, leg: np.ndarray, match: np.ndarray,
