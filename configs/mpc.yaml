@@ -167,6 +167,18 @@ plan_waypoint_lookahead_m: 0.0  # the line of sight's lookahead within those 0.6
                         # gone, replans 50 -> 43 over both); but seed 2 0.82, 1.23, 0 against 0.80, 1.14, 0, coupled
                         # seed 0 1.15, 2.56, 14 against 1.14, 2.51, 13, tank_uturn 63.2 -> 69.7 s, and the six tank
                         # campaigns 345/350 clean against 346: no better overall, so off
+plan_pass_within: 0.5   # the plan may pass each waypoint up to this fraction of its counted circle's radius off its
+                        # centre (a waypoint counts once inside the circle): after the search at the centres, a
+                        # second one near the chosen headings (+-20 deg) with offsets -r, 0, r; the last waypoint
+                        # through its centre; steering on an estimate, 3 of its progress margins are given up
+                        # from the offset (the noisy tank: none left). 0: through the centres. Random paper
+                        # courses (bench_manoeuvre --random 40, seeds 0, 1, 2), total time 2173.4, 2279.8, 2127.9 s
+                        # -> 2058.6, 2175.2, 2010.7 s (-5 %), over 1.25 of the reference 1, 1, 1 -> 0, 1, 0 (max
+                        # 1.50, 1.37, 1.32 -> 1.14, 1.37, 1.15); coupled seed 0 2631.3 -> 2547.5 s, max 1.65 -> 1.47.
+                        # With the last waypoint off centre too: 2064.2, 2163.4, 2065.9 s, max 1.25, 1.19, 1.28.
+                        # With the whole offset steering on an estimate, the noisy tank campaign (seed 4343) aborted
+                        # approaches 2-4 times as often (inside 85 -> 59 of 100 runs with none) and lawnmower was clean
+                        # in 46 of 50 runs against 50; with the three margins given up it sails as through the centres
 plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)
 waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a waypoint this many standard deviations

@@ -524,3 +524,36 @@ def test_the_abort_counts_the_estimate_s_margin():
         g.stage_params(xy, xy[0], 0.0, t_s=0.0)
         g.stage_params(xy, xy[0], 0.0, t_s=0.4)
         assert g.aborted_approaches == int(aborts)
+
+
+def test_the_plan_passes_off_centre_within_its_share_of_the_counted_circle(params):
+    from kbctrl.plan.planner import plan_course
+    s = load_mpc_settings(params=params).replace(plan_pass_within=0.5, cost_gap_every=0)
+    course = load_course("inside")
+    mpc = PathMPC(params, s, course)
+    assert run_mission(params, course, s, mpc=mpc).summary()["finished"]
+    g = mpc.guidance
+    first = g.plans[0]
+    share = 0.5 * np.array([g.progress.counted_radius(i) for i in range(course.n)])
+    share[-1] = 0.0                                    # the last waypoint through its centre
+    np.testing.assert_allclose(first.pass_within_m, share)
+    assert np.all(np.abs(first.pass_offsets_m) <= share + 1e-12)
+    # the same search through the centres is among its candidates: its objective is never better
+    centre = plan_course(first.start, course.waypoints_m, first.limits, headings=s.plan_headings,
+                         reverse=first.reverse, cusp_s=first.cusp_s)
+    assert first.cost_s <= centre.cost_s + 1e-9
+    # each waypoint's place on the sampled path is its pass point
+    sm = first.ground_samples(s.plan_sample_m)
+    j = np.minimum(np.searchsorted(sm.s_m, first.waypoint_s_m - 1e-9), len(sm.s_m) - 1)
+    assert np.max(np.hypot(sm.x_m[j] - first.pass_points_m[:, 0], sm.y_m[j] - first.pass_points_m[:, 1])) < 1e-6
+    # steering on an estimate, three of its margins come off: 0.5 x (0.25 - 0.02) - 3 x 0.02 = 0.055 m
+    g.progress.margin_m = 0.02
+    g.progress.active = 0
+    g.replan(0.0, np.r_[course.start_xy_m, course.start_psi_rad], "test")
+    np.testing.assert_allclose(g.plan.pass_within_m, [0.055, 0.055, 0.0])
+    g.progress.margin_m = 0.05                           # 0.5 x 0.2 - 0.15 < 0: through the centres
+    g.replan(0.0, np.r_[course.start_xy_m, course.start_psi_rad], "test")
+    assert g.plan.pass_offsets_m is None
+    for bad in (1.0, -0.2):
+        with pytest.raises(ConfigError, match="plan_pass_within"):
+            load_mpc_settings(params=params, overrides={"plan_pass_within": bad})

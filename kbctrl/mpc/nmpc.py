@@ -210,6 +210,7 @@ class MPCSettings:
     current_prior_east_m_s: float = 0.0
     current_prior_sigma_m_s: float = 0.1
     plan_pass_straight_m: float = 0.0
+    plan_pass_within: float = 0.5
     plan_cusp_s: float = 1.5
     plan_current_replan_s: float = 10.0
     plan_lag_fraction: float = 0.25
@@ -320,7 +321,8 @@ class MPCSettings:
                                 cusp_tolerance_m=self.plan_cusp_tolerance_m, cusp_brake_m=self.plan_cusp_brake_m,
                                 replan_distance_m=self.plan_replan_distance_m, headings=self.plan_headings,
                                 reverse=reverse, cross_track_scale=self.plan_cross_track_scale,
-                                pass_straight_m=self.plan_pass_straight_m, cusp_s=self.plan_cusp_s,
+                                pass_straight_m=self.plan_pass_straight_m, pass_within=self.plan_pass_within,
+                                cusp_s=self.plan_cusp_s,
                                 current_replan_s=self.plan_current_replan_s,
                                 lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
                                 cusp_replan_deg=self.plan_cusp_replan_deg, cusp_hold=self.plan_cusp_hold,
@@ -428,6 +430,10 @@ def load_mpc_settings(path: str | Path | None = None, params: VesselParams | Non
             values[name] = number(raw, at)
         elif name in _NONNEG_FIELDS:
             values[name] = number(raw, at, nonneg=True)
+        elif name == "plan_pass_within":
+            values[name] = number(raw, at, nonneg=True)
+            if values[name] >= 1.0:
+                raise ConfigError(f"{at}: a fraction of the counted circle's radius, below 1, got {raw!r}")
         elif name == "alpha_max_deg":
             values[name] = number(raw, at, lo=0.0, hi=90.0, open_interval=True)
         else:

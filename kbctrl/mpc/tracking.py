@@ -53,6 +53,10 @@ from kbctrl.plan.turning import TurnLimits
 
 WAYPOINT_CUSP_TOL_M = 0.02
 """How far short of a cusp on an unreached waypoint a position counts as at the cusp (m)."""
+PASS_MARGINS = 3.0
+"""Steering on an estimate, a plan passing off centre (``pass_within``) gives up this many of the
+progress margin (``waypoint_margin_sigma`` standard deviations of the position estimate) from its
+offset: the noisy tank campaign missed approaches with the whole offset (see mpc.yaml)."""
 
 
 class _PathStruct(ctypes.Structure):
@@ -145,6 +149,9 @@ class TrackingSettings:
     """Time charged per cusp in the planner's objective (s): stopping and reaching reverse speed costs ~3 s."""
     pass_straight_m: float = 0.0
     """Each waypoint is passed on a straight this long, centred on it (:func:`kbctrl.plan.plan_course`)."""
+    pass_within: float = 0.0
+    """The plan may pass each waypoint this fraction of its counted circle's radius off its centre
+    (``pass_within_m`` of :func:`kbctrl.plan.plan_course`; 0: through the centres)."""
     cross_track_scale: float = 2.0
     """Factor on the cross-track residual (its weight goes with the square) on the planned path."""
     waypoint_focus: float = 2.0
@@ -293,7 +300,9 @@ class PlanGuidance(FollowsProgress):
         def plan(reverse: bool) -> CoursePlan:
             return plan_course_in_current(pose, self.course.waypoints_m[i:], self.limits, c,
                                           headings=self.settings.headings, reverse=reverse,
-                                          pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s)
+                                          pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s,
+                                          pass_within_m=within)
+        within = self._pass_within(i)
         self.plan = plan(reverse)
         ratio = self.settings.forward_only_ratio
         if self.settings.reverse and not reverse and ratio > 0.0:
@@ -322,6 +331,16 @@ class PlanGuidance(FollowsProgress):
                 self._cusp_wp[g] = i + int(np.argmax(near))
         self.events.append(PlanEvent(t_s, reason, i, time.perf_counter() - t0, self.plan.time_s,
                                      self.plan.reverse_length_m))
+
+    def _pass_within(self, i: int) -> np.ndarray:
+        """How far off centre a plan from waypoint ``i`` on may pass each waypoint (m): ``pass_within``
+        of the circle it counts in now, less PASS_MARGINS of the progress margin (steering on an
+        estimate, whose error the circle must still hold); the last waypoint through its centre."""
+        pr = self.progress
+        within = np.array([max(0.0, self.settings.pass_within * pr.counted_radius(k) - PASS_MARGINS * pr.margin_m)
+                           for k in range(i, self.course.n)])
+        within[-1] = 0.0
+        return within
 
     def _take_samples(self, sm: PathSamples) -> None:
         """Follow the sampled path ``sm``: its points and tangents, and where its legs end."""

@@ -38,6 +38,10 @@ def plot_path(res, path: str | Path) -> Path:
         back = np.where(g.direction < 0, 1.0, np.nan)
         ax.plot(g.y_m * back, g.x_m * back, color="tab:red", lw=2.5 if first else 1.2, alpha=0.6,
                 label="planned backing" if first and np.any(g.direction < 0) else None)
+        if first and plan.pass_offsets_m is not None:
+            # Where the first plan passes each waypoint, off its centre within the circle.
+            pp = plan.pass_points_m
+            ax.plot(pp[:, 1], pp[:, 0], "x", color="tab:orange", ms=6, mew=1.5, label="planned pass")
     tr = res.trajectory.states
     ax.plot(tr[:, 1], tr[:, 0], color="tab:blue", lw=1.5, label=f"vessel ({res.solver}, {_models(res)})")
     if res.plans:
