@@ -74,8 +74,11 @@ def test_sensor_noise_statistics():
 
 
 def cross_current(estimator, seed, east=0.05):
+    # Through the waypoints' centres: uturn's 1 m circles leave its plans up to 0.34 m of offset, chosen
+    # plan by plan, and the cross-track error along the course's legs would measure those, not the tracking.
     return run_scenario({"course": "configs/paths/uturn.yaml", "seed": seed, "noise": NOISE, "estimator": estimator,
-                         "current": {"kind": "uniform", "north": 0.0, "east": east}})
+                         "current": {"kind": "uniform", "north": 0.0, "east": east},
+                         "mpc_settings": {"plan_pass_within": 0.0}})
 
 
 @pytest.fixture(scope="module")

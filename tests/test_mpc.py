@@ -172,7 +172,8 @@ def test_a_vessel_whose_backing_fails_finishes_forwards_within_the_extended_limi
     (tmp_path / "large.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
     large = load_params(tmp_path / "large.yaml")
     settings = load_mpc_settings(params=large).replace(horizon_yaw_reversals=0.0, rti_feedback="qp",
-                                                       plan_cusp_hold=False, plan_abort_stages=0)
+                                                       plan_cusp_hold=False, plan_abort_stages=0,
+                                                       plan_pass_within=0.0)   # (off centre: 412.6 s, 9 replans)
     res = run_mission(large, load_course("slalom"), settings, fidelity="coupled")
     s = res.summary()
     assert s["horizon"] == 25
