@@ -475,6 +475,8 @@ class Topside:
         if estimator == "ekf":
             self.observer = EKFObserver(self.params, dt, self._sensor, estimate_current=False,
                                         fidelity=self.fidelity)
+            # the first plan's circles (and how far off their centres it passes) with the first fix's margin
+            mpc.progress.margin_m = st.waypoint_margin_sigma * self.observer.position_sigma_m
         planned = mpc.planned_time_s(s0)
         # The first plan and the first QP before the mission's clock starts (at time scale 20 the
         # planning's wall time is seconds of the robot's): the robot holds its stop at the start
