@@ -178,7 +178,8 @@ plan_pass_within: 0.5   # the plan may pass each waypoint up to this fraction of
                         # With the last waypoint off centre too: 2064.2, 2163.4, 2065.9 s, max 1.25, 1.19, 1.28.
                         # With the whole offset steering on an estimate, the noisy tank campaign (seed 4343) aborted
                         # approaches 2-4 times as often (inside 85 -> 59 of 100 runs with none) and lawnmower was clean
-                        # in 46 of 50 runs against 50; with the three margins given up it sails as through the centres
+                        # in 46 of 50 runs against 50; with the three margins given up its 750 runs sail as through the
+                        # centres, bit for bit
 plan_pass_straight_m: 0.0    # pass each waypoint on a straight this long: 0.6 m made the noisy tank campaign no
                              # better (13/24 clean) and the courses slower (lawnmower 192 s against 171 s)
 waypoint_margin_sigma: 1.0   # steering on an estimate, the controller counts a waypoint this many standard deviations
