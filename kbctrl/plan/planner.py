@@ -72,6 +72,11 @@ NEAR_HEADINGS_RAD = np.radians([-20.0, -10.0, 0.0, 10.0, 20.0])
 OFFSET_FRACTIONS = np.array([-1.0, 0.0, 1.0])
 
 
+def _starboard(heading_rad: np.ndarray) -> np.ndarray:
+    """The unit vectors (n, 2; north, east) to starboard of each heading: where an offset moves a pass."""
+    return np.c_[-np.sin(heading_rad), np.cos(heading_rad)]
+
+
 @dataclass(frozen=True)
 class CoursePlan:
     """A planned course: one path from the start through every waypoint.
@@ -135,8 +140,7 @@ class CoursePlan:
         ``pass_offsets_m`` to starboard of ``headings_rad``."""
         if self.pass_offsets_m is None:
             return self.waypoints_m.copy()
-        o, h = self.pass_offsets_m, self.headings_rad
-        return self.waypoints_m + o[:, None] * np.c_[-np.sin(h), np.cos(h)]
+        return self.waypoints_m + self.pass_offsets_m[:, None] * _starboard(self.headings_rad)
 
     def ground_samples(self, ds_m: float) -> PathSamples:
         """The path over ground, sampled every ``ds_m`` of the water-frame path.
@@ -368,7 +372,7 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     for i, h in enumerate(sets):
         pose = np.c_[np.tile(wps[i], (len(h), 1)), h]
         if lateral is not None:
-            pose[:, :2] += lateral[i][:, None] * np.c_[-np.sin(h), np.cos(h)]
+            pose[:, :2] += lateral[i][:, None] * _starboard(h)
         if d == 0.0:
             entry.append(pose[None])
             leave_pose.append(pose[None])
