@@ -411,6 +411,46 @@ def test_dynamic_programming_with_a_cusp_charge_equals_brute_force():
     assert plan.cost_s <= free.time_s + cusp * free.path.n_cusps + 1e-9
 
 
+@pytest.mark.parametrize("sd", [-1.0, -0.4, 0.0, 0.7, 1.0])
+def test_a_start_under_way_charges_the_cusp_of_setting_off_the_other_way(sd):
+    # The brute force of the cusp charge's test, with the first leg's charge for leaving the
+    # start against its motion: cusp times the fraction, by the first direction of its class.
+    start, wps, cusp = (0.0, 0.0, 0.3), np.array([(0.6, 0.9), (-0.5, 0.4), (0.4, -0.8)]), 6.0
+    plan = plan_course(start, wps, KNIFEBOT, headings=4, cusp_s=cusp, start_direction=sd)
+    sets = heading_sets(start[:2], wps, 4, True)
+    poses = [np.array([start])] + [np.c_[np.tile(w, (len(h), 1)), h] for w, h in zip(wps, sets)]
+    legs = []
+    for a, b in zip(poses, poses[1:]):
+        s_, g_ = np.repeat(a, len(b), axis=0), np.tile(b, (len(a), 1))
+        legs.append(fastest_legs(s_, g_, KNIFEBOT, cusp_s=cusp, by_ends=True).time_s.reshape(4, len(a), len(b)))
+    best = math.inf
+    for c0, c1, c2 in np.ndindex(4, 4, 4):
+        junctions = (c0 % 2 != c1 // 2) + (c1 % 2 != c2 // 2)
+        first = cusp * (max(0.0, -sd) if c0 // 2 == 0 else max(0.0, sd))
+        t = (legs[0][c0, 0][:, None, None] + legs[1][c1][:, :, None] + legs[2][c2][None, :, :]).min()
+        best = min(best, t + cusp * junctions + first)
+    assert plan.cost_s == pytest.approx(best, rel=1e-12)
+    assert plan.start_direction == sd
+
+
+def test_a_vessel_under_way_sets_off_the_way_it_moves_when_turning_back_costs_more():
+    # Two waypoints straight astern: from rest the plan backs straight to them (S-S-, no cusp).
+    wps = [(-1.5, 0.0), (-3.0, 0.0)]
+    rest = plan_course(ORIGIN, wps, KNIFEBOT)
+    assert rest.path.word == "S-S-" and rest.cost_s == pytest.approx(3.0 / 0.084)
+    # backing already: the same plan, nothing charged; swimming forwards, one cusp's charge (1.5 s)
+    back = plan_course(ORIGIN, wps, KNIFEBOT, cusp_s=1.5, start_direction=-1.0)
+    assert back.path.word == "S-S-" and back.cost_s == pytest.approx(back.time_s)
+    fwd = plan_course(ORIGIN, wps, KNIFEBOT, cusp_s=1.5, start_direction=1.0)
+    assert fwd.path.word == "S-S-" and fwd.cost_s == pytest.approx(fwd.time_s + 1.5)
+    # a reversal dearer than any forward turn: swimming forwards, the plan sets off forwards
+    dear = plan_course(ORIGIN, wps, KNIFEBOT, cusp_s=1e4, start_direction=1.0)
+    assert dear.path.segments[0].direction == 1 and dear.path.n_cusps == 0
+    assert dear.cost_s == pytest.approx(plan_course(ORIGIN, wps, KNIFEBOT, reverse=False).time_s)
+    # ... and a pose replanned under way keeps the setting
+    assert rest.replan(ORIGIN, 1, start_direction=1.0).start_direction == 1.0
+
+
 def test_a_candidate_that_misses_its_goal_is_never_chosen():
     goal = np.array([(2.0, 0.0, 0.0)])
     good = dubins_candidates(np.array([ORIGIN]), goal, R)
@@ -493,6 +533,9 @@ def test_bad_input_is_refused():
         plan_course(ORIGIN, np.zeros((0, 2)), KNIFEBOT)
     with pytest.raises(UserError):
         plan_course(ORIGIN, [(1.0, 1.0)], KNIFEBOT, headings=2)
+    for sd in (1.5, -1.01, math.nan):
+        with pytest.raises(UserError, match="start direction"):
+            plan_course(ORIGIN, [(1.0, 1.0)], KNIFEBOT, start_direction=sd)
 
 
 # --- straights through the waypoints --------------------------------------------------------------------------

@@ -117,6 +117,9 @@ class CoursePlan:
     pass_offsets_m : (n,) ndarray or None
         How far off it passes (m, towards starboard of the heading at the waypoint positive;
         None: through the centres).
+    start_direction : float
+        How the vessel moved at the start (1 forwards, -1 backing, 0 at rest; see
+        :func:`plan_course`).
     """
 
     path: Path
@@ -133,6 +136,7 @@ class CoursePlan:
     pass_straight_m: float = 0.0
     pass_within_m: np.ndarray | None = None
     pass_offsets_m: np.ndarray | None = None
+    start_direction: float = 0.0
 
     @property
     def pass_points_m(self) -> np.ndarray:
@@ -182,11 +186,15 @@ class CoursePlan:
 
     @property
     def cost_s(self) -> float:
-        """The objective the plan minimised (s): its time plus ``cusp_s`` per cusp."""
-        return self.time_s + self.cusp_s * self.path.n_cusps
+        """The objective the plan minimised (s): its time plus ``cusp_s`` per cusp, and the
+        fraction of it for setting off against the start's motion (``start_direction``)."""
+        first = next((sg.direction for sg in self.path.segments if sg.length_m > 0.0), 1)
+        against = max(0.0, -self.start_direction) if first > 0 else max(0.0, self.start_direction)
+        return self.time_s + self.cusp_s * (self.path.n_cusps + against)
 
-    def replan(self, pose: ArrayLike, from_waypoint: int) -> CoursePlan:
-        """Plan again from ``pose`` through waypoints ``from_waypoint`` onwards, with the same settings.
+    def replan(self, pose: ArrayLike, from_waypoint: int, start_direction: float = 0.0) -> CoursePlan:
+        """Plan again from ``pose`` through waypoints ``from_waypoint`` onwards, with the same settings
+        (``start_direction``: the vessel's motion there, as in :func:`plan_course`).
 
         Raises
         ------
@@ -199,7 +207,7 @@ class CoursePlan:
         within = None if self.pass_within_m is None else self.pass_within_m[from_waypoint:]
         return plan_course(pose, self.waypoints_m[from_waypoint:], self.limits, headings=self.n_headings,
                            reverse=self.reverse, cusp_s=self.cusp_s, pass_straight_m=self.pass_straight_m,
-                           pass_within_m=0.0 if within is None else within)
+                           pass_within_m=0.0 if within is None else within, start_direction=start_direction)
 
     def to_json(self, path: str | FilePath | None = None) -> dict:
         """The plan's numbers as a small dict; with a path, also written there as JSON."""
@@ -208,7 +216,7 @@ class CoursePlan:
                 "word": self.path.word, "plan_s": self.plan_s, "n_headings": self.n_headings,
                 "reverse": self.reverse, "cusp_s": self.cusp_s, "pass_straight_m": self.pass_straight_m,
                 "pass_offsets_m": None if self.pass_offsets_m is None else self.pass_offsets_m.tolist(),
-                "cost_s": self.cost_s, "start": list(self.start),
+                "cost_s": self.cost_s, "start": list(self.start), "start_direction": self.start_direction,
                 "waypoints_m": self.waypoints_m.tolist(),
                 "headings_deg": np.degrees(self.headings_rad).tolist(),
                 "waypoint_s_m": self.waypoint_s_m.tolist(), "waypoint_t_s": self.waypoint_t_s.tolist(),
@@ -263,7 +271,8 @@ def heading_sets(start_xy: ArrayLike, waypoints_m: ArrayLike, n_headings: int,
 def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, *,
                 headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
                 pass_straight_m: float = 0.0, heading_sets_rad: Sequence[ArrayLike] | None = None,
-                pass_within_m: float | ArrayLike = 0.0, offset_sets_m: Sequence[ArrayLike] | None = None) -> CoursePlan:
+                pass_within_m: float | ArrayLike = 0.0, offset_sets_m: Sequence[ArrayLike] | None = None,
+                start_direction: float = 0.0) -> CoursePlan:
     """The fastest path from a pose through every waypoint in turn.
 
     Parameters
@@ -300,6 +309,12 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         The headings (rad) searched at each waypoint, one non-empty set per waypoint, in
         place of :func:`heading_sets` (``headings`` is then unused): a single heading fixes the
         heading the vessel passes that waypoint at.
+    start_direction : float
+        How the vessel moves at the start, in [-1, 1]: 1 swimming forwards at the plan's speed,
+        -1 backing at its backing speed, 0 at rest (between: that fraction of the speed). A
+        path that sets off the other way begins with a cusp, charged ``cusp_s`` times the
+        fraction: a replan under way weighs the reversal its first leg asks for, as any other
+        cusp. 0 (the default) charges none, as from rest.
 
     Returns
     -------
@@ -308,7 +323,8 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     Raises
     ------
     UserError
-        For a malformed start pose or waypoints, fewer than 4 headings, a negative cusp charge,
+        For a malformed start pose or waypoints, fewer than 4 headings, a negative cusp charge, a
+        start direction outside [-1, 1],
         a negative or infinite straight, heading or offset sets that are not one non-empty set of
         finite values per waypoint, or a pass_within_m that is negative, not finite or not one per
         waypoint.
@@ -324,6 +340,9 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         raise UserError(f"plan: at least 4 headings per waypoint, got {headings!r}")
     if not cusp_s >= 0.0:
         raise UserError(f"plan: the cusp charge must not be negative, got {cusp_s!r} s")
+    if not -1.0 <= start_direction <= 1.0:
+        raise UserError(f"plan: the start direction must be in [-1, 1] (1 forwards, -1 backing), "
+                        f"got {start_direction!r}")
     reverse = bool(reverse and limits.can_reverse)
     if not (0.0 <= pass_straight_m < math.inf):
         raise UserError(f"plan: the straight through each waypoint must be finite and not negative, "
@@ -339,11 +358,11 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
         # The second search (the module's notes): near the first plan's headings, or over the given ones.
         if heading_sets_rad is None:
             first = plan_course(start, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
-                                pass_straight_m=d)
+                                pass_straight_m=d, start_direction=start_direction)
             heading_sets_rad = [h + NEAR_HEADINGS_RAD for h in first.headings_rad]
         plan = plan_course(start, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
                            pass_straight_m=d, heading_sets_rad=heading_sets_rad,
-                           offset_sets_m=[w * OFFSET_FRACTIONS for w in within])
+                           offset_sets_m=[w * OFFSET_FRACTIONS for w in within], start_direction=start_direction)
         return dataclasses.replace(plan, plan_s=time.perf_counter() - t0, pass_within_m=within)
     if heading_sets_rad is None:
         sets = heading_sets(start[:2], wps, int(headings), reverse)
@@ -410,7 +429,9 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
     else:
         match = charge[:, :n_state]                       # [l, e]: a cusp where the straight begins
         straight = d / np.array([limits.v_forward_m_s, limits.v_reverse_m_s])[:n_state]
-    value, leave_charge = np.zeros((1, 1)), np.zeros((1, 2))
+    # Leaving the start forwards (0) or backing (1): a cusp first where the vessel moves the other way.
+    sd = float(start_direction)
+    value, leave_charge = np.zeros((1, 1)), cusp_s * np.array([[max(0.0, -sd), max(0.0, sd)]])
     back = []
     for i, leg in enumerate(cost):
         step = _viterbi_step(value, leave_charge, leg, match, straight * (0.5 if i == n_wp - 1 else 1.0))
@@ -455,7 +476,7 @@ def plan_course(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits,
                       headings_rad=np.array([sets[i][p[-1]] for i, p in enumerate(picks)]),
                       waypoint_s_m=np.array(s_wp), waypoint_t_s=np.array(t_wp),
                       plan_s=time.perf_counter() - t0, n_headings=int(headings), reverse=reverse,
-                      cusp_s=float(cusp_s), pass_straight_m=d,
+                      cusp_s=float(cusp_s), pass_straight_m=d, start_direction=sd,
                       pass_within_m=None if lateral is None else np.array([np.abs(o).max() for o in lateral]),
                       pass_offsets_m=None if lateral is None else np.array([lateral[i][p[-1]]
                                                                             for i, p in enumerate(picks)]))
@@ -511,7 +532,7 @@ SETTLE_ITERATIONS = 30
 def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: TurnLimits, current_ne: ArrayLike,
                            *, headings: int = DEFAULT_HEADINGS, reverse: bool = True, cusp_s: float = 0.0,
                            pass_straight_m: float = 0.0, iterations: int = 6, tol_s: float = 0.05,
-                           pass_within_m: float | ArrayLike = 0.0) -> CoursePlan:
+                           pass_within_m: float | ArrayLike = 0.0, start_direction: float = 0.0) -> CoursePlan:
     """The fastest path through the waypoints in a uniform current, planned in the frame of the water.
 
     In the frame that drifts with a uniform current c the vessel is the plain car-like body
@@ -532,6 +553,8 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
     current_ne : (2,) array_like
         The current (north, east) in m/s, slower than the reverse speed for reversing to stay
         useful (the water-frame plan is feasible whatever its speed).
+    start_direction : float
+        As in :func:`plan_course`, for the vessel's motion through the water.
     iterations : int
         At most this many free re-plans for the arrival times; then up to
         ``SETTLE_ITERATIONS`` more with each waypoint's heading held at the last plan's.
@@ -551,7 +574,7 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
     t0 = time.perf_counter()
     t_i = np.zeros(len(wps))
     plan = plan_course(start_pose, wps, limits, headings=headings, reverse=reverse, cusp_s=cusp_s,
-                       pass_straight_m=pass_straight_m, pass_within_m=pass_within_m)
+                       pass_straight_m=pass_straight_m, pass_within_m=pass_within_m, start_direction=start_direction)
     if np.hypot(*c) > 0.0:
         # The search's choices are discrete: from one iteration to the next it may swap a waypoint's
         # heading or a leg's word, and the arrival times jump. Such a plan meets a waypoint where it
@@ -579,7 +602,8 @@ def plan_course_in_current(start_pose: ArrayLike, waypoints: ArrayLike, limits: 
             t_i = t_i + relax * (plan.waypoint_t_s - t_i)
             plan = plan_course(start_pose, wps - c[None, :] * t_i[:, None], limits, headings=headings,
                                reverse=reverse, cusp_s=cusp_s, pass_straight_m=pass_straight_m,
-                               heading_sets_rad=fixed, pass_within_m=pass_within_m, offset_sets_m=held_offsets)
+                               heading_sets_rad=fixed, pass_within_m=pass_within_m, offset_sets_m=held_offsets,
+                               start_direction=start_direction)
         plan = best
     return dataclasses.replace(plan, waypoints_m=wps.copy(), current_ne=(float(c[0]), float(c[1])),
                                plan_s=time.perf_counter() - t0)
