@@ -141,6 +141,12 @@ plan_cusp_s: 1.5        # time charged per cusp in the plan's objective: slewing
                         # without replans); tank_square campaign 100/100 either way (p95 time 137.6 -> 120.2 s);
                         # coupled seed 0 median 1.36 -> 1.45, seed 1 1.17 -> 1.18, the slalom 1.28 -> 1.19. At 3 s
                         # the campaign fell to 98/100 (95/100 before the final gate)
+plan_start_motion: false  # true: a replan weighs how the vessel moves, a plan that sets off against it starting
+                        # with a cusp charged plan_cusp_s times its speed as a fraction of the plan's that way
+                        # (plan_course's start_direction). Measured (bench_manoeuvre --random 40, time / reference):
+                        # it changed 1 random paper course in 40 (seed 0: rand0-20 0.87 -> 1.28, a 0.26 m forward
+                        # stub before the cusp it would otherwise start with, then three aborted approaches) and 1
+                        # coupled one (seed 0: rand0-19 1.03 -> 0.97). Not enough to take it: off
 plan_lag_fraction: 0.25 # replan when over the last plan_lag_s the vessel moved along the path less than this fraction
 plan_lag_s: 8.0         # of the plan's speed there (0: off): a vessel hovering off its backing leg creeps along it and
                         # never trips the stall rule (15 s without progress). Paper fidelity: inside 89.4 -> 77.3 s,

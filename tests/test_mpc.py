@@ -231,7 +231,7 @@ def test_cli_writes_log_summary_and_plots(tmp_path):
     # and the planner's own time (the planned guidance is the default)
     assert 0.0 <= data["max_constraint_violation"] <= 1e-4 and data["applied_constraint_violation"] == 0.0
     assert data["solver_inaccurate"] == 0 and data["guidance"] == "plan" and data["replans"] == 0
-    assert data["missed_approaches"] == data["aborted_approaches"] == 0
+    assert data["missed_approaches"] == data["aborted_approaches"] == data["kept_plans"] == 0
     assert data["waypoint_rule"] == "circle" and data["waypoint_final_gate"] is True
     gap = data["rti_cost_gap"]
     assert set(gap) >= {"median", "p95", "max", "samples", "abs_median", "abs_p95", "nlp_cost_median"}

@@ -311,6 +311,55 @@ def test_on_an_estimate_the_last_waypoint_counts_level_with_it_and_the_others_on
     mpc = PathMPC(load_params(), s, Course.from_waypoints(wps.tolist(), acceptance_radius_m=0.3))
     assert mpc.progress.final_gate
 
+def test_a_waypoint_reached_early_is_replanned_only_for_a_faster_plan():
+    # The rest of the plan's objective from a sample: its time from there and the cusps ahead.
+    g = _guidance([[-1.0, 0.0], [-1.0, 1.5]], cusp_s=1.5)
+    g.stage_params(np.zeros((1, 2)), np.zeros(2), 0.0)
+    assert g.plan is not None
+    assert g._rest_cost_s(0) == pytest.approx(g.plan.cost_s)
+    assert g._rest_cost_s(len(g.samples.s_m) - 1) == pytest.approx(0.0, abs=1e-9)
+
+    # On a straight through both waypoints, the first counted 2.5 m short of where the path
+    # gets to it: the plan from there is the same straight, no faster than the rest of the plan,
+    # so the plan stays (no event), and the check does not plan again at the next samples.
+    g = _guidance([[4.0, 0.0], [8.0, 0.0]], radius=0.3)
+    g.stage_params(np.zeros((1, 2)), np.zeros(2), 0.0)
+    plan = g.plan
+    g.progress.update(0.0, np.array([1.5, 0.0]), 1.0, np.array([4.0, 0.0]))
+    assert g.active == 1
+    for t in (1.0, 1.4, 1.8):
+        p = np.array([1.5 + 0.14 * (t - 1.0), 0.0])
+        g.stage_params(p[None, :], p, 0.0, t_s=t)
+    assert g.plan is plan and [e.reason for e in g.events] == ["start"] and g.kept_plans == 1
+
+    # A detour: the plan runs 3 m north to waypoint 0 and turns east to waypoint 1. Counted from
+    # 1 m along, the plan from there turns at once, faster than the detour, and is taken.
+    g = _guidance([[3.0, 0.0], [3.0, 3.0]], radius=0.3)
+    g.stage_params(np.zeros((1, 2)), np.zeros(2), 0.0)
+    g.progress.update(0.0, np.array([1.0, 0.0]), 1.0, np.array([3.0, 0.0]))
+    p = np.array([1.0, 0.0])
+    j = int(np.argmin(np.hypot(g.samples.x_m - 1.0, g.samples.y_m)))
+    rest = g._rest_cost_s(j)
+    g.stage_params(p[None, :], p, 0.0, t_s=1.0)
+    assert [e.reason for e in g.events] == ["start", "waypoint 0 reached early"] and g.kept_plans == 0
+    assert g.plan.cost_s < rest
+
+
+def test_a_replan_under_way_charges_setting_off_against_the_motion_only_when_asked():
+    # The vessel's surge through the water as a fraction of the plan's speed that way, clipped.
+    g = _guidance([[-2.0, 0.0], [-4.0, 0.0]], cusp_s=1.5, start_motion=True)
+    for u, sd in ((0.1, 0.1 / 0.14), (0.3, 1.0), (-0.042, -0.5), (-0.2, -1.0), (0.0, 0.0), (math.nan, 0.0)):
+        g.surge_m_s = u
+        assert g._start_direction() == pytest.approx(sd)
+    # swimming forwards at the plan's speed, the plan backing to the waypoints astern starts with a cusp
+    g.surge_m_s = 0.14
+    g.replan(0.0, np.zeros(3), "start")
+    assert g.plan.start_direction == 1.0 and g.plan.cost_s == pytest.approx(g.plan.time_s + 1.5)
+    off = _guidance([[-2.0, 0.0], [-4.0, 0.0]], cusp_s=1.5)
+    off.surge_m_s = 0.14
+    assert off._start_direction() == 0.0
+
+
 def test_a_vessel_falling_behind_its_plan_is_replanned_and_then_planned_forwards():
     # Two waypoints astern: the plan backs. A vessel that creeps at 10 % of the backing speed
     # (under lag_fraction 25 %) gets a new plan after lag_s, not only after the stall time.

@@ -144,6 +144,7 @@ class LinkResult:
     """The controller's (re)plans (:class:`kbctrl.mpc.tracking.PlanEvent`)."""
     missed_approaches: int = 0
     aborted_approaches: int = 0
+    kept_plans: int = 0
     qp_hot_start: dict | None = None
     """HPIPM's hot starts (:attr:`kbctrl.mpc.nmpc.PathMPC.qp_hot_start`)."""
     qp_blasfeo: str | None = None
@@ -209,7 +210,7 @@ class LinkResult:
             "waypoint_final_gate": self.settings.waypoint_final_gate,
             "guidance": self.settings.guidance,
             "planned_time_s": self.planned_time_s,
-            **plan_summary(self.plan_events, self.missed_approaches, self.aborted_approaches),
+            **plan_summary(self.plan_events, self.missed_approaches, self.aborted_approaches, self.kept_plans),
             "robot_t0_s": self.robot_t0_s,
             "clock_rate": self.clock_rate,
             "link_latency_ms": stats(rtt),
@@ -679,4 +680,5 @@ class Topside:
             start_preparation_s=self.mpc.start_preparation_s,
             plan_events=list(self.mpc.plan_events),
             missed_approaches=getattr(self.mpc.guidance, "missed_approaches", 0),
-            aborted_approaches=getattr(self.mpc.guidance, "aborted_approaches", 0))
+            aborted_approaches=getattr(self.mpc.guidance, "aborted_approaches", 0),
+            kept_plans=getattr(self.mpc.guidance, "kept_plans", 0))

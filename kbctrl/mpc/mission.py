@@ -51,15 +51,18 @@ def replanned_t_max_s(limit_s: float, first_limit_s: float, t_s: float, planned_
     return min(max(limit_s, t_s + 2.0 * planned_time_s + 60.0), 2.0 * first_limit_s)
 
 
-def plan_summary(plan_events: Sequence, missed_approaches: int, aborted_approaches: int = 0) -> dict:
+def plan_summary(plan_events: Sequence, missed_approaches: int, aborted_approaches: int = 0,
+                 kept_plans: int = 0) -> dict:
     """The summary JSON's keys of the plans, of ``kbctrl mpc`` and ``kbctrl link`` alike: ``replans``,
     ``missed_approaches`` (waypoints passed outside their circle, and re-approached),
     ``aborted_approaches`` (approaches replanned before the waypoint, the prediction passing
-    outside its circle: ``plan_abort_stages``) and ``plan_events`` (each (re)plan's time, reason,
-    first waypoint, wall time, planned time and backing length)."""
+    outside its circle: ``plan_abort_stages``), ``kept_plans`` (replans for a waypoint reached
+    early that were no faster than the rest of the plan, which was kept) and ``plan_events``
+    (each (re)plan's time, reason, first waypoint, wall time, planned time and backing length)."""
     return {"replans": max(0, len(plan_events) - 1),
             "missed_approaches": missed_approaches,
             "aborted_approaches": aborted_approaches,
+            "kept_plans": kept_plans,
             "plan_events": [{"t_s": e.t_s, "reason": e.reason, "from_waypoint": e.from_waypoint,
                              "plan_ms": 1e3 * e.plan_s, "planned_time_s": e.planned_time_s,
                              "reverse_length_m": e.reverse_length_m} for e in plan_events]}
@@ -129,6 +132,7 @@ class MissionResult:
     """Every (re)plan (:class:`kbctrl.mpc.tracking.PlanEvent`); empty for the waypoint LOS guidance."""
     missed_approaches: int = 0
     aborted_approaches: int = 0
+    kept_plans: int = 0
     plans: list = field(default_factory=list)
     """The plans, first to last (:class:`kbctrl.plan.planner.CoursePlan`)."""
     reference_plan_time_s: float | None = None
@@ -206,7 +210,7 @@ class MissionResult:
             "guidance": self.settings.guidance,
             "planned_time_s": (self.plan_events[0].planned_time_s if self.plan_events
                                else self.reference_plan_time_s),
-            **plan_summary(self.plan_events, self.missed_approaches, self.aborted_approaches),
+            **plan_summary(self.plan_events, self.missed_approaches, self.aborted_approaches, self.kept_plans),
         }
 
     def cost_gap_summary(self) -> dict | None:
@@ -387,6 +391,7 @@ def run_mission(params: VesselParams, course: Course, settings: MPCSettings | No
         cost_gaps=list(mpc.cost_gaps), plan_events=list(mpc.plan_events),
         missed_approaches=getattr(mpc.guidance, "missed_approaches", 0),
         aborted_approaches=getattr(mpc.guidance, "aborted_approaches", 0),
+        kept_plans=getattr(mpc.guidance, "kept_plans", 0),
         plans=list(getattr(mpc.guidance, "plans", [])), reference_plan_time_s=_reference_plan_time(mpc, course),
         observer=sensor,
         fidelity=mpc.fidelity, plant_fidelity=plant.model.fidelity,

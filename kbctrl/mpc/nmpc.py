@@ -217,6 +217,7 @@ class MPCSettings:
     plan_lag_s: float = 8.0
     plan_cusp_replan_deg: float = 0.0
     plan_cusp_hold: bool = True
+    plan_start_motion: bool = False
     plan_waypoint_focus: float = 2.0
     plan_waypoint_lookahead_m: float = 0.0
     plan_replan_on_current: bool = True
@@ -326,6 +327,7 @@ class MPCSettings:
                                 current_replan_s=self.plan_current_replan_s,
                                 lag_fraction=self.plan_lag_fraction, lag_s=self.plan_lag_s,
                                 cusp_replan_deg=self.plan_cusp_replan_deg, cusp_hold=self.plan_cusp_hold,
+                                start_motion=self.plan_start_motion,
                                 waypoint_focus=self.plan_waypoint_focus,
                                 waypoint_lookahead_m=self.plan_waypoint_lookahead_m,
                                 approach_speed_m_s=self.plan_approach_speed_m_s,
@@ -352,8 +354,8 @@ class MPCSettings:
 
 
 _INT_FIELDS = {"horizon", "rk4_substeps", "osqp_max_iter", "ipopt_max_iter", "sqp_iterations", "plan_headings"}
-_BOOL_FIELDS = {"osqp_polish", "plan_cusp_hold", "plan_in_current", "plan_replan_on_current", "waypoint_final_gate",
-                "hpipm_hot_start", "feedback_reprepare"}
+_BOOL_FIELDS = {"osqp_polish", "plan_cusp_hold", "plan_start_motion", "plan_in_current", "plan_replan_on_current",
+                "waypoint_final_gate", "hpipm_hot_start", "feedback_reprepare"}
 GUIDANCES = ("plan", "los")
 _NONNEG_INT_FIELDS = {"cost_gap_every", "preparation_budget_iterations", "plan_abort_stages", "sqp_step_stages"}
 FEEDBACKS = ("auto", "qp", "sensitivity")
@@ -1457,7 +1459,9 @@ class PathMPC(FollowsProgress):
         plans = self.plan_events
         n_plans = len(plans)
         if isinstance(self.guidance, PlanGuidance):
-            self.guidance.current_ne = self._plan_current()
+            c_n, c_e = self.guidance.current_ne = self._plan_current()
+            # Surge through the water, the frame the plan is made in.
+            self.guidance.surge_m_s = float(s[3]) - (c_n * math.cos(float(s[2])) + c_e * math.sin(float(s[2])))
         stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
         planning_s = sum(e.plan_s for e in plans[n_plans:])
         P = o.parameters(np.concatenate((s, self.a_prev)), stage, current=self.current)

@@ -168,6 +168,11 @@ class TrackingSettings:
     cusp_replan_deg: float = 0.0
     """Replan on reaching a cusp when the vessel's heading is off the plan's there by more than this
     (deg; 0: never): stopped at the cusp, it starts the next leg from its own pose."""
+    start_motion: bool = False
+    """A replan weighs the vessel's motion: a plan that sets off against it starts with a cusp, charged
+    ``cusp_s`` times the vessel's speed through the water as a fraction of the plan's speed that way
+    (``start_direction`` of :func:`kbctrl.plan.plan_course`; :attr:`PlanGuidance.surge_m_s`). False:
+    every plan is made as from rest."""
     cusp_hold: bool = True
     """Hold a cusp the stages came to: the stage that first followed the next leg in the last
     sample's references (one stage earlier now, the plan having moved a sample on) follows it again,
@@ -250,8 +255,14 @@ class PlanGuidance(FollowsProgress):
     missed_approaches: int = field(init=False, default=0)
     aborted_approaches: int = field(init=False, default=0)
     """Approaches abandoned before the waypoint because the prediction missed it (``abort_stages``)."""
+    kept_plans: int = field(init=False, default=0)
+    """Replans for a waypoint reached early that were no faster than the rest of the plan, and not taken."""
     plans: list[CoursePlan] = field(init=False, default_factory=list)
     current_ne: tuple[float, float] = (0.0, 0.0)
+    surge_m_s: float = 0.0
+    """The vessel's surge speed through the water (m/s), set by the controller before each
+    :meth:`stage_params`: where it is under way, a replan's first cusp is charged
+    (``TrackingSettings.start_motion``)."""
     """The current (north, east, m/s) the next plan is made for: an estimator's estimate, or none."""
     native_projection: bool = True
     """Project on the plan in C (``projection.c``, compiled once) where a C compiler built it; off,
@@ -271,6 +282,8 @@ class PlanGuidance(FollowsProgress):
         """(waypoint, replans for being stuck on the way to it)."""
         self._forwards_only = False
         self._abort_count = 0
+        self._kept_for: int | None = None
+        """The waypoint reached early whose replan was no faster than the plan, which was kept."""
         self.limits = self.base_limits
         self._span = int(math.ceil(self.settings.window_m / self.settings.sample_m))
         """Samples in the projection's window."""
@@ -282,8 +295,29 @@ class PlanGuidance(FollowsProgress):
         return self.events[0].planned_time_s if self.events else None
 
     # ---- planning
-    def replan(self, t_s: float, pose: np.ndarray, reason: str) -> None:
-        """Plan from ``pose`` (x, y, psi) through the waypoints not yet reached."""
+    def _start_direction(self) -> float:
+        """The vessel's motion for the planner (1 forwards at the plan's speed, -1 backing at its
+        backing speed, 0 at rest; clipped), from :attr:`surge_m_s`."""
+        u = float(self.surge_m_s)
+        if not self.settings.start_motion or not math.isfinite(u):
+            return 0.0
+        lim = self.limits
+        v = lim.v_forward_m_s if u >= 0.0 else lim.v_reverse_m_s
+        return 0.0 if v <= 0.0 else max(-1.0, min(1.0, u / v))
+
+    def _rest_cost_s(self, j: int) -> float:
+        """The present plan's objective from its sample ``j`` on (s): its time from there, and
+        ``cusp_s`` for each cusp still ahead."""
+        assert self.plan is not None
+        ahead = len(self._cusp_js) - bisect.bisect_right(self._cusp_js, j)
+        return float(self.plan.time_s - self.samples.t_s[j]) + self.settings.cusp_s * ahead
+
+    def replan(self, t_s: float, pose: np.ndarray, reason: str, keep_from: int | None = None) -> None:
+        """Plan from ``pose`` (x, y, psi) through the waypoints not yet reached.
+
+        ``keep_from``: the vessel's sample on the present plan, which stays where the new plan's
+        objective is no better than the rest of it (:attr:`kept_plans` counts those; no event)."""
+        rest_s = self._rest_cost_s(keep_from) if keep_from is not None and self.plan is not None else None
         i = min(self.active, self.course.n - 1)
         t0 = time.perf_counter()
         c = np.asarray(self.current_ne, dtype=float)
@@ -301,14 +335,20 @@ class PlanGuidance(FollowsProgress):
             return plan_course_in_current(pose, self.course.waypoints_m[i:], self.limits, c,
                                           headings=self.settings.headings, reverse=reverse,
                                           pass_straight_m=self.settings.pass_straight_m, cusp_s=self.settings.cusp_s,
-                                          pass_within_m=within)
+                                          pass_within_m=within, start_direction=self._start_direction())
         within = self._pass_within(i)
-        self.plan = plan(reverse)
+        new = plan(reverse)
         ratio = self.settings.forward_only_ratio
         if self.settings.reverse and not reverse and ratio > 0.0:
             backing = plan(True)
-            if self.plan.time_s > ratio * backing.time_s:
-                self.plan = backing
+            if new.time_s > ratio * backing.time_s:
+                new = backing
+        if rest_s is not None and new.cost_s >= rest_s:
+            self._kept_for = self.active - 1
+            self.kept_plans += 1
+            return
+        self._kept_for = None
+        self.plan = new
         self.plans.append(self.plan)
         self._held_cusp = None
         self._take_samples(self.plan.ground_samples(self.settings.sample_m))
@@ -485,11 +525,12 @@ class PlanGuidance(FollowsProgress):
                 self.missed_approaches += 1
                 self.replan(t_s, np.r_[xy0, psi0], f"missed waypoint {self.active}")
                 return
-        if 0 < k <= len(self._wp_j):
+        if 0 < k <= len(self._wp_j) and self._kept_for != self.active - 1:
             s_short = float(self.samples.s_m[self._wp_j[k - 1]] - self.samples.s_m[j])
             if s_short > self.course.radii_m[self.active - 1] + self.settings.replan_distance_m:
-                # A waypoint reached well before the path got there (a short cut): plan on from here.
-                self.replan(t_s, np.r_[xy0, psi0], f"waypoint {self.active - 1} reached early")
+                # A waypoint reached well before the path got there (a short cut): plan on from here,
+                # unless that is no faster than the rest of the plan (the vessel is on it).
+                self.replan(t_s, np.r_[xy0, psi0], f"waypoint {self.active - 1} reached early", keep_from=j)
 
     def _lagging(self, t_s: float, j: int) -> bool:
         """Whether the progress over the last ``lag_s`` fell below ``lag_fraction`` of the plan's speed.
