@@ -311,6 +311,42 @@ def test_on_an_estimate_the_last_waypoint_counts_level_with_it_and_the_others_on
     mpc = PathMPC(load_params(), s, Course.from_waypoints(wps.tolist(), acceptance_radius_m=0.3))
     assert mpc.progress.final_gate
 
+def _sail(g, xs, t=0.0):
+    """The vessel at each x on the line y = 0 in turn, one sample (0.4 s) each; the last sample's stages."""
+    for x in xs:
+        p = np.array([x, 0.0])
+        st = g.stage_params(p[None, :], p, 0.0, t_s=t)
+        t += 0.4
+    return st, t
+
+
+@pytest.mark.parametrize("back_m, under", [(0.3, 0.3), (0.6, 0.45)])
+def test_a_vessel_stopped_short_of_a_cusp_is_there_only_once_it_came_half_the_leg(monkeypatch, back_m, under):
+    # A plan of three straights: 0.5 m ahead, back_m back, 2 m ahead. A vessel stopped short of a
+    # cusp within twice the tolerance (0.4 m) counts as there, but only once it has come half its
+    # leg's way: stopped where a short backing leg begins (two cusps under 0.4 m apart), it backs.
+    from kbctrl.mpc import tracking
+    from kbctrl.plan.path import Path, Segment
+    from kbctrl.plan.planner import CoursePlan
+    path = Path((0.0, 0.0, 0.0), (Segment("S", 0.5, 1), Segment("S", back_m, -1), Segment("S", 2.0, 1)), LIMITS)
+    end = 0.5 - back_m + 2.0
+    plan = CoursePlan(path=path, start=(0.0, 0.0, 0.0), waypoints_m=np.array([[end, 0.0]]),
+                      headings_rad=np.zeros(1), waypoint_s_m=np.array([path.length_m]),
+                      waypoint_t_s=np.array([path.time_s]), plan_s=0.0, n_headings=36, reverse=True)
+    monkeypatch.setattr(tracking, "plan_course_in_current", lambda *a, **k: plan)
+    g = _guidance([[end, 0.0]], radius=0.3)
+    # on to 0.1 m short of the first cusp (within its tolerance: at it), then stopped there
+    st, t = _sail(g, (0.0, 0.1, 0.2, 0.3, 0.35, 0.4, 0.4, 0.4, 0.4))
+    assert g.samples.leg[g._j] == 1 and st[0, G.DIR] == -1.0
+    # backed under half the leg and stopped: still backing, 0.21 and 0.33 m short of its end
+    st, t = _sail(g, (0.5 - under * back_m,) * 3, t)
+    assert g.samples.leg[g._j] == 1 and st[0, G.DIR] == -1.0
+    # backed over half of it and stopped, within twice the tolerance of its end: at the cusp
+    st, t = _sail(g, (0.5 - 0.55 * back_m,) * 3, t)
+    assert g.samples.leg[g._j] == 2 and st[0, G.DIR] == 1.0
+    assert [e.reason for e in g.events] == ["start"]
+
+
 def test_a_waypoint_reached_early_is_replanned_only_for_a_faster_plan():
     # The rest of the plan's objective from a sample: its time from there and the cusps ahead.
     g = _guidance([[-1.0, 0.0], [-1.0, 1.5]], cusp_s=1.5)

@@ -486,11 +486,16 @@ class PlanGuidance(FollowsProgress):
             self.replan(t_s, np.r_[xy0, psi0], "the current's estimate changed")
         j, at_end = self._project_vessel(xy0, self._j)
         if not at_end and self._last_xy is not None:
-            # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there.
+            # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there. Only
+            # once the vessel has come half the leg's way: one that has not set off along a short leg
+            # (two cusps closer than four tolerances) has not come to its end.
             leg = int(self.samples.leg[j])
-            tx, ty = self._t[self._leg_end[leg]].tolist()
+            end = int(self._leg_end[leg])
+            tx, ty = self._t[end].tolist()
             moved = (x0 - self._last_xy[0]) * tx + (y0 - self._last_xy[1]) * ty
-            if moved <= 0.0:
+            s_m = self.samples.s_m
+            first = int(self._leg_end[leg - 1]) + 1 if leg > 0 else 0
+            if moved <= 0.0 and 2.0 * s_m[j] >= s_m[first] + s_m[end]:
                 j, at_end = self._project_vessel(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
         self._last_xy = (x0, y0)
         if at_end:
