@@ -98,7 +98,8 @@ plan_lookahead_m: 2.5   # LOS lookahead on the planned path's tangent (a stage p
                         # tightly but overshoot the slalom's gates (a replan); 2.5 keeps every paper course but one
                         # within 1.26
 plan_sample_m: 0.05     # spacing of the path samples the predicted positions are projected onto
-plan_cusp_tolerance_m: 0.2  # a cusp counts as reached this far short of it (twice that once the vessel has stopped);
+plan_cusp_tolerance_m: 0.2  # a cusp counts as reached this far short of it (twice that once the vessel has stopped
+                            # half its leg's way on, or backs off along a plan's first leg: README, "Manoeuvring");
                             # a cusp on a waypoint not yet reached, only 0.02 m short of it, for the vessel and its
                             # predicted stages alike, so that the plan sails to the waypoint, not 0.2 m short of it
 plan_cusp_brake_m: 0.0  # taper the speed reference over this distance before a cusp (0: none; the horizon brakes)

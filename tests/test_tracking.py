@@ -323,8 +323,9 @@ def _sail(g, xs, t=0.0):
 @pytest.mark.parametrize("back_m, under", [(0.3, 0.3), (0.6, 0.45)])
 def test_a_vessel_stopped_short_of_a_cusp_is_there_only_once_it_came_half_the_leg(monkeypatch, back_m, under):
     # A plan of three straights: 0.5 m ahead, back_m back, 2 m ahead. A vessel stopped short of a
-    # cusp within twice the tolerance (0.4 m) counts as there, but only once it has come half its
-    # leg's way: stopped where a short backing leg begins (two cusps under 0.4 m apart), it backs.
+    # cusp within twice the tolerance (0.4 m) counts as there, but stopped only once it has come
+    # half its leg's way: stopped where a short backing leg begins (two cusps under 0.4 m apart),
+    # it backs; backing off from the cusp (on the next leg's way), it is there at once.
     from kbctrl.mpc import tracking
     from kbctrl.plan.path import Path, Segment
     from kbctrl.plan.planner import CoursePlan
@@ -345,6 +346,22 @@ def test_a_vessel_stopped_short_of_a_cusp_is_there_only_once_it_came_half_the_le
     st, t = _sail(g, (0.5 - 0.55 * back_m,) * 3, t)
     assert g.samples.leg[g._j] == 2 and st[0, G.DIR] == 1.0
     assert [e.reason for e in g.events] == ["start"]
+    # a plan whose first leg, 0.3 m ahead, sets off against a vessel backing at 0.125 m/s (over a
+    # quarter of the forward speed) before 2 m astern: the vessel backing on is past the stub at once
+    stub = Path((0.0, 0.0, 0.0), (Segment("S", 0.3, 1), Segment("S", 2.0, -1)), LIMITS)
+    first = CoursePlan(path=stub, start=(0.0, 0.0, 0.0), waypoints_m=np.array([[-1.7, 0.0]]),
+                       headings_rad=np.zeros(1), waypoint_s_m=np.array([stub.length_m]),
+                       waypoint_t_s=np.array([stub.time_s]), plan_s=0.0, n_headings=36, reverse=True)
+    monkeypatch.setattr(tracking, "plan_course_in_current", lambda *a, **k: first)
+    h = _guidance([[-1.7, 0.0]], radius=0.3)
+    st, t = _sail(h, (0.0,))
+    assert h.samples.leg[h._j] == 0 and st[0, G.DIR] == 1.0
+    st, t = _sail(h, (-0.05,), t)
+    assert h.samples.leg[h._j] == 1 and st[0, G.DIR] == -1.0
+    # ... but stopped there, it sails the stub
+    k = _guidance([[-1.7, 0.0]], radius=0.3)
+    st, t = _sail(k, (0.0, 0.0, 0.0))
+    assert k.samples.leg[k._j] == 0 and st[0, G.DIR] == 1.0
 
 
 def test_a_waypoint_reached_early_is_replanned_only_for_a_faster_plan():

@@ -274,6 +274,7 @@ class PlanGuidance(FollowsProgress):
         self._first_wp = 0
         self._j = 0
         self._last_xy: tuple[float, float] | None = None
+        self._last_t = 0.0
         self._template: np.ndarray | None = None   # the stage parameters that no plan changes
         self._held_cusp: tuple[int, int] | None = None
         """The cusp the last references turned at (its sample) and the first stage after it (cusp_hold)."""
@@ -486,18 +487,24 @@ class PlanGuidance(FollowsProgress):
             self.replan(t_s, np.r_[xy0, psi0], "the current's estimate changed")
         j, at_end = self._project_vessel(xy0, self._j)
         if not at_end and self._last_xy is not None:
-            # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there. Only
-            # once the vessel has come half the leg's way: one that has not set off along a short leg
-            # (two cusps closer than four tolerances) has not come to its end.
+            # Stopped (or backing off) short of a cusp, within twice the tolerance: it is there. A
+            # vessel stopped where a short leg begins (two cusps closer than four tolerances) has not
+            # come to its end, though: it is there once it has come half the leg's way, or, on a
+            # plan's first leg (from the pose of a vessel under way), once it moves the next leg's
+            # way at a quarter of this leg's speed or more (the plan set off against its motion).
             leg = int(self.samples.leg[j])
             end = int(self._leg_end[leg])
             tx, ty = self._t[end].tolist()
             moved = (x0 - self._last_xy[0]) * tx + (y0 - self._last_xy[1]) * ty
             s_m = self.samples.s_m
             first = int(self._leg_end[leg - 1]) + 1 if leg > 0 else 0
-            if moved <= 0.0 and 2.0 * s_m[j] >= s_m[first] + s_m[end]:
+            lim = self.limits
+            v_leg = lim.v_forward_m_s if self.samples.direction[end] > 0 else lim.v_reverse_m_s
+            backing_off = leg == 0 and moved < 0.0 and -moved >= 0.25 * v_leg * (t_s - self._last_t)
+            if moved <= 0.0 and (backing_off or 2.0 * s_m[j] >= s_m[first] + s_m[end]):
                 j, at_end = self._project_vessel(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
         self._last_xy = (x0, y0)
+        self._last_t = t_s
         if at_end:
             j += 1   # over the cusp: the next leg starts with the same point, the other way
             tol = self.settings.cusp_replan_deg
