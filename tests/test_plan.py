@@ -388,11 +388,11 @@ def test_dynamic_programming_equals_brute_force():
             np.isclose(np.sort(total)[1], total[best], rtol=1e-12)
 
 
-def test_dynamic_programming_with_a_cusp_charge_equals_brute_force():
-    # The charge makes the direction of arrival part of the state: brute force over every
-    # heading combination and every (first, last) direction class of every leg.
-    start, wps, cusp = (0.0, 0.0, 0.3), np.array([(0.6, 0.9), (-0.5, 0.4), (0.4, -0.8)]), 6.0
-    plan = plan_course(start, wps, KNIFEBOT, headings=4, cusp_s=cusp)
+def _brute_force_cost(start, wps, cusp, sd=0.0):
+    """The fastest objective through three waypoints by brute force over every heading combination
+    (4 a waypoint) and every (first, last) direction class of every leg: each leg's time, ``cusp``
+    for a change of direction between legs, and for leaving the start against its motion ``sd``
+    (1 forwards, -1 backing) that fraction of it, by the first direction of the first leg's class."""
     sets = heading_sets(start[:2], wps, 4, True)
     poses = [np.array([start])] + [np.c_[np.tile(w, (len(h), 1)), h] for w, h in zip(wps, sets)]
     legs = []  # legs[i][class, a, b]
@@ -402,9 +402,18 @@ def test_dynamic_programming_with_a_cusp_charge_equals_brute_force():
     best = math.inf
     for c0, c1, c2 in np.ndindex(4, 4, 4):
         junctions = (c0 % 2 != c1 // 2) + (c1 % 2 != c2 // 2)
+        first = cusp * (max(0.0, -sd) if c0 // 2 == 0 else max(0.0, sd))
         t = (legs[0][c0, 0][:, None, None] + legs[1][c1][:, :, None] + legs[2][c2][None, :, :]).min()
-        best = min(best, t + cusp * junctions)
-    assert plan.cost_s == pytest.approx(best, rel=1e-12)
+        best = min(best, t + cusp * junctions + first)
+    return best
+
+
+def test_dynamic_programming_with_a_cusp_charge_equals_brute_force():
+    # The charge makes the direction of arrival part of the state: brute force over every
+    # heading combination and every (first, last) direction class of every leg.
+    start, wps, cusp = (0.0, 0.0, 0.3), np.array([(0.6, 0.9), (-0.5, 0.4), (0.4, -0.8)]), 6.0
+    plan = plan_course(start, wps, KNIFEBOT, headings=4, cusp_s=cusp)
+    assert plan.cost_s == pytest.approx(_brute_force_cost(start, wps, cusp), rel=1e-12)
     assert plan.cost_s == pytest.approx(plan.time_s + cusp * plan.path.n_cusps, rel=1e-12)
     free = plan_course(start, wps, KNIFEBOT, headings=4)
     assert free.time_s <= plan.time_s and plan.path.n_cusps <= free.path.n_cusps
@@ -413,23 +422,10 @@ def test_dynamic_programming_with_a_cusp_charge_equals_brute_force():
 
 @pytest.mark.parametrize("sd", [-1.0, -0.4, 0.0, 0.7, 1.0])
 def test_a_start_under_way_charges_the_cusp_of_setting_off_the_other_way(sd):
-    # The brute force of the cusp charge's test, with the first leg's charge for leaving the
-    # start against its motion: cusp times the fraction, by the first direction of its class.
+    # The cusp charge's brute force, with the first leg's charge for leaving the start against its motion.
     start, wps, cusp = (0.0, 0.0, 0.3), np.array([(0.6, 0.9), (-0.5, 0.4), (0.4, -0.8)]), 6.0
     plan = plan_course(start, wps, KNIFEBOT, headings=4, cusp_s=cusp, start_direction=sd)
-    sets = heading_sets(start[:2], wps, 4, True)
-    poses = [np.array([start])] + [np.c_[np.tile(w, (len(h), 1)), h] for w, h in zip(wps, sets)]
-    legs = []
-    for a, b in zip(poses, poses[1:]):
-        s_, g_ = np.repeat(a, len(b), axis=0), np.tile(b, (len(a), 1))
-        legs.append(fastest_legs(s_, g_, KNIFEBOT, cusp_s=cusp, by_ends=True).time_s.reshape(4, len(a), len(b)))
-    best = math.inf
-    for c0, c1, c2 in np.ndindex(4, 4, 4):
-        junctions = (c0 % 2 != c1 // 2) + (c1 % 2 != c2 // 2)
-        first = cusp * (max(0.0, -sd) if c0 // 2 == 0 else max(0.0, sd))
-        t = (legs[0][c0, 0][:, None, None] + legs[1][c1][:, :, None] + legs[2][c2][None, :, :]).min()
-        best = min(best, t + cusp * junctions + first)
-    assert plan.cost_s == pytest.approx(best, rel=1e-12)
+    assert plan.cost_s == pytest.approx(_brute_force_cost(start, wps, cusp, sd), rel=1e-12)
     assert plan.start_direction == sd
 
 
