@@ -142,6 +142,8 @@ plan_cusp_s: 1.5        # time charged per cusp in the plan's objective: slewing
                         # without replans); tank_square campaign 100/100 either way (p95 time 137.6 -> 120.2 s);
                         # coupled seed 0 median 1.36 -> 1.45, seed 1 1.17 -> 1.18, the slalom 1.28 -> 1.19. At 3 s
                         # the campaign fell to 98/100 (95/100 before the final gate)
+                        # (paper); coupled, 40 random courses (seed 0, 2026-12-24): 3 s 2569.0 s in all against 2519.8, 5 over
+                        # 1.25 of the reference either way
 plan_start_motion: false  # true: a replan weighs how the vessel moves, a plan that sets off against it starting
                         # with a cusp charged plan_cusp_s times its speed as a fraction of the plan's that way
                         # (plan_course's start_direction). Measured (bench_manoeuvre --random 40, time / reference):
