@@ -384,6 +384,8 @@ def test_a_waypoint_reached_early_is_replanned_only_for_a_faster_plan():
         p = np.array([1.5 + 0.14 * (t - 1.0), 0.0])
         g.stage_params(p[None, :], p, 0.0, t_s=t)
     assert g.plan is plan and [e.reason for e in g.events] == ["start"] and g.kept_plans == 1
+    # the kept plan's planning time is counted with the plans' (the controller's step leaves it out)
+    assert g.planning_s > sum(e.plan_s for e in g.events) > 0.0
 
     # A detour: the plan runs 3 m north to waypoint 0 and turns east to waypoint 1. Counted from
     # 1 m along, the plan from there turns at once, faster than the detour, and is taken.

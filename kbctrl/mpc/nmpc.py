@@ -1456,14 +1456,16 @@ class PathMPC(FollowsProgress):
         xy_pred = w_bar[self._xy_idx]
         psi_pred = w_bar[self._psi_idx]
         psi_pred[0] = s[2]
-        plans = self.plan_events
-        n_plans = len(plans)
+        planning_s = 0.0
         if isinstance(self.guidance, PlanGuidance):
-            c_n, c_e = self.guidance.current_ne = self._plan_current()
-            # Surge through the water, the frame the plan is made in.
-            self.guidance.surge_m_s = float(s[3]) - (c_n * math.cos(float(s[2])) + c_e * math.sin(float(s[2])))
+            g = self.guidance
+            c_n, c_e = g.current_ne = self._plan_current()
+            if g.settings.start_motion:   # surge through the water, the frame the plan is made in
+                g.surge_m_s = float(s[3]) - (c_n * math.cos(float(s[2])) + c_e * math.sin(float(s[2])))
+            planning_s = -g.planning_s
         stage = self.guidance.stage_params(xy_pred, s[:2], s[2], psi_pred, t_s=t)
-        planning_s = sum(e.plan_s for e in plans[n_plans:])
+        if isinstance(self.guidance, PlanGuidance):
+            planning_s += self.guidance.planning_s   # every plan made in it, kept ones too
         P = o.parameters(np.concatenate((s, self.a_prev)), stage, current=self.current)
         self.solver.prepare(w_bar, P)
         n_iter = self.settings.advance_iterations

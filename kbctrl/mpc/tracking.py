@@ -259,11 +259,14 @@ class PlanGuidance(FollowsProgress):
     """Replans for a waypoint reached early that were no faster than the rest of the plan, and not taken."""
     plans: list[CoursePlan] = field(init=False, default_factory=list)
     current_ne: tuple[float, float] = (0.0, 0.0)
-    surge_m_s: float = 0.0
-    """The vessel's surge speed through the water (m/s), set by the controller before each
-    :meth:`stage_params`: where it is under way, a replan's first cusp is charged
-    (``TrackingSettings.start_motion``)."""
     """The current (north, east, m/s) the next plan is made for: an estimator's estimate, or none."""
+    surge_m_s: float = 0.0
+    """The vessel's surge speed through the water (m/s), which the controller sets before each
+    :meth:`stage_params` where ``TrackingSettings.start_motion`` asks for it: under way, a replan's
+    first cusp is charged."""
+    planning_s: float = field(init=False, default=0.0)
+    """Wall time spent planning so far (s), every plan's, the kept ones' too: the controller takes
+    it out of its step times."""
     native_projection: bool = True
     """Project on the plan in C (``projection.c``, compiled once) where a C compiler built it; off,
     or without one, the same projection in Python (:meth:`_project`, the reference of the tests)."""
@@ -347,6 +350,7 @@ class PlanGuidance(FollowsProgress):
         if rest_s is not None and new.cost_s >= rest_s:
             self._kept_for = self.active - 1
             self.kept_plans += 1
+            self.planning_s += time.perf_counter() - t0
             return
         self._kept_for = None
         self.plan = new
@@ -370,8 +374,9 @@ class PlanGuidance(FollowsProgress):
             near = np.abs(self.plan.waypoint_s_m - sm.s_m[self._leg_end[g]]) <= self.course.radii_m[i:]
             if np.any(near):
                 self._cusp_wp[g] = i + int(np.argmax(near))
-        self.events.append(PlanEvent(t_s, reason, i, time.perf_counter() - t0, self.plan.time_s,
-                                     self.plan.reverse_length_m))
+        plan_s = time.perf_counter() - t0
+        self.planning_s += plan_s
+        self.events.append(PlanEvent(t_s, reason, i, plan_s, self.plan.time_s, self.plan.reverse_length_m))
 
     def _pass_within(self, i: int) -> np.ndarray:
         """How far off centre a plan from waypoint ``i`` on may pass each waypoint (m): ``pass_within``
@@ -496,12 +501,7 @@ class PlanGuidance(FollowsProgress):
             end = int(self._leg_end[leg])
             tx, ty = self._t[end].tolist()
             moved = (x0 - self._last_xy[0]) * tx + (y0 - self._last_xy[1]) * ty
-            s_m = self.samples.s_m
-            first = int(self._leg_end[leg - 1]) + 1 if leg > 0 else 0
-            lim = self.limits
-            v_leg = lim.v_forward_m_s if self.samples.direction[end] > 0 else lim.v_reverse_m_s
-            backing_off = leg == 0 and moved < 0.0 and -moved >= 0.25 * v_leg * (t_s - self._last_t)
-            if moved <= 0.0 and (backing_off or 2.0 * s_m[j] >= s_m[first] + s_m[end]):
+            if moved <= 0.0 and self._at_leg_end_if_stopped(j, leg, end, moved, t_s - self._last_t):
                 j, at_end = self._project_vessel(xy0, j, tol=2.0 * self.settings.cusp_tolerance_m)
         self._last_xy = (x0, y0)
         self._last_t = t_s
@@ -543,6 +543,19 @@ class PlanGuidance(FollowsProgress):
                 # A waypoint reached well before the path got there (a short cut): plan on from here,
                 # unless that is no faster than the rest of the plan (the vessel is on it).
                 self.replan(t_s, np.r_[xy0, psi0], f"waypoint {self.active - 1} reached early", keep_from=j)
+
+    def _at_leg_end_if_stopped(self, j: int, leg: int, end: int, moved: float, dt_s: float) -> bool:
+        """Whether a vessel at sample ``j`` of ``leg`` (its last sample ``end``), not moving on towards
+        the leg's end (``moved`` m along it over the last ``dt_s``), may count as at that end within
+        twice the cusp tolerance: once it has come half the leg's way, or on a plan's first leg once it
+        moves the next leg's way at a quarter of this leg's speed or more."""
+        s_m = self.samples.s_m
+        first = int(self._leg_end[leg - 1]) + 1 if leg > 0 else 0
+        if 2.0 * s_m[j] >= s_m[first] + s_m[end]:
+            return True
+        lim = self.limits
+        v_leg = lim.v_forward_m_s if self.samples.direction[end] > 0 else lim.v_reverse_m_s
+        return leg == 0 and moved < 0.0 and -moved >= 0.25 * v_leg * dt_s
 
     def _lagging(self, t_s: float, j: int) -> bool:
         """Whether the progress over the last ``lag_s`` fell below ``lag_fraction`` of the plan's speed.
